@@ -1,0 +1,1 @@
+"""Road geometry: network generators, the network cache and LaneMap."""

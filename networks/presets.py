@@ -1,0 +1,81 @@
+"""Named networks and the one function that turns a user's network spec into a .net.xml path."""
+
+from __future__ import annotations
+
+import gzip
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from networks.errors import UserError
+from networks.highway import HighwayParams
+from networks.urban import UrbanGridParams
+
+DEFAULT_NETWORK = "highway-3lane"
+
+PRESETS: dict[str, HighwayParams | UrbanGridParams] = {
+    "highway-3lane": HighwayParams(lanes=3, length=2500.0),
+    "highway-2lane": HighwayParams(lanes=2, length=2500.0),
+    "highway-curved": HighwayParams(lanes=3, length=2500.0, curvature="s-curve", radius=800.0),
+    "highway-onramp": HighwayParams(lanes=3, length=2500.0, on_ramp=True, on_ramp_at=800.0),
+    "highway-offramp": HighwayParams(lanes=3, length=2500.0, off_ramp=True, off_ramp_at=1500.0),
+    "highway-lanedrop": HighwayParams(lanes=3, length=2500.0, lane_drop=True, lane_drop_at=1200.0),
+    "urban-grid": UrbanGridParams(),
+}
+
+NET_SUFFIXES = (".net.xml", ".net.xml.gz")
+_MAIN_EDGE = re.compile(r"^main\.(\d+)$")
+
+
+def build_preset(name: str) -> Path:
+    """Build (or fetch from the cache) a preset network."""
+    if name not in PRESETS:
+        raise UserError(f"unknown network preset '{name}'; choose one of: {', '.join(PRESETS)}")
+    return PRESETS[name].build()
+
+
+def _open(path: Path):
+    return gzip.open(path, "rb") if path.name.endswith(".gz") else open(path, "rb")
+
+
+def check_net_file(path: Path) -> Path:
+    """Cheap sanity check of a user's .net.xml: exists, is XML, root is <net>, not truncated."""
+    if not path.is_file():
+        raise UserError(f"network file not found: {path}")
+    try:
+        with _open(path) as fh:
+            _event, root = next(ET.iterparse(fh, events=("start",)))
+    except (ET.ParseError, OSError, EOFError, StopIteration) as exc:
+        raise UserError(f"network file {path} is not readable XML ({exc})") from exc
+    if root.tag != "net":
+        raise UserError(f"network file {path} has root <{root.tag}>, expected a SUMO <net>")
+    if not path.name.endswith(".gz"):
+        with open(path, "rb") as fh:
+            fh.seek(max(0, path.stat().st_size - 256))
+            if b"</net>" not in fh.read():
+                raise UserError(f"network file {path} is truncated (no closing </net>)")
+    return path
+
+
+def resolve_network(spec: str | Path) -> Path:
+    """A preset name -> its cached build; an existing .net.xml(.gz) path -> that path (checked)."""
+    text = str(spec)
+    if text in PRESETS:
+        return build_preset(text)
+    if text.endswith(NET_SUFFIXES):
+        return check_net_file(Path(text).expanduser())
+    raise UserError(
+        f"unknown network '{text}': expected a preset ({', '.join(PRESETS)}) or a path to a .net.xml file"
+    )
+
+
+def main_route_edges(net_path: str | Path) -> list[str]:
+    """Main carriageway edges entry to exit (``main.0 .. main.K``) of a generated highway; [] otherwise."""
+    found: list[tuple[int, str]] = []
+    with _open(Path(net_path)) as fh:
+        for _event, elem in ET.iterparse(fh, events=("start",)):
+            if elem.tag == "edge":
+                m = _MAIN_EDGE.match(elem.get("id", ""))
+                if m:
+                    found.append((int(m.group(1)), m.group(0)))
+    return [edge for _i, edge in sorted(found)]

@@ -1,0 +1,46 @@
+"""Planner names -> planner instances. Built-in names, or any `package.module:Class`."""
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+from networks.errors import UserError
+from sumo_bridge.planner import Planner
+
+
+def _idm() -> Planner:
+    from .idm import IDMPlanner
+
+    return IDMPlanner()
+
+
+def _example() -> Planner:
+    from .example import KeepLanePlanner
+
+    return KeepLanePlanner()
+
+
+BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example}
+
+
+def load_planner(spec: str) -> Planner:
+    """A built-in name or `package.module:Class` (constructed without arguments)."""
+    if spec in BUILTIN:
+        return BUILTIN[spec]()
+    if ":" not in spec:
+        raise UserError(f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
+    module_name, _, cls_name = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as err:
+        raise UserError(f"cannot import planner module {module_name!r}: {err}")
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        raise UserError(f"module {module_name!r} has no class {cls_name!r}")
+    try:
+        planner = cls()
+    except Exception as err:
+        raise UserError(f"cannot construct planner {spec!r}: {err}")
+    if not (callable(getattr(planner, "plan", None)) and callable(getattr(planner, "reset", None))):
+        raise UserError(f"planner {spec!r} needs reset(context) and plan(observation) methods")
+    return planner

@@ -1,0 +1,23 @@
+"""nuPlan-style closed-loop metrics: pure functions of a RunLog and a LaneMap (REFERENCE section 3)."""
+from .collisions import Collision, CollisionResult, classify_collision, is_at_fault, no_at_fault_collisions
+from .comfort import BOUNDS as COMFORT_BOUNDS
+from .comfort import ComfortResult, comfort, comfort_signals
+from .drivable_area import DrivableAreaResult, drivable_area_compliance
+from .driving_direction import DrivingDirectionResult, direction_score, driving_direction_compliance, progress_along_lanes
+from .occupancy import EgoOccupancy, ego_occupancy
+from .progress import ProgressResult, arc_length_along, ego_progress_along_expert, progress_ratio
+from .score import MULTIPLIERS, WEIGHTS, combine, score_run
+from .speed_limit import SpeedLimitResult, lane_speed_limits, speed_limit_compliance
+from .ttc import TTCResult, time_to_collision, ttc_within_bound
+
+__all__ = [
+    "score_run", "combine", "MULTIPLIERS", "WEIGHTS",
+    "no_at_fault_collisions", "classify_collision", "is_at_fault", "Collision", "CollisionResult",
+    "drivable_area_compliance", "DrivableAreaResult",
+    "driving_direction_compliance", "direction_score", "progress_along_lanes", "DrivingDirectionResult",
+    "ego_progress_along_expert", "arc_length_along", "progress_ratio", "ProgressResult",
+    "ttc_within_bound", "time_to_collision", "TTCResult",
+    "speed_limit_compliance", "lane_speed_limits", "SpeedLimitResult",
+    "comfort", "comfort_signals", "ComfortResult", "COMFORT_BOUNDS",
+    "ego_occupancy", "EgoOccupancy",
+]

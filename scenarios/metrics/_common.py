@@ -1,0 +1,106 @@
+"""Helpers shared by the metrics: the ego's series, footprints, bearings, overlaps, JSON conversion."""
+from __future__ import annotations
+
+import math
+from dataclasses import fields, is_dataclass
+
+import numpy as np
+
+from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.runlog import RunLog
+from sumo_bridge.vehicle import center_to_rear_axle
+
+STOPPED_SPEED = 0.05  # m/s, collision classification (REFERENCE 3)
+
+
+def wrap_angle(a):
+    """Angles into [-pi, pi)."""
+    return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def ego_valid(log: RunLog) -> np.ndarray:
+    """[T] bool: frames where the ego's state is present (finite)."""
+    e = log.ego_index
+    return np.isfinite(log.x[:, e]) & np.isfinite(log.y[:, e]) & np.isfinite(log.heading[:, e])
+
+
+def agent_valid(log: RunLog) -> np.ndarray:
+    """[T, N] bool: agent present (finite pose)."""
+    return np.isfinite(log.x) & np.isfinite(log.y) & np.isfinite(log.heading)
+
+
+def ego_corners(log: RunLog) -> np.ndarray:
+    """[T, 4, 2] ego footprint corners (front-left, rear-left, rear-right, front-right)."""
+    e = log.ego_index
+    return box_corners(log.x[:, e], log.y[:, e], log.heading[:, e], log.length[e], log.width[e])
+
+
+def all_corners(log: RunLog) -> np.ndarray:
+    """[T, N, 4, 2] footprint corners of every agent (NaN where absent)."""
+    return box_corners(log.x, log.y, log.heading, log.length[None, :], log.width[None, :])
+
+
+def bearings_from_rear_axle(log: RunLog) -> np.ndarray:
+    """[T, N] angle of each agent's box centre seen from the ego's rear axle, relative to the ego heading."""
+    e = log.ego_index
+    rx, ry = center_to_rear_axle(log.x[:, e], log.y[:, e], log.heading[:, e], log.ego_params)
+    with np.errstate(invalid="ignore"):
+        ang = np.arctan2(log.y - ry[:, None], log.x - rx[:, None]) - log.heading[:, e][:, None]
+    return wrap_angle(ang)
+
+
+def ego_overlaps(log: RunLog) -> np.ndarray:
+    """[T, N] bool: does agent j's box overlap the ego's box at frame t (ego column False, absent agents False)."""
+    T, N = log.x.shape
+    e = log.ego_index
+    out = np.zeros((T, N), bool)
+    valid = agent_valid(log)
+    ego_ok = ego_valid(log)
+    corners = all_corners(log)
+    # Agents that cannot touch the ego this frame are skipped (bounding-circle test).
+    radius = 0.5 * np.hypot(log.length, log.width)
+    with np.errstate(invalid="ignore"):
+        dist = np.hypot(log.x - log.x[:, e : e + 1], log.y - log.y[:, e : e + 1])
+        near = valid & (dist <= radius[None, :] + radius[e] + 1e-6)
+    near[:, e] = False
+    near &= ego_ok[:, None]
+    for t in np.flatnonzero(near.any(1)):
+        js = np.flatnonzero(near[t])
+        out[t, js] = boxes_overlap(corners[t, e][None], corners[t, js])[0]
+    return out
+
+
+def first_overlap_frames(log: RunLog, overlaps: np.ndarray | None = None) -> np.ndarray:
+    """[N] int: first frame each agent overlaps the ego, -1 if never."""
+    ov = ego_overlaps(log) if overlaps is None else overlaps
+    first = np.where(ov.any(0), ov.argmax(0), -1)
+    return first
+
+
+def jsonable(obj):
+    """Plain-Python, JSON-serialisable copy: numpy scalars/arrays unpacked, inf/NaN -> None."""
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: jsonable(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, np.str_):
+        return str(obj)
+    return obj
+
+
+class ToDict:
+    """Mixin: `to_dict()` -> JSON-serialisable dict of the dataclass fields."""
+
+    def to_dict(self) -> dict:
+        return jsonable(self)

@@ -1,0 +1,89 @@
+"""Driving-direction compliance (multiplier): the ego's per-frame progress along its current lane's
+baseline, summed over sliding 1 s windows; the worst backward sum m gives 1 (m < 2 m), 0.5 (2 <= m < 6),
+0 (m >= 6 m)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sumo_bridge.runlog import RunLog
+
+from ._common import ToDict, ego_valid
+
+WINDOW_S = 1.0
+COMPLIANT_M = 2.0
+VIOLATION_M = 6.0
+
+
+@dataclass
+class DrivingDirectionResult(ToDict):
+    value: float
+    worst_backward_m: float  # largest backward progress within any 1 s window (>= 0)
+    worst_window_end_frame: int | None
+
+
+def direction_score(worst_backward_m: float) -> float:
+    if worst_backward_m < COMPLIANT_M:
+        return 1.0
+    if worst_backward_m < VIOLATION_M:
+        return 0.5
+    return 0.0
+
+
+def ego_lanes_for_direction(log: RunLog, lanemap) -> np.ndarray:
+    """[T] lane each frame: the lane nearest the ego centre regardless of heading (so driving against a
+    lane's direction shows as backward progress); on junctions, where internal lanes overlap, the
+    heading-aware match."""
+    e = log.ego_index
+    ok = ego_valid(log)
+    lanes = np.full(log.num_steps, -1, int)
+    if not ok.any():
+        return lanes
+    xy = np.stack([log.x[ok, e], log.y[ok, e]], -1)
+    plain = np.asarray(lanemap.match(xy, None), int)
+    internal = np.asarray(lanemap.is_internal, bool)
+    on_junction = (plain >= 0) & internal[np.maximum(plain, 0)]
+    if on_junction.any():
+        headed = np.asarray(lanemap.match(xy[on_junction], log.heading[ok, e][on_junction]), int)
+        plain[on_junction] = np.where(headed >= 0, headed, plain[on_junction])
+    lanes[ok] = plain
+    return lanes
+
+
+def progress_along_lanes(log: RunLog, lanemap, lanes: np.ndarray | None = None) -> np.ndarray:
+    """[T] progress (m) from frame t-1 to t along frame t's lane (0 at t=0 and where no lane)."""
+    e = log.ego_index
+    lanes = ego_lanes_for_direction(log, lanemap) if lanes is None else lanes
+    T = log.num_steps
+    prog = np.zeros(T)
+    ok = ego_valid(log)
+    idx = np.flatnonzero((lanes[1:] >= 0) & ok[1:] & ok[:-1]) + 1
+    if len(idx):
+        xy = np.stack([log.x[:, e], log.y[:, e]], -1)
+        both = np.concatenate([xy[idx - 1], xy[idx]])
+        s, _ = lanemap.frenet(both, np.concatenate([lanes[idx], lanes[idx]]))
+        s = np.asarray(s, float)
+        prog[idx] = s[len(idx):] - s[: len(idx)]
+    return prog
+
+
+def driving_direction_compliance(log: RunLog, lanemap=None, *, progress: np.ndarray | None = None,
+                                 window_s: float = WINDOW_S) -> DrivingDirectionResult:
+    """`progress`: [T] per-frame progress along the lane, overriding the map-based one."""
+    prog = progress_along_lanes(log, lanemap) if progress is None else np.asarray(progress, float)
+    prog = np.nan_to_num(prog)
+    n = max(1, int(round(window_s / log.dt)))
+    c = np.concatenate([[0.0], np.cumsum(prog)])
+    if len(prog) >= n:
+        sums = c[n:] - c[:-n]  # sums[i] = prog[i : i + n]
+        end_offset = n - 1
+    else:
+        sums, end_offset = c[-1:], len(prog) - 1
+    i = int(np.argmin(sums)) if len(sums) else 0
+    worst = max(0.0, -float(sums[i])) if len(sums) else 0.0
+    return DrivingDirectionResult(
+        value=direction_score(worst),
+        worst_backward_m=worst,
+        worst_window_end_frame=(i + end_offset) if worst > 0 else None,
+    )

@@ -1,0 +1,105 @@
+"""Time to collision within bound (weighted): 0 if TTC <= 0.95 s at any frame, else 1.
+
+At every frame the ego and the relevant tracks are projected at constant velocity along their headings,
+0.1 s steps up to 3 s; TTC is the first projected time their boxes overlap (inf if none). Relevant
+tracks: ahead (centre within 30 deg of the ego heading, seen from the rear axle) and, when the ego
+straddles lanes or is on a junction lane, every track not behind (within 150 deg). Tracks that already
+overlapped the ego (at or before the frame) are left to the collision metric. A stopped ego
+(|v| <= 5e-3 m/s) has infinite TTC.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.runlog import RunLog
+
+from ._common import ToDict, agent_valid, bearings_from_rear_axle, ego_overlaps, ego_valid
+from .occupancy import EgoOccupancy, ego_occupancy
+
+TTC_BOUND = 0.95  # s
+HORIZON = 3.0  # s
+STEP = 0.1  # s
+AHEAD_ANGLE = np.deg2rad(30.0)
+BEHIND_ANGLE = np.deg2rad(150.0)
+STOPPED_EGO = 5e-3  # m/s
+
+
+@dataclass
+class TTCResult(ToDict):
+    value: float
+    min_ttc: float  # s, inf if no projected collision
+    min_ttc_frame: int | None
+    min_ttc_track_id: str | None
+    first_fail_frame: int | None
+    ttc: np.ndarray  # [T] per-frame TTC (inf: none); JSON: null
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        del d["ttc"]  # per-frame series stays in the object; the summary goes to reports
+        return d
+
+
+def relevant_tracks(bearing: np.ndarray, wide: np.ndarray) -> np.ndarray:
+    """[T, N] bool from bearings [T, N] and [T] 'ego straddles or is on a junction'."""
+    with np.errstate(invalid="ignore"):
+        ahead = np.abs(bearing) < AHEAD_ANGLE
+        not_behind = np.abs(bearing) <= BEHIND_ANGLE
+    return ahead | (wide[:, None] & not_behind)
+
+
+def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
+                      overlaps: np.ndarray | None = None, horizon: float = HORIZON,
+                      step: float = STEP) -> tuple[np.ndarray, np.ndarray]:
+    """([T] TTC per frame, inf where none within the horizon; [T] index of the track giving it, -1 none)."""
+    if occupancy is None:
+        occupancy = ego_occupancy(log, lanemap) if lanemap is not None else EgoOccupancy.in_lane_everywhere(log.num_steps)
+    T, N = log.x.shape
+    e = log.ego_index
+    ov = ego_overlaps(log) if overlaps is None else overlaps
+    collided = np.cumsum(ov, axis=0) > 0  # overlapped at or before frame t
+    wide = occupancy.straddling | occupancy.on_internal
+    cand = relevant_tracks(bearings_from_rear_axle(log), wide) & agent_valid(log) & ~collided
+    cand[:, e] = False
+    cand &= (ego_valid(log) & (np.abs(np.nan_to_num(log.speed[:, e])) > STOPPED_EGO))[:, None]
+    speed = np.nan_to_num(log.speed)
+    # Reach test: tracks farther apart than both could close in the horizon cannot collide.
+    radius = 0.5 * np.hypot(log.length, log.width)
+    with np.errstate(invalid="ignore"):
+        dist = np.hypot(log.x - log.x[:, e : e + 1], log.y - log.y[:, e : e + 1])
+        cand &= dist <= (np.abs(speed[:, e : e + 1]) + np.abs(speed)) * horizon + radius[None, :] + radius[e] + 1e-6
+    tau = step * np.arange(1, int(np.floor(horizon / step + 1e-9)) + 1)  # [K]
+    K = len(tau)
+    ttc = np.full(T, np.inf)
+    track = np.full(T, -1)
+    for t in np.flatnonzero(cand.any(1)):
+        cols = np.r_[e, np.flatnonzero(cand[t])]
+        h, v = log.heading[t, cols], speed[t, cols]
+        px = log.x[t, cols][None] + tau[:, None] * (v * np.cos(h))[None]  # [K, 1 + M]
+        py = log.y[t, cols][None] + tau[:, None] * (v * np.sin(h))[None]
+        boxes = box_corners(px, py, h[None], log.length[cols][None], log.width[cols][None])  # [K, 1 + M, 4, 2]
+        M = len(cols) - 1
+        pair = boxes_overlap(boxes[:, 0], boxes[:, 1:].reshape(K * M, 4, 2)).reshape(K, K, M)
+        hit = pair[np.arange(K), np.arange(K)]  # [K, M]: ego at step k against the tracks at step k
+        if hit.any():
+            k = int(np.argmax(hit.any(1)))
+            ttc[t] = tau[k]
+            track[t] = cols[1 + int(np.argmax(hit[k]))]
+    return ttc, track
+
+
+def ttc_within_bound(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
+                     overlaps: np.ndarray | None = None, bound: float = TTC_BOUND) -> TTCResult:
+    ttc, track = time_to_collision(log, lanemap, occupancy=occupancy, overlaps=overlaps)
+    bad = np.flatnonzero(ttc <= bound + 1e-9)
+    i = int(np.argmin(ttc)) if np.isfinite(ttc).any() else None
+    return TTCResult(
+        value=0.0 if len(bad) else 1.0,
+        min_ttc=float(ttc.min(initial=np.inf)),
+        min_ttc_frame=i,
+        min_ttc_track_id=str(log.agent_ids[track[i]]) if i is not None else None,
+        first_fail_frame=int(bad[0]) if len(bad) else None,
+        ttc=ttc,
+    )

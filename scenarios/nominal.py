@@ -1,0 +1,30 @@
+"""The nominal scenario: the ego inserted into flowing background traffic on a network."""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+
+from networks.presets import DEFAULT_NETWORK
+from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
+
+
+@dataclass
+class NominalScenario:
+    network: str = DEFAULT_NETWORK  # preset name or .net.xml path
+    traffic_model: str = DEFAULT_TRAFFIC_MODEL
+    lane_change: str = "lc2013"
+    duration: float = 20.0
+    seed: int = 0
+    density: float = 18.0  # background vehicles per km per lane
+    ego_start: float = 250.0  # m along the main route
+    ego_lane: int = 1  # SUMO lane index (0 = rightmost), clipped to the edge's lanes
+    ego_speed: float | None = None  # m/s at insertion; None: 80 % of the lane speed limit
+    model_overrides: dict[str, str] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def key(self) -> str:
+        """Identity of the scene (not of the planner): the expert rollout is cached under it."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]

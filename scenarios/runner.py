@@ -1,0 +1,71 @@
+"""Run one scenario end to end: scene, closed loop, expert, metrics, run directory."""
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from planners.registry import load_planner
+from sumo_bridge.engine import ClosedLoop, LoopConfig
+from sumo_bridge.observation import ObservationBuilder
+from sumo_bridge.planner import PlannerContext
+
+from .expert import expert_path
+from .metrics import score_run
+from .nominal import NominalScenario
+from .rundir import make_run_dir, versions, write_result
+from .scene import insert_ego, prepare_scene, start_session, write_demand
+
+
+@dataclass
+class RunOutcome:
+    run_dir: Path
+    result: dict
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", Path(text).name.replace(".net.xml", "")).strip("-")[:40] or "run"
+
+
+def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "runs", progress: bool = True,
+                gui: bool = False) -> RunOutcome:
+    """Closed-loop run of `planner` in the nominal scene; writes OUT/<run-id>/ and returns its result."""
+    wall = time.perf_counter()
+    agent = load_planner(planner)
+    scene = prepare_scene(scn)
+    run = make_run_dir(out, f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}")
+    route_file = write_demand(scene, run / "routes.rou.xml")
+    session = start_session(scene, route_file, fcd_path=run / "fcd.xml", gui=gui)
+    try:
+        ego = insert_ego(session, scene, external=True)
+        agent.reset(PlannerContext(net_path=scene.net_path, lanemap=scene.lanemap, route_edges=scene.route_edges,
+                                   route_lanes=scene.route_lanes, dt=session.config.step_length,
+                                   vehicle=scene.params, seed=scn.seed))
+        loop = ClosedLoop(session, scene.lanemap, ego, agent, ObservationBuilder(scene.lanemap, ego_params=scene.params),
+                          scene.route_lanes, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"))
+        outcome = loop.run()
+    finally:
+        session.close()  # also flushes fcd.xml
+    outcome.log.save(run / "runlog.npz")
+    expert = expert_path(scene, progress=progress)
+    metrics = score_run(outcome.log, scene.lanemap, expert)
+    faults = [e for e in outcome.events if e["kind"] == "planner_fault"]
+    result = {
+        "run_id": run.name,
+        "config": {"scenario": scn.to_dict(), "planner": planner, "net_path": str(scene.net_path),
+                   "route_edges": scene.route_edges, "step_length": session.config.step_length,
+                   "ego": {"edge": scene.ego_edge, "lane": scene.ego_lane, "pos": scene.ego_pos,
+                           "speed": scene.ego_speed}},
+        "versions": versions(),
+        "end_reason": outcome.end_reason,
+        "duration_s": float(outcome.log.t[-1]) if len(outcome.log.t) else 0.0,
+        "num_vehicles": int(len(outcome.log.agent_ids)),
+        "metrics": metrics,
+        "planner_faults": len(faults),
+        "events": outcome.events,
+        "timings_ms_per_step": outcome.timings.per_step_ms(),
+        "wall_time_s": time.perf_counter() - wall,
+    }
+    write_result(run, result)
+    return RunOutcome(run, result)

@@ -1,0 +1,98 @@
+"""Setting a scene up in SUMO: network, route, demand, session, the ego's start."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from networks.lanemap import LaneMap
+from networks.presets import resolve_network
+from networks.routes import main_route, route_lanes
+from sumo_bridge.demand import EGO_TYPE, Demand, write_route_file
+from sumo_bridge.external import ExternalVehicle
+from sumo_bridge.session import SessionConfig, SumoSession
+from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
+from sumo_bridge.vehicle import VehicleParams
+
+from .nominal import NominalScenario
+
+EGO_ID = "ego"
+
+
+@dataclass
+class Scene:
+    scenario: NominalScenario
+    net_path: Path
+    lanemap: LaneMap
+    route_edges: list[str]
+    route_lanes: np.ndarray
+    ego_edge: str
+    ego_lane: int
+    ego_pos: float
+    ego_speed: float
+    params: VehicleParams
+
+
+def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
+    """Resolve the network and place the ego; validates every name before anything runs."""
+    vtype_attributes(scn.traffic_model)
+    check_lane_change_model(scn.lane_change)
+    net = resolve_network(scn.network)
+    lm = LaneMap.from_net(net)
+    edges = main_route(lm)
+    lanes = route_lanes(lm, edges)
+    lengths, counts = _edge_info(lm, edges)
+    s, k = scn.ego_start, 0
+    while k < len(edges) - 1 and s > lengths[k] - 20.0:
+        s -= lengths[k]
+        k += 1
+    s = float(np.clip(s, 10.0, max(lengths[k] - 20.0, 10.0)))
+    lane = int(np.clip(scn.ego_lane, 0, counts[k] - 1))
+    lane_idx = lm.index[f"{edges[k]}_{lane}"]
+    speed = scn.ego_speed if scn.ego_speed is not None else 0.8 * float(lm.speed_limit[lane_idx])
+    return Scene(scn, net, lm, edges, lanes, edges[k], lane, s, speed, params)
+
+
+def _edge_info(lm: LaneMap, edges: list[str]) -> tuple[list[float], list[int]]:
+    lengths, counts = [], []
+    for e in edges:
+        idx = [i for i in range(len(lm.lane_ids)) if lm.edge_ids[lm.edge_of[i]] == e]
+        lengths.append(float(max(lm.length[i] for i in idx)))
+        counts.append(len(idx))
+    return lengths, counts
+
+
+def write_demand(scene: Scene, path: Path) -> Path:
+    lm, scn = scene.lanemap, scene.scenario
+    lengths, counts = _edge_info(lm, scene.route_edges)
+    start = sum(lengths[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
+    first = lm.index[f"{scene.route_edges[0]}_0"]
+    demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
+                    speed=0.8 * float(lm.speed_limit[first]), density=scn.density,
+                    keep_clear=(start - 45.0, start + 35.0), keep_clear_lane=scene.ego_lane)
+    return write_route_file(path, demand, scn.traffic_model, scn.seed, scene.params, scn.model_overrides)
+
+
+def start_session(scene: Scene, route_file: Path, fcd_path: Path | None = None, gui: bool = False) -> SumoSession:
+    scn = scene.scenario
+    session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file], seed=scn.seed,
+                                        lane_change=scn.lane_change, fcd_path=fcd_path, gui=gui))
+    session.start()
+    return session
+
+
+def insert_ego(session: SumoSession, scene: Scene, external: bool) -> ExternalVehicle:
+    """Add the ego at its start; external=False leaves it to SUMO (the expert rollout)."""
+    route_id = f"r{scene.route_edges.index(scene.ego_edge)}"  # demand's route from the ego's edge on
+    ego = ExternalVehicle(session.api, EGO_ID, route_id, EGO_TYPE, scene.params, scene.lanemap)
+    v = session.api.vehicle
+    v.add(EGO_ID, route_id, typeID=EGO_TYPE, depart="now", departLane=str(scene.ego_lane),
+          departPos=f"{scene.ego_pos:.2f}", departSpeed=f"{scene.ego_speed:.2f}")
+    if external:
+        ego.detach(EGO_ID)
+    for _ in range(20):  # insertion can wait a step or two for a gap
+        session.step()
+        if EGO_ID in v.getIDList():
+            return ego
+    raise RuntimeError(f"SUMO could not insert the ego on {scene.ego_edge} lane {scene.ego_lane}")

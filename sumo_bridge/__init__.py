@@ -1,0 +1,1 @@
+"""The co-simulation: libsumo session, external vehicles, tracker, history, observations, closed loop."""

@@ -1,0 +1,75 @@
+"""Background demand: a SUMO route file with the traffic-model vTypes, a pre-filled road and inflows.
+
+Demand is given as a density (vehicles per km per lane); the road is pre-filled at that density so a
+run starts in flowing traffic, and the entry edges feed a matching flow q = k v.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .traffic_models import vtype_attributes
+from .vehicle import VehicleParams
+
+BACKGROUND_TYPE, EGO_TYPE = "background", "ego"
+EGO_ROUTE = "ego_route"
+
+
+@dataclass
+class Demand:
+    route_edges: list[str]  # main route, first to last edge
+    edge_lengths: list[float]
+    edge_lanes: list[int]
+    speed: float  # typical free-flow speed on the route, m/s
+    density: float = 20.0  # vehicles / km / lane
+    extra_sources: list[tuple[list[str], float]] = field(default_factory=list)  # (route edges, vehicles/hour)
+    keep_clear: tuple[float, float] = (0.0, 0.0)  # route positions [s0, s1] left empty for the ego
+    keep_clear_lane: int = -1  # lane index kept clear (-1: all lanes)
+
+
+def _attrs(d: dict[str, str]) -> str:
+    return " ".join(f"{k}={quoteattr(str(v))}" for k, v in d.items())
+
+
+def _prefill(demand: Demand, rng: np.random.Generator) -> list[tuple[int, int, float]]:
+    """(edge index on the route, lane, position on edge) of vehicles spread at the demand density."""
+    spacing = 1000.0 / max(demand.density, 1e-6)
+    out, offset = [], 0.0
+    for k, (length, lanes) in enumerate(zip(demand.edge_lengths, demand.edge_lanes)):
+        for lane in range(lanes):
+            pos = rng.uniform(5.0, spacing)
+            while pos < length - 10.0:
+                s0, s1 = demand.keep_clear
+                if not (s0 <= offset + pos <= s1 and demand.keep_clear_lane in (-1, lane)):
+                    out.append((offset + pos, k, lane, pos))
+                pos += spacing * rng.uniform(0.7, 1.3)
+        offset += length
+    return [(k, lane, pos) for _, k, lane, pos in sorted(out)]
+
+
+def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
+                     ego: VehicleParams = VehicleParams(), model_overrides: dict[str, str] | None = None) -> Path:
+    """Write vTypes (background + ego), the ego route, pre-filled vehicles and inflows."""
+    rng = np.random.default_rng(seed)
+    bg = vtype_attributes(traffic_model, model_overrides)
+    ego_type = {**bg, "length": f"{ego.length:.3f}", "width": f"{ego.width:.3f}", "speedDev": "0", "sigma": "0",
+                "color": "1,0,0"}
+    lines = ["<routes>",
+             f"  <vType id={quoteattr(BACKGROUND_TYPE)} {_attrs(bg)}/>",
+             f"  <vType id={quoteattr(EGO_TYPE)} {_attrs(ego_type)}/>",
+             f"  <route id={quoteattr(EGO_ROUTE)} edges={quoteattr(' '.join(demand.route_edges))}/>"]
+    lines += [f'  <route id="r{k}" edges={quoteattr(" ".join(demand.route_edges[k:]))}/>'
+              for k in range(len(demand.route_edges))]
+    for n, (edge_k, lane, pos) in enumerate(_prefill(demand, rng)):
+        lines.append(f'  <vehicle id="bg{n}" type="{BACKGROUND_TYPE}" route="r{edge_k}" depart="0" '
+                     f'departLane="{lane}" departPos="{pos:.1f}" departSpeed="max"/>')
+    flow = demand.density * demand.edge_lanes[0] * demand.speed * 3.6
+    sources = [(f'route="r0"', flow)] + [(f'from="{e[0]}" to="{e[-1]}"', q) for e, q in demand.extra_sources]
+    for j, (where, vph) in enumerate(sources):
+        lines.append(f'  <flow id="in{j}" type="{BACKGROUND_TYPE}" begin="0" end="86400" vehsPerHour="{vph:.0f}" '
+                     f'{where} departLane="best" departSpeed="max"/>')
+    path.write_text("\n".join(lines + ["</routes>"]) + "\n")
+    return path

@@ -1,0 +1,185 @@
+"""The observation contract: ego-centric arrays in the Diffusion Planner layout (REFERENCE 4).
+
+ONE builder makes them, live in the closed loop and offline from recorded logs, so training and
+closed loop never disagree about features. Sizes are defaults; models store their configuration.
+Lanes are cut into short segments (nuPlan lanes are tens of metres long; a SUMO highway lane may be
+kilometres), pre-sampled once per network, so a call is a distance sort plus a frame transform.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from networks.lanemap import LaneMap
+
+from .history import AgentHistory
+from .vehicle import VehicleParams, center_to_rear_axle
+
+AGENT_FEATURES = 11  # x, y, cos, sin, vx, vy, width, length, one-hot vehicle / pedestrian / bicycle
+LANE_FEATURES = 12  # x, y, dx, dy, left dx, dy, right dx, dy, traffic light green / yellow / red / unknown
+STATIC_FEATURES = 10
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    num_neighbors: int = 32
+    past_frames: int = 21
+    num_lanes: int = 70
+    lane_points: int = 20
+    num_route_lanes: int = 25
+    num_static: int = 5
+    radius: float = 100.0  # lanes and agents farther than this are left out
+    segment_length: float = 20.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Observation:
+    """Ego-centric frame: origin at the ego rear axle, x along its heading. Padding rows are all zero."""
+
+    neighbor_agents_past: np.ndarray  # [N, F, 11], oldest frame first, last = now
+    neighbor_mask: np.ndarray  # [N] bool, True = a real agent
+    neighbor_ids: list[str]
+    lanes: np.ndarray  # [L, P, 12]
+    lanes_speed_limit: np.ndarray  # [L, 1] m/s
+    lanes_has_speed_limit: np.ndarray  # [L, 1] bool
+    lane_mask: np.ndarray  # [L] bool
+    route_lanes: np.ndarray  # [R, P, 12]
+    route_mask: np.ndarray  # [R] bool
+    static_objects: np.ndarray  # [S, 10]
+    static_mask: np.ndarray  # [S] bool
+    ego_state: np.ndarray  # [4] speed m/s, acceleration m/s^2, yaw rate rad/s, steering rad
+    origin: np.ndarray  # [3] world x, y, heading of the ego rear axle: the ego -> world transform
+    time: float = 0.0
+    config: ObservationConfig = field(default_factory=ObservationConfig)
+
+    def to_world(self, xy: np.ndarray) -> np.ndarray:
+        """Ego-frame points [..., 2] -> world frame."""
+        c, s = np.cos(self.origin[2]), np.sin(self.origin[2])
+        return np.stack([self.origin[0] + c * xy[..., 0] - s * xy[..., 1],
+                         self.origin[1] + s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+@dataclass
+class LaneSegments:
+    """Every lane cut into segments, sampled once per network (world frame)."""
+
+    points: np.ndarray  # [S, P, 2]
+    left: np.ndarray  # [S, P, 2] offset centre -> left boundary
+    lane: np.ndarray  # [S] lane index
+    speed_limit: np.ndarray  # [S]
+
+    @classmethod
+    def from_lanemap(cls, lm: LaneMap, segment_length: float, n_points: int) -> "LaneSegments":
+        pts, lefts, lanes, limits = [], [], [], []
+        for i in range(len(lm.lane_ids)):
+            n_seg = max(1, int(np.ceil(lm.length[i] / segment_length - 1e-6)))
+            edges = np.linspace(0.0, lm.length[i], n_seg + 1)
+            for s0, s1 in zip(edges[:-1], edges[1:]):
+                s = np.linspace(s0, s1, n_points)
+                xy, heading = lm.to_xy(np.full(n_points, i), s, np.zeros(n_points))
+                half = 0.5 * lm.width[i]
+                pts.append(xy)
+                lefts.append(np.stack([-np.sin(heading), np.cos(heading)], -1) * half)
+                lanes.append(i)
+                limits.append(lm.speed_limit[i])
+        return cls(np.array(pts), np.array(lefts), np.array(lanes), np.array(limits))
+
+
+def _rotate(xy: np.ndarray, c: float, s: float) -> np.ndarray:
+    return np.stack([c * xy[..., 0] + s * xy[..., 1], -s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+class ObservationBuilder:
+    def __init__(self, lanemap: LaneMap, config: ObservationConfig = ObservationConfig(),
+                 ego_params: VehicleParams = VehicleParams()):
+        self.lanemap, self.config, self.ego_params = lanemap, config, ego_params
+        self.segments = LaneSegments.from_lanemap(lanemap, config.segment_length, config.lane_points)
+
+    def build(self, history: AgentHistory, ego_id: str, route_lanes: np.ndarray, step: int = -1,
+              ego_state: np.ndarray | None = None, exclude: tuple[str, ...] = ()) -> Observation:
+        """The observation of `ego_id` at `step` of the history (default: the latest)."""
+        cfg = self.config
+        step = step % history.num_steps
+        ego_col = history.column[ego_id]
+        d = history.data
+        hx, hy, hh = d["x"][step, ego_col], d["y"][step, ego_col], d["heading"][step, ego_col]
+        ox, oy = center_to_rear_axle(hx, hy, hh, self.ego_params)
+        origin = np.array([ox, oy, hh])
+        c, s = np.cos(hh), np.sin(hh)
+
+        agents, agent_mask, agent_ids = self._neighbors(history, step, ego_col, origin, c, s, exclude)
+        lanes, lane_mask, limits = self._lanes(np.arange(len(self.segments.lane)), cfg.num_lanes, origin, c, s)
+        route_seg = np.flatnonzero(np.isin(self.segments.lane, route_lanes))
+        route, route_mask, _ = self._lanes(route_seg, cfg.num_route_lanes, origin, c, s)
+        if ego_state is None:
+            ego_state = self._ego_state_from_history(history, step, ego_col)
+        return Observation(
+            neighbor_agents_past=agents, neighbor_mask=agent_mask, neighbor_ids=agent_ids,
+            lanes=lanes, lanes_speed_limit=limits[:, None], lanes_has_speed_limit=(limits > 0)[:, None],
+            lane_mask=lane_mask, route_lanes=route, route_mask=route_mask,
+            static_objects=np.zeros((cfg.num_static, STATIC_FEATURES)), static_mask=np.zeros(cfg.num_static, bool),
+            ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg)
+
+    def _neighbors(self, history, step, ego_col, origin, c, s, exclude):
+        cfg = self.config
+        d = history.data
+        cols = history.present(step)
+        cols = cols[cols != ego_col]
+        if exclude:
+            cols = np.array([k for k in cols if history.ids[k] not in exclude], dtype=int)
+        dist = np.hypot(d["x"][step, cols] - origin[0], d["y"][step, cols] - origin[1])
+        keep = dist <= cfg.radius
+        cols = cols[keep][np.argsort(dist[keep])][: cfg.num_neighbors]
+        out = np.zeros((cfg.num_neighbors, cfg.past_frames, AGENT_FEATURES))
+        n = len(cols)
+        if n:
+            w = history.window(step, cfg.past_frames, cols)
+            # pad missing past frames with the nearest available (earliest present) state
+            first = np.argmax(np.isfinite(w["x"]), axis=0)
+            for k, arr in w.items():
+                missing = ~np.isfinite(arr)
+                arr[missing] = np.broadcast_to(arr[first, np.arange(n)], arr.shape)[missing]
+            xy = _rotate(np.stack([w["x"] - origin[0], w["y"] - origin[1]], -1), c, s)
+            rel = w["heading"] - origin[2]
+            vel = _rotate(np.stack([w["speed"] * np.cos(w["heading"]), w["speed"] * np.sin(w["heading"])], -1), c, s)
+            feats = np.concatenate([xy, np.cos(rel)[..., None], np.sin(rel)[..., None], vel,
+                                    np.broadcast_to(history.width[cols], rel.shape)[..., None],
+                                    np.broadcast_to(history.length[cols], rel.shape)[..., None],
+                                    np.ones_like(rel)[..., None], np.zeros_like(rel)[..., None],
+                                    np.zeros_like(rel)[..., None]], axis=-1)
+            out[:n] = feats.transpose(1, 0, 2)
+        mask = np.zeros(cfg.num_neighbors, bool)
+        mask[:n] = True
+        return out, mask, [history.ids[k] for k in cols]
+
+    def _lanes(self, candidates: np.ndarray, limit: int, origin, c, s):
+        cfg, seg = self.config, self.segments
+        out = np.zeros((limit, cfg.lane_points, LANE_FEATURES))
+        speed = np.zeros(limit)
+        mask = np.zeros(limit, bool)
+        if len(candidates):
+            rel = seg.points[candidates] - origin[:2]
+            dist = np.sqrt((rel ** 2).sum(-1).min(-1))
+            keep = dist <= cfg.radius
+            chosen = candidates[keep][np.argsort(dist[keep])][:limit]
+            n = len(chosen)
+            xy = _rotate(seg.points[chosen] - origin[:2], c, s)
+            direction = np.diff(xy, axis=1, append=xy[:, -1:] + (xy[:, -1:] - xy[:, -2:-1]))
+            left = _rotate(seg.left[chosen], c, s)
+            out[:n, :, 0:2], out[:n, :, 2:4], out[:n, :, 4:6], out[:n, :, 6:8] = xy, direction, left, -left
+            out[:n, :, 11] = 1.0  # traffic light unknown: no signal state yet
+            speed[:n] = seg.speed_limit[chosen]
+            mask[:n] = True
+        return out, mask, speed
+
+    def _ego_state_from_history(self, history, step, col) -> np.ndarray:
+        """Speed, acceleration, yaw rate from the record (steering unknown offline: 0)."""
+        d = history.data
+        prev = max(step - 1, 0)
+        dh = np.angle(np.exp(1j * (d["heading"][step, col] - d["heading"][prev, col])))
+        yaw_rate = dh / history.dt if step > prev else 0.0
+        return np.array([d["speed"][step, col], d["accel"][step, col], yaw_rate, 0.0])

@@ -1,0 +1,48 @@
+"""The Planner protocol: the bridge calls planners through it and never imports a concrete one."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from networks.lanemap import LaneMap
+
+from .observation import Observation
+from .trajectory import Trajectory
+from .vehicle import VehicleParams
+
+PLAN_HORIZON_S = 8.0
+
+
+@dataclass
+class PlannerContext:
+    """What a planner may know about its run, given once before the first plan."""
+
+    net_path: Path
+    lanemap: LaneMap
+    route_edges: list[str]
+    route_lanes: np.ndarray  # lane indices (LaneMap) of every lane on the route, junction lanes included
+    dt: float
+    vehicle: VehicleParams
+    seed: int
+
+
+@runtime_checkable
+class Planner(Protocol):
+    def reset(self, context: PlannerContext) -> None:
+        """Called once per run before the first plan."""
+
+    def plan(self, observation: Observation) -> Trajectory:
+        """Return the rear-axle trajectory from now on (8 s at 0.1 s in the ego frame by default)."""
+
+
+def braking_fallback(speed: float, decel: float = 4.0, dt: float = 0.1, horizon: float = PLAN_HORIZON_S) -> Trajectory:
+    """Straight-ahead braking to a stop, in the ego frame: what the bridge drives when a planner fails."""
+    t = np.arange(1, int(round(horizon / dt)) + 1) * dt
+    t = np.concatenate([[0.0], t])
+    v = np.maximum(speed - decel * t, 0.0)
+    t_stop = speed / decel
+    x = np.where(t < t_stop, speed * t - 0.5 * decel * t ** 2, 0.5 * speed * t_stop)
+    return Trajectory(t=t, x=x, y=np.zeros_like(t), heading=np.zeros_like(t), frame="ego", speed=v)

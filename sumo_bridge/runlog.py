@@ -1,0 +1,64 @@
+"""The run log: everything a run did, as arrays. Metrics and renders are pure functions of it."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .vehicle import VehicleParams
+
+ROLE_EGO, ROLE_ADVERSARY, ROLE_BACKGROUND = 0, 1, 2
+
+
+@dataclass
+class RunLog:
+    """States of every agent every step (box centres, world frame, NaN where an agent is absent).
+
+    Shapes: T steps, N agents (every vehicle seen during the run, ghosts excluded), H plan points.
+    """
+
+    dt: float
+    t: np.ndarray  # [T] seconds since the start of the run
+    agent_ids: np.ndarray  # [N] str
+    role: np.ndarray  # [N] int8, ROLE_*
+    length: np.ndarray  # [N] m
+    width: np.ndarray  # [N] m
+    x: np.ndarray  # [T, N] box centre
+    y: np.ndarray  # [T, N]
+    heading: np.ndarray  # [T, N] rad, 0 = east, counter-clockwise
+    speed: np.ndarray  # [T, N] m/s
+    accel: np.ndarray  # [T, N] m/s^2 (longitudinal)
+    ego_plan: np.ndarray  # [T, H, 3] planned rear-axle x, y, heading in the world frame (NaN: none)
+    ego_steer: np.ndarray  # [T] front-wheel angle, rad
+    ego_params: VehicleParams = field(default_factory=VehicleParams)
+    events: list[dict] = field(default_factory=list)  # {"t": s, "kind": str, ...}, JSON-serialisable
+
+    @property
+    def ego_index(self) -> int:
+        return int(np.flatnonzero(self.role == ROLE_EGO)[0])
+
+    @property
+    def num_steps(self) -> int:
+        return len(self.t)
+
+    def agent(self, i: int) -> dict[str, np.ndarray]:
+        """One agent's time series."""
+        return {k: getattr(self, k)[:, i] for k in ("x", "y", "heading", "speed", "accel")}
+
+    def save(self, path: str | Path) -> None:
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("ego_params", "events")}
+        arrays["dt"] = np.asarray(self.dt)
+        arrays["ego_params"] = np.asarray(json.dumps(vars(self.ego_params)))
+        arrays["events"] = np.asarray(json.dumps(self.events))
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "RunLog":
+        with np.load(path, allow_pickle=False) as z:
+            kw = {k: z[k] for k in z.files}
+        kw["dt"] = float(kw["dt"])
+        kw["ego_params"] = VehicleParams(**json.loads(str(kw["ego_params"])))
+        kw["events"] = json.loads(str(kw["events"]))
+        return cls(**kw)

@@ -1,0 +1,1 @@
+"""The `sumo-bridge` command line: one entry point, subcommands."""
