@@ -12,7 +12,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -82,7 +82,7 @@ class HighwayParams:
             lane_drop_at=_default(self.lane_drop, self.lane_drop_at, 0.55 * self.length),
         )
 
-    def key(self) -> dict:
+    def key(self) -> dict[str, Any]:
         """What the cache hashes: all fields, event positions resolved."""
         return {**dataclasses.asdict(self), **dataclasses.asdict(self.resolved())}
 
@@ -103,6 +103,11 @@ def _check(ok: bool, message: str) -> None:
 
 def validate(p: HighwayParams) -> None:
     """Reject parameters that would give a broken or self-overlapping network."""
+    for f in dataclasses.fields(p):
+        value = getattr(p, f.name)
+        if f.name not in ("curvature", "lanes", "on_ramp", "off_ramp", "lane_drop") and value is not None:
+            _check(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+                   f"{f.name}={value!r}, expected a finite number")
     _check(isinstance(p.lanes, int) and 2 <= p.lanes <= 5, f"lanes={p.lanes!r}, expected an integer 2..5")
     _check(200.0 <= p.length <= 50_000.0, f"length={p.length!r}, expected 200..50000 m")
     _check(2.5 <= p.lane_width <= 5.0, f"lane_width={p.lane_width!r}, expected 2.5..5.0 m")
@@ -113,7 +118,8 @@ def validate(p: HighwayParams) -> None:
         _check(p.radius >= 100.0, f"radius={p.radius!r}, expected >= 100 m")
         arc = p.length / p.radius / (1 if p.curvature == "constant" else 2)
         _check(arc <= 1.5 * math.pi, f"length/radius turns {math.degrees(arc):.0f} deg per arc, at most 270")
-    for name in ("accel_length", "decel_length", "ramp_length"):
+    used = {"accel_length": p.on_ramp, "decel_length": p.off_ramp, "ramp_length": p.on_ramp or p.off_ramp}
+    for name in (n for n, on in used.items() if on):
         value = getattr(p, name)
         _check(MIN_SECTION <= value <= 0.5 * p.length, f"{name}={value!r}, expected {MIN_SECTION:.0f}..length/2 m")
     q = p.resolved()

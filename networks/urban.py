@@ -44,6 +44,9 @@ def _check(ok: bool, message: str) -> None:
 
 def validate(p: UrbanGridParams) -> None:
     """Reject grids netgenerate cannot build or that lack both junction kinds."""
+    for name in ("block", "speed", "attach_length"):
+        v = getattr(p, name)
+        _check(isinstance(v, (int, float)) and not isinstance(v, bool), f"{name}={v!r}, expected a number")
     for name in ("columns", "rows"):
         v = getattr(p, name)
         _check(isinstance(v, int) and 2 <= v <= 26, f"{name}={v!r}, expected an integer 2..26")

@@ -26,6 +26,7 @@ class IDMParams:
     decel: float = 2.0
     delta: float = 4.0
     speed_factor: float = 1.0  # target = speed limit x factor
+    target_speed: float | None = None  # fixed target (m/s), overrides the speed limit
     lateral_time: float = 1.5  # s to return onto the lane centre
 
 
@@ -71,7 +72,7 @@ class IDMPlanner:
         s, speed = np.empty(n + 1), np.empty(n + 1)
         s[0], speed[0] = s0, v
         lead_pos = s0 + gap
-        target = limit * p.speed_factor
+        target = p.target_speed if p.target_speed is not None else limit * p.speed_factor
         for k in range(n):
             a = float(idm_accel(np.array(speed[k]), target, np.array(lead_pos - s[k]), np.array(speed[k] - v_lead), p))
             a = max(a, -8.0)

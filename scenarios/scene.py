@@ -9,7 +9,7 @@ import numpy as np
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
 from networks.routes import main_route, route_lanes
-from sumo_bridge.demand import EGO_TYPE, Demand, write_route_file
+from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.session import SessionConfig, SumoSession
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
@@ -70,29 +70,30 @@ def write_demand(scene: Scene, path: Path) -> Path:
     first = lm.index[f"{scene.route_edges[0]}_0"]
     demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
                     speed=0.8 * float(lm.speed_limit[first]), density=scn.density,
-                    keep_clear=(start - 45.0, start + 35.0), keep_clear_lane=scene.ego_lane)
+                    keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
+                    ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
+                                 scene.ego_speed))
     return write_route_file(path, demand, scn.traffic_model, scn.seed, scene.params, scn.model_overrides)
 
 
-def start_session(scene: Scene, route_file: Path, fcd_path: Path | None = None, gui: bool = False) -> SumoSession:
+def start_session(scene: Scene, route_file: Path, fcd_path: Path | None = None, gui: bool = False,
+                  traci: bool = False) -> SumoSession:
     scn = scene.scenario
     session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file], seed=scn.seed,
-                                        lane_change=scn.lane_change, fcd_path=fcd_path, gui=gui))
+                                        lane_change=scn.lane_change, fcd_path=fcd_path, gui=gui, traci=traci))
     session.start()
     return session
 
 
 def insert_ego(session: SumoSession, scene: Scene, external: bool) -> ExternalVehicle:
-    """Add the ego at its start; external=False leaves it to SUMO (the expert rollout)."""
-    route_id = f"r{scene.route_edges.index(scene.ego_edge)}"  # demand's route from the ego's edge on
+    """Step until the ego (first in the route file) is in; external=False leaves it to SUMO (the expert)."""
+    route_id = f"r{scene.route_edges.index(scene.ego_edge)}"
     ego = ExternalVehicle(session.api, EGO_ID, route_id, EGO_TYPE, scene.params, scene.lanemap)
     v = session.api.vehicle
-    v.add(EGO_ID, route_id, typeID=EGO_TYPE, depart="now", departLane=str(scene.ego_lane),
-          departPos=f"{scene.ego_pos:.2f}", departSpeed=f"{scene.ego_speed:.2f}")
-    if external:
-        ego.detach(EGO_ID)
     for _ in range(20):  # insertion can wait a step or two for a gap
         session.step()
         if EGO_ID in v.getIDList():
+            if external:
+                ego.detach(EGO_ID)
             return ego
     raise RuntimeError(f"SUMO could not insert the ego on {scene.ego_edge} lane {scene.ego_lane}")

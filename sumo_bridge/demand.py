@@ -15,7 +15,17 @@ from .traffic_models import vtype_attributes
 from .vehicle import VehicleParams
 
 BACKGROUND_TYPE, EGO_TYPE = "background", "ego"
-EGO_ROUTE = "ego_route"
+
+
+@dataclass
+class EgoStart:
+    """Where the ego departs; written first in the route file so SUMO inserts it before any background."""
+
+    vid: str
+    route_index: int  # index of its first edge on the main route
+    lane: int
+    pos: float
+    speed: float
 
 
 @dataclass
@@ -28,6 +38,7 @@ class Demand:
     extra_sources: list[tuple[list[str], float]] = field(default_factory=list)  # (route edges, vehicles/hour)
     keep_clear: tuple[float, float] = (0.0, 0.0)  # route positions [s0, s1] left empty for the ego
     keep_clear_lane: int = -1  # lane index kept clear (-1: all lanes)
+    ego: EgoStart | None = None
 
 
 def _attrs(d: dict[str, str]) -> str:
@@ -47,12 +58,14 @@ def _prefill(demand: Demand, rng: np.random.Generator) -> list[tuple[int, int, f
                     out.append((offset + pos, k, lane, pos))
                 pos += spacing * rng.uniform(0.7, 1.3)
         offset += length
-    return [(k, lane, pos) for _, k, lane, pos in sorted(out)]
+    # front first: each vehicle then only needs a safe gap to its leader, never to a follower
+    return [(k, lane, pos) for _, k, lane, pos in sorted(out, reverse=True)]
 
 
 def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
                      ego: VehicleParams = VehicleParams(), model_overrides: dict[str, str] | None = None) -> Path:
-    """Write vTypes (background + ego), the ego route, pre-filled vehicles and inflows."""
+    """Write vTypes (background + ego), routes r<k> (the main route from its k-th edge), the ego, the
+    pre-filled background and the inflows."""
     rng = np.random.default_rng(seed)
     bg = vtype_attributes(traffic_model, model_overrides)
     ego_type = {**bg, "length": f"{ego.length:.3f}", "width": f"{ego.width:.3f}", "speedDev": "0", "sigma": "0",
@@ -60,9 +73,13 @@ def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
     lines = ["<routes>",
              f"  <vType id={quoteattr(BACKGROUND_TYPE)} {_attrs(bg)}/>",
              f"  <vType id={quoteattr(EGO_TYPE)} {_attrs(ego_type)}/>",
-             f"  <route id={quoteattr(EGO_ROUTE)} edges={quoteattr(' '.join(demand.route_edges))}/>"]
+]
     lines += [f'  <route id="r{k}" edges={quoteattr(" ".join(demand.route_edges[k:]))}/>'
               for k in range(len(demand.route_edges))]
+    if demand.ego is not None:
+        e = demand.ego
+        lines.append(f'  <vehicle id={quoteattr(e.vid)} type="{EGO_TYPE}" route="r{e.route_index}" depart="0" '
+                     f'departLane="{e.lane}" departPos="{e.pos:.2f}" departSpeed="{e.speed:.2f}"/>')
     for n, (edge_k, lane, pos) in enumerate(_prefill(demand, rng)):
         lines.append(f'  <vehicle id="bg{n}" type="{BACKGROUND_TYPE}" route="r{edge_k}" depart="0" '
                      f'departLane="{lane}" departPos="{pos:.1f}" departSpeed="max"/>')

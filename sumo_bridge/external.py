@@ -32,8 +32,10 @@ class Pose:
 
 
 class ExternalVehicle:
-    def __init__(self, api, vid: str, route_id: str, type_id: str, params: VehicleParams, lanemap: LaneMap):
+    def __init__(self, api, vid: str, route_id: str, type_id: str, params: VehicleParams, lanemap: LaneMap,
+                 ghosts: bool = True):
         self.api, self.id, self.route_id, self.type_id = api, vid, route_id, type_id
+        self.ghosts = ghosts  # False only to demonstrate SUMO's blind spot
         self.params, self.lanemap = params, lanemap
         self.ghost_id = GHOST_PREFIX + vid
         self.ghost_active = False
@@ -47,7 +49,8 @@ class ExternalVehicle:
     def push(self, pose: Pose) -> None:
         """Place the vehicle (and its ghost) for the coming SUMO step."""
         self._move(self.id, pose.x, pose.y, pose.heading, pose.speed, pose.accel, self.params.length)
-        self._update_ghost(pose)
+        if self.ghosts:
+            self._update_ghost(pose)
 
     def _move(self, vid: str, cx: float, cy: float, heading: float, speed: float, accel: float, length: float) -> None:
         v = self.api.vehicle

@@ -31,6 +31,7 @@ class SessionConfig:
     lateral_resolution: float = 0.8
     fcd_path: Path | None = None
     gui: bool = False
+    traci: bool = False  # TraCI over a socket instead of libsumo (implied by gui)
     extra_args: list[str] = field(default_factory=list)
 
     def command_line(self) -> list[str]:
@@ -74,7 +75,7 @@ class SumoSession:
 
     def __init__(self, config: SessionConfig):
         self.config = config
-        if config.gui:
+        if config.gui or config.traci:
             import traci as api
         else:
             import libsumo as api

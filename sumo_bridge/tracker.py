@@ -21,13 +21,14 @@ from .kinematics import BicycleState, bicycle_step, clip_inputs
 from .trajectory import Trajectory
 from .vehicle import VehicleParams
 
-_GAIN_SPEED_STEP = 0.5  # m/s between precomputed lateral gains
-_GAIN_SPEED_MAX = 60.0  # m/s; faster vehicles use the last gain
+# Speeds (m/s) of the precomputed lateral gains. Gains in physical units only vary where the steering-rate
+# weight matters (low speed), so the grid is dense there; faster than the last, the last gain is used.
+_GAIN_SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 13.0, 16.0, 20.0, 30.0, 45.0, 60.0)
 
 
-def _wrap(a):
-    """Angle(s) to [-pi, pi)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+def _wrap(a: float) -> float:
+    """Angle to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _lateral_model(speed: float, wheelbase: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -46,26 +47,28 @@ def _lateral_model(speed: float, wheelbase: float, dt: float) -> tuple[np.ndarra
 def lateral_gain_table(
     wheelbase: float, dt: float, q: tuple[float, float, float], r_jerk: float, r_steer_rate: float, min_speed: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(speeds [S], gains [S, 3]) of the infinite-horizon discrete LQR u = -K z, one per grid speed.
+    """(speeds [S], physical gains [S, 3]) of the infinite-horizon discrete lateral LQR.
 
-    The weights q = (offset, lateral velocity, lateral acceleration) and r_jerk are in physical units:
-    at speed v the state [e_y, e_h, d_delta] is [e_y, v_y / v, a_y L / v^2] and u = j L / v^2, and in
-    (e_y, v_y, a_y, j) the model is a triple integrator whatever the speed. So the closed loop settles in
-    about the same time, with the same lateral acceleration, at 5 and at 35 m/s; fixed weights on the
-    angles make it sluggish in town and harsh on the highway. `r_steer_rate` keeps the problem well
-    posed at low speed, where any lateral jerk needs a huge steering rate. Cached because every external
-    vehicle of a run shares its parameters; below `min_speed` steering barely moves the lateral states and
-    the Riccati equation loses stabilisability.
+    At speed v the state [e_y, e_h, d_delta] is, in physical units, [e_y, v_y, a_y] = [e_y, v e_h,
+    g d_delta] with g = v^2 / L, and the input is the lateral jerk j = g u. In those units the model is a
+    triple integrator whatever the speed, so weights q = (offset, lateral velocity, lateral acceleration)
+    and r_jerk there give a closed loop that settles in the same time with the same lateral acceleration
+    at 5 and at 35 m/s (fixed weights on the angles make it sluggish in town and harsh on the highway),
+    and gains j = -K_phys [e_y, v_y, a_y] that are constant except where `r_steer_rate` (which keeps the
+    problem well posed when any lateral jerk needs a huge steering rate) bites, at low speed. That is
+    why a coarse grid interpolates well. Cached: every external vehicle of a run shares its parameters.
+    Below `min_speed` steering barely moves the lateral states and the Riccati equation degenerates.
     """
-    speeds = np.arange(min_speed, _GAIN_SPEED_MAX + 0.5 * _GAIN_SPEED_STEP, _GAIN_SPEED_STEP)
+    speeds = np.array([v for v in _GAIN_SPEEDS if v >= min_speed] or [min_speed])
     gains = np.empty((len(speeds), 3))
     for i, v in enumerate(speeds):
-        g = v * v / wheelbase  # lateral acceleration per rad of steering
+        g = v * v / wheelbase
         qm = np.diag([q[0], q[1] * v * v, q[2] * g * g])
         rm = np.array([[r_jerk * g * g + r_steer_rate]])
         a, b = _lateral_model(float(v), wheelbase, dt)
         p = solve_discrete_are(a, b, qm, rm)
-        gains[i] = np.linalg.solve(rm + b.T @ p @ b, b.T @ p @ a)[0]
+        k = np.linalg.solve(rm + b.T @ p @ b, b.T @ p @ a)[0]  # u = -k [e_y, e_h, d_delta]
+        gains[i] = k * g / np.array([1.0, v, g])  # j = g u = -k_phys [e_y, v_y, a_y]
     return speeds, gains
 
 
@@ -78,26 +81,43 @@ def speed_gain(dt: float, q: float, r: float) -> float:
     return p * dt / (r + p * dt * dt)
 
 
+def _window(t: np.ndarray, horizon: float) -> int:
+    """How many leading points lie within the fit horizon (at least 2)."""
+    return max(int(np.searchsorted(t, horizon, side="right")), 2)
+
+
 def fit_speed(t: np.ndarray, progress: np.ndarray, horizon: float) -> tuple[float, float]:
-    """(speed, acceleration) at t = 0 from a least-squares quadratic of progress over t in [.., horizon].
+    """(speed, acceleration) at t = 0 from a least-squares quadratic of progress over t <= horizon.
 
     Differencing points to get speed divides their noise by dt (2 cm of planner jitter is 0.3 m/s, and
     its difference a 3 m/s^2 feed-forward); a fit over about a second averages it out, and is exact for
     the constant-acceleration pieces plans are made of. Two points (or two inside the horizon) get a line.
     """
-    n = max(int(np.searchsorted(t, horizon, side="right")), 2)
-    tau, prog = t[:n], progress[:n]
+    n = _window(t, horizon)
     if n == 2:
-        v = (prog[1] - prog[0]) / (tau[1] - tau[0])
-        return float(v), 0.0
+        return float((progress[1] - progress[0]) / (t[1] - t[0])), 0.0
+    tau = t[:n]
     m = np.stack((np.ones(n), tau, 0.5 * tau * tau), axis=1)
-    coef = np.linalg.lstsq(m, prog, rcond=None)[0]
+    coef = np.linalg.solve(m.T @ m, m.T @ progress[:n])
     return float(coef[1]), float(coef[2])
+
+
+def fit_line(t: np.ndarray, value: np.ndarray, horizon: float) -> tuple[float, float]:
+    """(value at t = 0, slope) of a least-squares line over t <= horizon.
+
+    For a given speed profile it smooths speed and acceleration; for progress its slope is the mean speed
+    over the horizon, the noise-robust quantity that tells a stopped plan from one starting off.
+    """
+    n = _window(t, horizon)
+    tau, val = t[:n], value[:n]
+    tm, vm = float(tau.mean()), float(val.mean())
+    slope = float(np.dot(tau - tm, val - vm) / np.dot(tau - tm, tau - tm))
+    return vm - slope * tm, slope
 
 
 @dataclass
 class _Reference:
-    """A trajectory preprocessed for one control call: arc length, speed and curvature profiles."""
+    """A trajectory preprocessed for one control call: the path by arc length, the speed at now."""
 
     px: np.ndarray  # [N] points
     py: np.ndarray
@@ -105,14 +125,18 @@ class _Reference:
     s: np.ndarray  # [N] strictly increasing arc length
     speed: float  # reference speed now (>= 0)
     accel: float  # reference acceleration now (feed-forward)
+    mean_speed: float  # over the fit horizon
 
 
 class LQRTracker:
-    """Two-stage LQR tracker of a world-frame rear-axle trajectory, stateless between calls.
+    """Two-stage LQR tracker of a world-frame rear-axle trajectory; holds gains only, no state between calls.
 
-    Weights: `q_speed` / `r_accel` for the speed loop; `q_lateral` (lateral error, heading error, steering
-    deviation) / `r_steer_rate` for the lateral loop. Defaults are tuned for 10 Hz replanning at highway
-    and urban speeds with a closed-loop lateral settling time of about 2 to 3 s at 25 m/s.
+    Weights: `q_speed` (per (m/s)^2) / `r_accel` (per (m/s^2)^2) for the speed loop, a time constant of
+    about 0.55 s with the defaults. Lateral: `q_lateral` = (offset m, lateral velocity m/s, lateral
+    acceleration m/s^2) and `r_lateral_jerk` (m/s^3), in physical units so the behaviour is the same at
+    every speed (see `lateral_gain_table`): with the defaults an offset decays in about 3 s with no
+    overshoot, at 5 and at 30 m/s; `r_steer_rate` (rad/s) only matters below about 2 m/s.
+    Other knobs: the stop logic (`stop_speed`, `stop_decel`), the curvature window and the speed fit.
     """
 
     def __init__(
@@ -121,7 +145,7 @@ class LQRTracker:
         dt: float = 0.1,
         q_speed: float = 4.0,
         r_accel: float = 1.0,
-        q_lateral: tuple[float, float, float] = (1.0, 1.0, 0.0),
+        q_lateral: tuple[float, float, float] = (10.0, 4.0, 10.0),
         r_lateral_jerk: float = 1.0,
         r_steer_rate: float = 1.0,
         min_gain_speed: float = 1.0,
@@ -142,7 +166,7 @@ class LQRTracker:
             float(r_steer_rate),
             float(min_gain_speed),
         )
-        self._k0, self._k1, self._k2 = (np.ascontiguousarray(self._gains[:, i]) for i in range(3))
+        self._k_phys = [np.ascontiguousarray(self._gains[:, i]) for i in range(3)]
         self.min_gain_speed = min_gain_speed
         self.stop_speed = stop_speed
         self.stop_decel = stop_decel
@@ -153,11 +177,11 @@ class LQRTracker:
 
     # ------------------------------------------------------------------ reference
     def _prepare(self, ref: Trajectory) -> _Reference:
-        """Arc length, segment curvature and a speed profile from the trajectory's points.
+        """Arc length of the points and the reference speed and acceleration now.
 
-        Speed comes from the point spacing projected on the heading, clipped at 0, so jitter of a stopped
-        plan neither reads as motion nor as reversing. Curvature divides heading change by a floored
-        spacing: tiny steps of a stopping plan would otherwise turn heading noise into full steering.
+        The trajectory's own `speed` is used when it has one; otherwise progress along the heading (not
+        |ds|, so that jitter of a stopped plan averages out instead of adding up) is fitted over
+        `speed_fit_horizon`. The speed is clipped at 0: the model does not reverse.
         """
         if ref.frame != "world":
             raise ValueError("LQRTracker needs a world-frame trajectory (use Trajectory.to_world)")
@@ -167,19 +191,25 @@ class LQRTracker:
         dx, dy = np.diff(px), np.diff(py)
         ds = np.hypot(dx, dy)
         s = np.concatenate(([0.0], np.cumsum(np.maximum(ds, 1e-6))))
+        horizon = self.speed_fit_horizon
         if ref.speed is not None:
-            v0, v1 = np.interp((0.0, self.dt), t, np.asarray(ref.speed, float))
-            speed, accel = float(v0), float((v1 - v0) / self.dt)
+            given = np.asarray(ref.speed, float)
+            speed, accel = fit_line(t, given, horizon)
+            mean_speed = float(np.mean(given[: _window(t, horizon)]))
         else:
-            # Progress along the heading, not |ds|: jitter of a stopped plan must average out, not add up.
             h_mid = heading[:-1] + 0.5 * np.diff(heading)
             progress = np.concatenate(([0.0], np.cumsum(dx * np.cos(h_mid) + dy * np.sin(h_mid))))
-            speed, accel = fit_speed(t, progress, self.speed_fit_horizon)
-        return _Reference(px, py, heading, s, max(speed, 0.0), accel)
+            speed, accel = fit_speed(t, progress, horizon)
+            mean_speed = fit_line(t, progress, horizon)[1]
+        return _Reference(px, py, heading, s, max(speed, 0.0), accel, mean_speed)
 
     @staticmethod
     def _project(ref: _Reference, x: float, y: float) -> tuple[float, float, float, float]:
-        """Nearest point of the polyline to (x, y): (arc length, point x, point y, heading there)."""
+        """Nearest point of the polyline to (x, y): (arc length, point x, point y, heading there).
+
+        Nearest rather than "the point at now": a vehicle that lags or leads its plan along the path then
+        reads no false lateral or heading error on a bend (the speed loop is what handles timing).
+        """
         x0, y0 = ref.px[:-1], ref.py[:-1]
         sx, sy = ref.px[1:] - x0, ref.py[1:] - y0
         l2 = sx * sx + sy * sy
@@ -210,15 +240,20 @@ class LQRTracker:
 
     # ------------------------------------------------------------------ control
     def _longitudinal(self, state: BicycleState, ref: _Reference) -> float:
-        """Speed LQR + feed-forward; inside a stop, a decaying brake that ends at exactly 0 m/s."""
-        v_now, v_next = ref.speed, ref.speed + ref.accel * self.dt
+        """Speed LQR plus the reference acceleration as feed-forward; a dedicated law once the plan stops.
+
+        The plan counts as stopping when its mean speed over the fit horizon is below stop_speed / 2 and
+        its speed now below 2 stop_speed: the mean is what survives a stopped plan's jitter, and it tells
+        a plan starting off from rest (0.25 m/s mean at 0.5 m/s^2) from a stop. Then the brake is
+        proportional to speed plus `stop_decel`, capped at what stops within this step: the vehicle reaches
+        exactly 0 m/s instead of creeping towards it, never reverses, and once stopped the command is 0, so
+        there is no accelerate/brake chatter on the jitter of a stopped plan.
+        """
         v = state.speed
-        if v_now <= self.stop_speed and v_next <= self.stop_speed and v <= self.stop_speed + 0.5:
-            # Braking proportional to speed plus a small constant, capped at what stops within this step: no
-            # creeping, no overshoot into reverse, and zero command once stopped (no accel/brake chatter).
+        if ref.mean_speed <= 0.5 * self.stop_speed and ref.speed <= 2.0 * self.stop_speed:
             return -min(self.k_speed * v + self.stop_decel, v / self.dt)
-        accel = ref.accel + self.k_speed * (v_now - v)
-        return max(accel, -v / self.dt)  # the braking that just stops: report what the plant will do
+        accel = ref.accel + self.k_speed * (ref.speed - v)
+        return max(accel, -v / self.dt)  # at most the braking that just stops: report what the plant does
 
     def _lateral(self, state: BicycleState, ref: _Reference) -> float:
         """Steering rate from LQR on [e_y, e_h, c (delta - delta_ff)] about the reference curvature.
@@ -230,28 +265,38 @@ class LQRTracker:
         p = self.params
         s, cx, cy, h_ref = self._project(ref, state.x, state.y)
         ch, sh = math.cos(h_ref), math.sin(h_ref)
-        e_y = -sh * (state.x - cx) + ch * (state.y - cy)
-        e_h = float(_wrap(state.heading - h_ref))
-
+        dx, dy = state.x - cx, state.y - cy
+        e_y = -sh * dx + ch * dy
         v = state.speed
         kappa_now, kappa_next = self._curvature(ref, s, v)
+        along = ch * dx + sh * dy
+        if (s <= 0.0 and along < 0.0) or (s >= ref.s[-1] and along > 0.0):
+            # Behind the first point (a plan starting a step ahead, a vehicle lagging its plan) or past the
+            # last: continue the path as an arc of the edge curvature. A straight continuation would read
+            # a heading error of kappa * distance on a bend, and the loop would settle on that bias.
+            h_ref += kappa_now * along
+            e_y -= 0.5 * kappa_now * along * along
+        e_h = _wrap(state.heading - h_ref)
+
         delta_ff = math.atan(p.wheelbase * kappa_now)
         delta_ff_next = math.atan(p.wheelbase * kappa_next)
         c = 1.0 / math.cos(delta_ff) ** 2
 
         vg = max(v, self.min_gain_speed)
-        k0 = float(np.interp(vg, self._gain_speeds, self._k0))
-        k1 = float(np.interp(vg, self._gain_speeds, self._k1))
-        k2 = float(np.interp(vg, self._gain_speeds, self._k2))
+        g = vg * vg / p.wheelbase
+        k0, k1, k2 = (float(np.interp(vg, self._gain_speeds, k)) for k in self._k_phys)
         fade = min(1.0, v / self.min_gain_speed)  # near standstill, steering cannot reduce pose errors
-        feedback = -(fade * (k0 * e_y + k1 * e_h) + k2 * c * (state.steer - delta_ff)) / c
+        jerk = -(fade * (k0 * e_y + k1 * vg * e_h) + k2 * g * c * (state.steer - delta_ff))
+        feedback = jerk / (g * c)
         return (delta_ff_next - delta_ff) / self.dt + feedback
 
     def control(self, state: BicycleState, ref: Trajectory) -> tuple[float, float]:
         """(accel, steer_rate) for the next `dt`, clipped to the vehicle's limits.
 
         `ref` is a world-frame rear-axle trajectory whose times count from now (t[0] ~ 0); any length >= 2.
-        Profiles are held constant beyond its ends, so a short plan reads as "keep this speed and curvature".
+        Beyond its ends the path continues as an arc of the edge curvature and the speed follows the fitted
+        line, so a short plan reads as "keep this speed and curvature". Raises ValueError for an ego-frame
+        plan: the tracker cannot know the pose it was planned from.
         """
         r = self._prepare(ref)
         accel, steer_rate = clip_inputs(self._longitudinal(state, r), self._lateral(state, r), self.params)

@@ -48,13 +48,19 @@ def speed_limit_compliance(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy
         limit = np.where(lanes >= 0, lim[np.maximum(lanes, 0)], np.inf)
     limit = np.broadcast_to(np.asarray(limit, float), (T,))
     v = np.abs(np.nan_to_num(log.speed[:, e]))
+    ok = ego_valid(log) & np.isfinite(log.speed[:, e])
     with np.errstate(invalid="ignore"):
-        over = np.where(ego_valid(log) & np.isfinite(limit), np.maximum(0.0, v - limit), 0.0)
-    duration = float(log.t[-1] - log.t[0]) if T > 1 else 0.0
-    integral = float(np.trapezoid(over, log.t)) if T > 1 else 0.0
-    value = 1.0 if duration <= 0 else max(0.0, 1.0 - integral / (max_overspeed * duration))
-    if T == 1 and over[0] > 0:
-        value = max(0.0, 1.0 - over[0] / max_overspeed)
+        over = np.where(ok & np.isfinite(limit), np.maximum(0.0, v - limit), 0.0)
+    span = np.flatnonzero(ok)
+    sl = slice(span[0], span[-1] + 1) if len(span) else slice(0, 0)
+    t = log.t[sl]
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    if duration > 0:
+        integral = float(np.trapezoid(over[sl], t))
+        value = max(0.0, 1.0 - integral / (max_overspeed * duration))
+    else:  # a single frame: the over-speed itself against the tolerance
+        integral = 0.0
+        value = max(0.0, 1.0 - float(over[sl].max(initial=0.0)) / max_overspeed)
     bad = np.flatnonzero(over > 1e-9)
     return SpeedLimitResult(
         value=float(value), max_overspeed=float(over.max(initial=0.0)), overspeed_integral=integral,

@@ -50,6 +50,15 @@ def relevant_tracks(bearing: np.ndarray, wide: np.ndarray) -> np.ndarray:
     return ahead | (wide[:, None] & not_behind)
 
 
+def _overlap_elementwise(a: np.ndarray, b: np.ndarray, chunk: int = 64) -> np.ndarray:
+    """[P] bool: does a[i] overlap b[i]? (geometry.boxes_overlap on chunks, keeping the diagonal)."""
+    out = np.zeros(len(a), bool)
+    for i in range(0, len(a), chunk):
+        n = min(chunk, len(a) - i)
+        out[i : i + n] = np.diagonal(boxes_overlap(a[i : i + n], b[i : i + n]))
+    return out
+
+
 def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
                       overlaps: np.ndarray | None = None, horizon: float = HORIZON,
                       step: float = STEP) -> tuple[np.ndarray, np.ndarray]:
@@ -64,29 +73,34 @@ def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | No
     cand = relevant_tracks(bearings_from_rear_axle(log), wide) & agent_valid(log) & ~collided
     cand[:, e] = False
     cand &= (ego_valid(log) & (np.abs(np.nan_to_num(log.speed[:, e])) > STOPPED_EGO))[:, None]
-    speed = np.nan_to_num(log.speed)
-    # Reach test: tracks farther apart than both could close in the horizon cannot collide.
-    radius = 0.5 * np.hypot(log.length, log.width)
-    with np.errstate(invalid="ignore"):
-        dist = np.hypot(log.x - log.x[:, e : e + 1], log.y - log.y[:, e : e + 1])
-        cand &= dist <= (np.abs(speed[:, e : e + 1]) + np.abs(speed)) * horizon + radius[None, :] + radius[e] + 1e-6
-    tau = step * np.arange(1, int(np.floor(horizon / step + 1e-9)) + 1)  # [K]
-    K = len(tau)
     ttc = np.full(T, np.inf)
     track = np.full(T, -1)
-    for t in np.flatnonzero(cand.any(1)):
-        cols = np.r_[e, np.flatnonzero(cand[t])]
-        h, v = log.heading[t, cols], speed[t, cols]
-        px = log.x[t, cols][None] + tau[:, None] * (v * np.cos(h))[None]  # [K, 1 + M]
-        py = log.y[t, cols][None] + tau[:, None] * (v * np.sin(h))[None]
-        boxes = box_corners(px, py, h[None], log.length[cols][None], log.width[cols][None])  # [K, 1 + M, 4, 2]
-        M = len(cols) - 1
-        pair = boxes_overlap(boxes[:, 0], boxes[:, 1:].reshape(K * M, 4, 2)).reshape(K, K, M)
-        hit = pair[np.arange(K), np.arange(K)]  # [K, M]: ego at step k against the tracks at step k
-        if hit.any():
-            k = int(np.argmax(hit.any(1)))
-            ttc[t] = tau[k]
-            track[t] = cols[1 + int(np.argmax(hit[k]))]
+    ti, tj = np.nonzero(cand)
+    if len(ti) == 0:
+        return ttc, track
+    tau = step * np.arange(1, int(np.floor(horizon / step + 1e-9)) + 1)  # [K]
+    speed = np.nan_to_num(log.speed)
+    vx, vy = speed * np.cos(log.heading), speed * np.sin(log.heading)  # [T, N]
+    # Bounding circles at each projected step: only (pair, step) whose circles touch get the box test.
+    radius = 0.5 * np.hypot(log.length, log.width)
+    px = (log.x[ti, tj] - log.x[ti, e])[:, None] + (vx[ti, tj] - vx[ti, e])[:, None] * tau  # [P, K]
+    py = (log.y[ti, tj] - log.y[ti, e])[:, None] + (vy[ti, tj] - vy[ti, e])[:, None] * tau
+    near = np.hypot(px, py) <= (radius[tj] + radius[e])[:, None] + 1e-6
+    pi, ki = np.nonzero(near)
+    if len(pi) == 0:
+        return ttc, track
+    t_, j_, s_ = ti[pi], tj[pi], tau[ki]
+    ego_box = box_corners(log.x[t_, e] + vx[t_, e] * s_, log.y[t_, e] + vy[t_, e] * s_, log.heading[t_, e],
+                          log.length[e], log.width[e])
+    trk_box = box_corners(log.x[t_, j_] + vx[t_, j_] * s_, log.y[t_, j_] + vy[t_, j_] * s_, log.heading[t_, j_],
+                          log.length[j_], log.width[j_])
+    hit = _overlap_elementwise(ego_box, trk_box)
+    # per frame: the earliest hit (ties: the lowest track index)
+    order = np.lexsort((j_[hit], s_[hit], t_[hit]))
+    th, jh, sh = t_[hit][order], j_[hit][order], s_[hit][order]
+    first = np.r_[True, th[1:] != th[:-1]] if len(th) else np.zeros(0, bool)
+    ttc[th[first]] = sh[first]
+    track[th[first]] = jh[first]
     return ttc, track
 
 

@@ -1,0 +1,372 @@
+"""LaneMap: the project's one reader of lane geometry, as flat numpy arrays.
+
+The net is read once with sumolib and flattened; every query takes N points at once. Frenet
+coordinates use the lane centreline's arc length ``s`` (geometric, which can differ slightly from
+SUMO's lane position: SUMO gives all lanes of an edge one averaged length, see ``sumo_length``) and
+a lateral offset ``d`` positive to the left of the direction of travel.
+"""
+
+from __future__ import annotations
+
+import xml.sax
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+
+from networks.errors import UserError
+from networks.polylines import SegmentTable, best_per_point
+
+SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local
+BOUNDARY_SEGMENT_MAX = 2.0  # m, for the drivable-area boundary
+_NEAR_RADIUS = 5.0  # m; fast-path search radius: points further from their lane take the slow path
+_KNN = 16  # nearest segment midpoints looked at on the fast path
+_HEADING_PENALTY = 1e4  # ranks lanes facing the wrong way behind every lane facing the right way
+_OUTSIDE_PENALTY = 1e3  # ranks lanes the point is not inside (or internal ones) behind normal lanes containing it
+_CACHE: dict[tuple[str, int], LaneMap] = {}
+_CACHE_SIZE = 8
+
+
+def _polygons(geom) -> list[Polygon]:
+    """The polygonal parts of a geometry (make_valid and unions may add stray lines and points)."""
+    return [g for g in shapely.get_parts(geom) if g.geom_type == "Polygon" and g.area > 0.0]
+
+
+def _as_points(xy: np.ndarray) -> np.ndarray:
+    return np.asarray(xy, dtype=float).reshape(-1, 2)
+
+
+@dataclass(eq=False)
+class LaneMap:
+    """All lanes of a SUMO net (normal and junction-internal) as arrays indexed by lane number."""
+
+    net_path: Path | None
+    lane_ids: list[str]
+    edge_ids: list[str]
+    edge_of: np.ndarray  # [L] int, index into edge_ids
+    is_internal: np.ndarray  # [L] bool
+    lane_index: np.ndarray  # [L] int, SUMO index within its edge, 0 = rightmost
+    width: np.ndarray  # [L]
+    speed_limit: np.ndarray  # [L] m/s
+    length: np.ndarray  # [L] centreline polyline length (m)
+    sumo_length: np.ndarray  # [L] SUMO's lane length (lane positions are in these units)
+    left: np.ndarray  # [L] int, neighbour lane on the same edge or -1
+    right: np.ndarray  # [L]
+    successors: list[np.ndarray]
+    predecessors: list[np.ndarray]
+    junction_shapes: list[np.ndarray]
+    _centerlines: list[np.ndarray] = field(repr=False)
+    _seg: SegmentTable = field(repr=False)
+    index: dict[str, int] = field(init=False, repr=False)
+    edge_index: dict[str, int] = field(init=False, repr=False)
+    heading_start: np.ndarray = field(init=False, repr=False)  # [L] lane direction at s = 0
+    heading_end: np.ndarray = field(init=False, repr=False)  # [L] at s = length
+
+    def __post_init__(self) -> None:
+        self.index = {lid: i for i, lid in enumerate(self.lane_ids)}
+        self.edge_index = {eid: i for i, eid in enumerate(self.edge_ids)}
+        every, zero = np.arange(self.n_lanes), np.zeros(self.n_lanes)
+        self.heading_start = self._seg.point(every, zero, zero)[1]
+        self.heading_end = self._seg.point(every, self.length, zero)[1]
+
+    def __repr__(self) -> str:
+        return f"LaneMap({self.net_path}, {self.n_lanes} lanes, {int(self.is_internal.sum())} internal)"
+
+    # --- construction -----------------------------------------------------------------------
+
+    @classmethod
+    def from_net(cls, path: str | Path) -> LaneMap:
+        """Load a .net.xml once per (path, mtime) in this process."""
+        path = Path(path).expanduser().resolve()
+        try:
+            key = (str(path), path.stat().st_mtime_ns)
+        except OSError as exc:
+            raise UserError(f"network file not found: {path}") from exc
+        if key not in _CACHE:
+            if len(_CACHE) >= _CACHE_SIZE:
+                _CACHE.pop(next(iter(_CACHE)))
+            _CACHE[key] = cls._read(path)
+        return _CACHE[key]
+
+    @classmethod
+    def _read(cls, path: Path) -> LaneMap:
+        import sumolib  # noqa: PLC0415 - heavy import, only needed when reading
+
+        try:
+            net = sumolib.net.readNet(str(path), withInternal=True)
+        except (xml.sax.SAXException, OSError, ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"cannot read SUMO network {path}: {exc}") from exc
+        lanes = [lane for edge in net.getEdges(withInternal=True) for lane in edge.getLanes()]
+        if not lanes:
+            raise UserError(f"SUMO network {path} has no lanes")
+        edges = net.getEdges(withInternal=True)
+        edge_ids = [e.getID() for e in edges]
+        edge_pos = {e: i for i, e in enumerate(edge_ids)}
+        lane_ids = [lane.getID() for lane in lanes]
+        lane_pos = {lid: i for i, lid in enumerate(lane_ids)}
+        n = len(lanes)
+        edge_of = np.array([edge_pos[lane.getEdge().getID()] for lane in lanes], dtype=np.intp)
+        lane_index = np.array([lane.getIndex() for lane in lanes], dtype=np.intp)
+        # neighbours: same edge, index +-1
+        by_edge_index = {(int(e), int(k)): i for i, (e, k) in enumerate(zip(edge_of, lane_index))}
+        left = np.array([by_edge_index.get((int(e), int(k) + 1), -1) for e, k in zip(edge_of, lane_index)])
+        right = np.array([by_edge_index.get((int(e), int(k) - 1), -1) for e, k in zip(edge_of, lane_index)])
+        succ: list[set[int]] = [set() for _ in range(n)]
+        for i, lane in enumerate(lanes):
+            for conn in lane.getOutgoing():
+                via = conn.getViaLaneID()
+                target = via if via else conn.getToLane().getID()
+                if target in lane_pos:
+                    succ[i].add(lane_pos[target])
+        pred: list[list[int]] = [[] for _ in range(n)]
+        for i, targets in enumerate(succ):
+            for j in targets:
+                pred[j].append(i)
+        centerlines = [np.asarray(lane.getShape(), dtype=float)[:, :2] for lane in lanes]
+        seg = SegmentTable.build(centerlines, SEGMENT_MAX)
+        junctions = []
+        for node in net.getNodes():
+            shape = node.getShape()
+            if shape is not None and len(shape) >= 3:
+                junctions.append(np.asarray(shape, dtype=float)[:, :2])
+        return cls(
+            net_path=path,
+            lane_ids=lane_ids,
+            edge_ids=edge_ids,
+            edge_of=edge_of,
+            is_internal=np.array([lid.startswith(":") for lid in lane_ids]),
+            lane_index=lane_index,
+            width=np.array([lane.getWidth() for lane in lanes], dtype=float),
+            speed_limit=np.array([lane.getSpeed() for lane in lanes], dtype=float),
+            length=seg.total.copy(),
+            sumo_length=np.array([lane.getLength() for lane in lanes], dtype=float),
+            left=left.astype(np.intp),
+            right=right.astype(np.intp),
+            successors=[np.array(sorted(s), dtype=np.intp) for s in succ],
+            predecessors=[np.array(sorted(p), dtype=np.intp) for p in pred],
+            junction_shapes=junctions,
+            _centerlines=centerlines,
+            _seg=seg,
+        )
+
+    # --- per-lane accessors -----------------------------------------------------------------
+
+    @property
+    def n_lanes(self) -> int:
+        return len(self.lane_ids)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of all lane centrelines."""
+        pts = np.concatenate(self._centerlines)
+        return (float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()), float(pts[:, 1].max()))
+
+    def centerline(self, i: int) -> np.ndarray:
+        """Centreline points [P,2] of lane i, in travel direction."""
+        return self._centerlines[i]
+
+    def lanes_of(self, edge_id: str) -> np.ndarray:
+        """Lane indices of an edge ordered by SUMO lane index (rightmost first)."""
+        lanes = np.flatnonzero(self.edge_of == self.edge_index[edge_id])
+        return lanes[np.argsort(self.lane_index[lanes])]
+
+    def polygon(self, i: int) -> Polygon:
+        """Lane area: centreline buffered by width/2 with flat caps."""
+        line = self._centerlines[i]
+        if self.length[i] <= 1e-6:
+            return Polygon()
+        return LineString(line).buffer(self.width[i] / 2.0, cap_style="flat")
+
+    @cached_property
+    def drivable_area(self):
+        """Union of every lane polygon and junction shape (a shapely (Multi)Polygon)."""
+        ok = self.length > 1e-6
+        lines = [LineString(self._centerlines[i]) for i in np.flatnonzero(ok)]
+        polys = list(shapely.buffer(np.array(lines, dtype=object), self.width[ok] / 2.0, cap_style="flat"))
+        for shape in self.junction_shapes:
+            polys.extend(_polygons(shapely.make_valid(Polygon(shape))))
+        area = shapely.union_all(_polygons(shapely.union_all(polys)))
+        shapely.prepare(area)
+        return area
+
+    @cached_property
+    def _boundary(self) -> SegmentTable:
+        parts = shapely.get_parts(shapely.boundary(self.drivable_area))
+        rings = [np.asarray(r.coords)[:, :2] for r in parts if len(r.coords) >= 2]
+        return SegmentTable.build(rings, BOUNDARY_SEGMENT_MAX)
+
+    # --- vectorised queries -----------------------------------------------------------------
+
+    def match(self, xy: np.ndarray, heading: np.ndarray | None = None, max_dist: float = 10.0) -> np.ndarray:
+        """Nearest lane per point, -1 if none within max_dist.
+
+        Ranking: lanes facing within 90 deg of ``heading`` (when given) first, then normal lanes
+        that contain the point, then distance to the centreline.
+        """
+        return self._match(_as_points(xy), heading, max_dist)[0]
+
+    def locate(
+        self, xy: np.ndarray, heading: np.ndarray | None = None, max_dist: float = 10.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """match + frenet in one search: (lanes, s, d); s and d are NaN where the lane is -1."""
+        p = _as_points(xy)
+        lanes, rows = self._match(p, heading, max_dist)
+        s, d = self._frenet(p, lanes, rows)
+        return lanes, s, d
+
+    def _match(
+        self, p: np.ndarray, heading: np.ndarray | None, max_dist: float
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        h = None if heading is None else np.broadcast_to(np.asarray(heading, dtype=float).reshape(-1), len(p))
+        out = np.full(len(p), -1, dtype=np.intp)
+        # fast path: a few nearby segments settle every point that lies inside a lane facing its way
+        rows = pt, seg, safe = self._seg.knn(p, _KNN, min(_NEAR_RADIUS, max_dist))
+        lane, key, dist = self._match_rows(p, h, pt, seg, max_dist)
+        best = best_per_point(pt, key, len(p))
+        done = best >= 0
+        done[done] = (key[best[done]] < _OUTSIDE_PENALTY) & (dist[best[done]] <= safe[done])
+        out[done] = lane[best[done]]
+        rest = np.flatnonzero(~done)
+        if rest.size:  # off-lane or wrong-way points: search the full radius
+            pt, seg = self._seg.near(p[rest], max_dist)
+            lane, key, _dist = self._match_rows(p[rest], None if h is None else h[rest], pt, seg, max_dist)
+            best = best_per_point(pt, key, rest.size)
+            hit = best >= 0
+            out[rest[hit]] = lane[best[hit]]
+        return out, rows
+
+    def _match_rows(
+        self, p: np.ndarray, h: np.ndarray | None, pt: np.ndarray, seg: np.ndarray, max_dist: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per (point, segment) row: lane, ranking key (inf beyond max_dist) and distance."""
+        dist, t = self._seg.distance(p[pt], seg)
+        lane = self._seg.owner[seg]
+        beyond_ends = (self._seg.first[seg] & (t < 0.0)) | (self._seg.last[seg] & (t > 1.0))
+        inside_normal = ~self.is_internal[lane] & (dist <= self.width[lane] / 2.0) & ~beyond_ends
+        key = dist + _OUTSIDE_PENALTY * ~inside_normal
+        if h is not None:
+            hh = h[pt]
+            facing = self._seg.unit[seg, 0] * np.cos(hh) + self._seg.unit[seg, 1] * np.sin(hh)
+            key = key + _HEADING_PENALTY * (facing < 0.0)
+        return lane, np.where(dist <= max_dist, key, np.inf), dist
+
+    def frenet(self, xy: np.ndarray, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s, d) of each point relative to its lane; NaN where the lane is -1."""
+        p = _as_points(xy)
+        lanes = np.asarray(lanes, dtype=np.intp).reshape(-1)
+        return self._frenet(p, lanes, self._seg.knn(p, _KNN, _NEAR_RADIUS))
+
+    def _frenet(
+        self, p: np.ndarray, lanes: np.ndarray, rows: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Frenet from candidate rows near each point; points the rows cannot settle search their whole lane."""
+        n = len(p)
+        pt, seg, safe = rows
+        s_out, d_out = np.full(n, np.nan), np.full(n, np.nan)
+        mine = self._seg.owner[seg] == lanes[pt]
+        pt, seg = pt[mine], seg[mine]
+        s, d, valid = self._seg.frame(p[pt], seg)
+        key = np.where(valid, np.abs(d), np.inf)
+        best = best_per_point(pt, key, n)
+        done = best >= 0
+        done[done] = key[best[done]] <= safe[done]  # a closer piece of the lane cannot have been missed
+        s_out[done], d_out[done] = s[best[done]], d[best[done]]
+        todo = np.flatnonzero(~done & (lanes >= 0))
+        if todo.size:
+            s_out[todo], d_out[todo] = self._frenet_whole_lane(p[todo], lanes[todo])
+        return s_out, d_out
+
+    def _frenet_whole_lane(self, p: np.ndarray, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Frenet against every segment of the lane: for points far from it."""
+        row, seg = self._seg.all_of(lanes)
+        s, d, valid = self._seg.frame(p[row], seg)
+        best = best_per_point(row, np.where(valid, np.abs(d), np.inf), len(p))
+        s_out, d_out = np.full(len(p), np.nan), np.full(len(p), np.nan)
+        ok = best >= 0
+        s_out[ok], d_out[ok] = s[best[ok]], d[best[ok]]
+        if not ok.all():  # no frame covers the point (far on the inside of a bend): nearest piece
+            rest = ~ok
+            in_rest = rest[row]
+            dist, t = self._seg.distance(p[row[in_rest]], seg[in_rest])
+            near = best_per_point(row[in_rest], dist, len(p))
+            idx = np.flatnonzero(rest)
+            r = near[idx]
+            sg = seg[in_rest][r]
+            tc = np.clip(t[r], 0.0, 1.0)
+            foot = self._seg.start[sg] + tc[:, None] * self._seg.vec[sg]
+            side = np.sign(np.einsum("ij,ij->i", p[idx] - foot, self._seg.n0[sg] + tc[:, None] * (self._seg.n1[sg] - self._seg.n0[sg])))
+            s_out[idx], d_out[idx] = self._seg.s0[sg] + tc * self._seg.length[sg], side * dist[r]
+        return s_out, d_out
+
+    def to_xy(self, lanes: np.ndarray, s: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World (x, y) [N,2] and heading [N] at (s, d) on each lane (extrapolated straight past the ends)."""
+        lanes = np.asarray(lanes, dtype=np.intp).reshape(-1)
+        s = np.broadcast_to(np.asarray(s, dtype=float), lanes.shape)
+        d = np.broadcast_to(np.asarray(d, dtype=float), lanes.shape)
+        return self._seg.point(lanes, s, d)
+
+    def heading_at(self, lanes: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Lane direction (rad, 0 = east, CCW) at arc length s; continuous along the lane."""
+        lanes = np.asarray(lanes, dtype=np.intp).reshape(-1)
+        return self.to_xy(lanes, s, np.zeros(lanes.shape))[1]
+
+    def contains(self, xy: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+        """Whether each point lies on its lane: 0 <= s <= length and |d| <= width/2."""
+        lanes = np.asarray(lanes, dtype=np.intp).reshape(-1)
+        s, d = self.frenet(xy, lanes)
+        safe = np.maximum(lanes, 0)
+        ok = (s >= 0.0) & (s <= self.length[safe]) & (np.abs(d) <= self.width[safe] / 2.0)
+        return ok & (lanes >= 0)
+
+    def lanes_near(self, xy: np.ndarray, radius: float) -> np.ndarray:
+        """Sorted lane indices with any centreline point within radius of one point xy [2]."""
+        p = _as_points(xy)[:1]
+        pt, seg = self._seg.near(p, radius)
+        dist, _t = self._seg.distance(p[pt], seg)
+        return np.unique(self._seg.owner[seg[dist <= radius]])
+
+    def sample(self, lane: int, s0: float, s1: float, n: int) -> np.ndarray:
+        """n points [n,2] evenly spaced in s along a lane's centreline (extrapolated past its ends)."""
+        s = np.linspace(s0, s1, n)
+        return self._seg.point(np.full(n, lane, dtype=np.intp), s, np.zeros(n))[0]
+
+    def route_path(self, start_lane: int, min_length: float) -> list[int]:
+        """Lanes from start_lane following successors (straightest, then same lane index) until
+        their summed length reaches min_length or the network ends. Internal lanes are included."""
+        path, total, cur = [int(start_lane)], float(self.length[start_lane]), int(start_lane)
+        while total < min_length and len(path) < 100_000:
+            options = self.successors[cur]
+            if options.size == 0:
+                break
+            cur = int(options[np.argmin([self._continuation_cost(cur, int(c)) for c in options])])
+            path.append(cur)
+            total += float(self.length[cur])
+        return path
+
+    def _continuation_cost(self, cur: int, nxt: int) -> float:
+        """Turn angle from cur into nxt plus a small cost per lane-index change on the next normal lane."""
+        turn = abs((self.heading_end[nxt] - self.heading_end[cur] + np.pi) % (2 * np.pi) - np.pi)
+        exit_lane, hops = nxt, 0
+        while self.is_internal[exit_lane] and self.successors[exit_lane].size and hops < 8:
+            exit_lane, hops = int(self.successors[exit_lane][0]), hops + 1
+        ref = cur
+        if self.is_internal[cur] and self.predecessors[cur].size:
+            ref = int(self.predecessors[cur][0])
+        return float(turn) + 0.05 * abs(int(self.lane_index[exit_lane]) - int(self.lane_index[ref]))
+
+    def signed_distance_to_road(self, xy: np.ndarray) -> np.ndarray:
+        """Distance to the drivable-area boundary, positive inside the road, negative outside."""
+        p = _as_points(xy)
+        area = self.drivable_area
+        bnd = self._boundary
+        k = min(16, len(bnd.length))
+        _dist, idx = bnd.tree.query(p, k=k)
+        idx = np.asarray(idx).reshape(len(p), k)
+        rows = np.repeat(np.arange(len(p)), k)
+        dist, _t = bnd.distance(p[rows], idx.reshape(-1))
+        dist = dist.reshape(len(p), k).min(axis=1)
+        inside = shapely.contains_xy(area, p[:, 0], p[:, 1])
+        return np.where(inside, dist, -dist)

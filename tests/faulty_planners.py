@@ -1,0 +1,43 @@
+"""Planners that misbehave at run time, loaded by the tests as tests.faulty_planners:Class."""
+from __future__ import annotations
+
+import numpy as np
+
+from planners.idm import IDMPlanner
+from sumo_bridge.trajectory import Trajectory
+
+
+class RaisesSometimes(IDMPlanner):
+    """Raises on every 10th call, plans like IDM otherwise."""
+
+    calls = 0
+
+    def plan(self, obs):
+        self.calls += 1
+        if self.calls % 10 == 0:
+            raise RuntimeError("planner exploded")
+        return super().plan(obs)
+
+
+class ReturnsNaN(IDMPlanner):
+    def plan(self, obs):
+        traj = super().plan(obs)
+        if obs.time > 2.0:
+            traj.x[5] = np.nan
+        return traj
+
+
+class WrongShape:
+    def reset(self, context):
+        pass
+
+    def plan(self, obs):
+        return Trajectory(t=np.arange(3) * 0.1, x=np.zeros(4), y=np.zeros(3), heading=np.zeros(3))
+
+
+class Crawl(IDMPlanner):
+    """Slows to 5 m/s: the traffic behind must react."""
+
+    def reset(self, context):
+        super().reset(context)
+        self.p = type(self.p)(target_speed=5.0, decel=3.0, accel=2.0)

@@ -1,0 +1,80 @@
+"""SUMO's blind spot: a moveToXY vehicle straddling two lanes is seen on one only (REFERENCE 1.2).
+
+A follower in the neighbour lane must brake for the straddling external vehicle thanks to its ghost,
+and - the control case, which shows the test can fail - drives through it without the ghost.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from networks.lanemap import LaneMap
+from networks.presets import resolve_network
+from networks.routes import main_route
+from sumo_bridge.demand import BACKGROUND_TYPE, EGO_TYPE
+from sumo_bridge.external import ExternalVehicle, Pose
+from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.session import SessionConfig, SumoSession
+from sumo_bridge.vehicle import VehicleParams
+
+
+def _routes(path, edges):
+    path.write_text(f"""<routes>
+  <vType id="{BACKGROUND_TYPE}" carFollowModel="IDM" accel="1.0" decel="3.0" emergencyDecel="9" tau="1.2"
+         minGap="2.0" length="4.8" width="1.9" speedDev="0" sigma="0"/>
+  <vType id="{EGO_TYPE}" carFollowModel="IDM" length="5.176" width="2.297" speedDev="0"/>
+  <route id="main" edges="{' '.join(edges)}"/>
+</routes>
+""")
+    return path
+
+
+def _straddle_run(tmp_path, ghosts: bool) -> tuple[float, float, bool]:
+    """(follower min speed, min bumper gap along the lane, boxes ever overlapped)."""
+    net = resolve_network("highway-2lane")
+    lm = LaneMap.from_net(net)
+    edges = main_route(lm)
+    params = VehicleParams()
+    lane0, lane1 = lm.index[f"{edges[0]}_0"], lm.index[f"{edges[0]}_1"]
+    s_ego = 200.0
+    # centre 1.6 m left of lane 0's centre: the body reaches about 1 m into lane 1
+    xy, heading = lm.to_xy(np.array([lane0]), np.array([s_ego]), np.array([1.6]))
+    pose = Pose(float(xy[0, 0]), float(xy[0, 1]), float(heading[0]), 0.0)
+    with SumoSession(SessionConfig(net, [_routes(tmp_path / f"r{ghosts}.rou.xml", edges)], seed=1)) as ses:
+        v = ses.api.vehicle
+        v.add("ego", "main", typeID=EGO_TYPE, depart="now", departLane="0", departPos=f"{s_ego:.1f}", departSpeed="0")
+        ego = ExternalVehicle(ses.api, "ego", "main", EGO_TYPE, params, lm, ghosts=ghosts)
+        ego.detach("ego")
+        v.add("follower", "main", typeID=BACKGROUND_TYPE, depart="now", departLane="1", departPos="60",
+              departSpeed="20")
+        ses.step()
+        v.setLaneChangeMode("follower", 0)
+        ego.push(pose)
+        ses.step()
+        assert ego.ghost_active == ghosts
+        min_speed, min_gap, overlapped = np.inf, np.inf, False
+        for _ in range(250):
+            ego.push(pose)
+            ses.step()
+            st = ses.read_states()
+            if "follower" not in st.ids:
+                break
+            f, e = st.row("follower"), st.row("ego")
+            corners = box_corners(st.x, st.y, st.heading, st.length, st.width)
+            overlapped |= bool(boxes_overlap(corners[[f]], corners[[e]])[0, 0])
+            s_f, _ = lm.frenet(np.array([[st.x[f], st.y[f]]]), np.array([lane1]))
+            min_gap = min(min_gap, s_ego - params.length / 2 - (s_f[0] + st.length[f] / 2))
+            min_speed = min(min_speed, st.speed[f])
+    return float(min_speed), float(min_gap), overlapped
+
+
+def test_follower_brakes_for_straddling_vehicle(tmp_path):
+    min_speed, min_gap, overlapped = _straddle_run(tmp_path, ghosts=True)
+    assert not overlapped
+    assert min_speed < 0.5  # it stopped behind the intruding body
+    assert min_gap > 0.0
+
+
+def test_without_ghost_the_follower_drives_through(tmp_path):
+    min_speed, _, overlapped = _straddle_run(tmp_path, ghosts=False)
+    assert overlapped and min_speed > 5.0
