@@ -23,11 +23,23 @@ from networks.polylines import SegmentTable, best_per_point
 SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local
 BOUNDARY_SEGMENT_MAX = 2.0  # m, for the drivable-area boundary
 _NEAR_RADIUS = 5.0  # m; fast-path search radius: points further from their lane take the slow path
-_KNN = 16  # nearest segment midpoints looked at on the fast path
+_KNN = 8  # nearest segment midpoints looked at on the fast path
 _HEADING_PENALTY = 1e4  # ranks lanes facing the wrong way behind every lane facing the right way
 _OUTSIDE_PENALTY = 1e3  # ranks lanes the point is not inside (or internal ones) behind normal lanes containing it
+_NEIGHBOURS = np.array([-1, 0, 1])
 _CACHE: dict[tuple[str, int], LaneMap] = {}
 _CACHE_SIZE = 8
+
+
+@dataclass(frozen=True, eq=False)
+class _Near:
+    """Dense nearest-segment candidates of N points: [N,k] segments, mask, distances, foot fractions."""
+
+    seg: np.ndarray
+    found: np.ndarray
+    safe: np.ndarray  # [N] no segment missed within this distance
+    dist: np.ndarray
+    t: np.ndarray
 
 
 def _polygons(geom) -> list[Polygon]:
@@ -217,63 +229,85 @@ class LaneMap:
         s, d = self._frenet(p, lanes, rows)
         return lanes, s, d
 
-    def _match(
-        self, p: np.ndarray, heading: np.ndarray | None, max_dist: float
-    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        h = None if heading is None else np.broadcast_to(np.asarray(heading, dtype=float).reshape(-1), len(p))
-        out = np.full(len(p), -1, dtype=np.intp)
+    def _match(self, p: np.ndarray, heading: np.ndarray | None, max_dist: float) -> tuple[np.ndarray, _Near]:
+        n = len(p)
+        h = None if heading is None else np.broadcast_to(np.asarray(heading, dtype=float).reshape(-1), n)
+        out = np.full(n, -1, dtype=np.intp)
         # fast path: a few nearby segments settle every point that lies inside a lane facing its way
-        rows = pt, seg, safe = self._seg.knn(p, _KNN, min(_NEAR_RADIUS, max_dist))
-        lane, key, dist = self._match_rows(p, h, pt, seg, max_dist)
-        best = best_per_point(pt, key, len(p))
-        done = best >= 0
-        done[done] = (key[best[done]] < _OUTSIDE_PENALTY) & (dist[best[done]] <= safe[done])
-        out[done] = lane[best[done]]
+        near = self._near(p, min(_NEAR_RADIUS, max_dist))
+        k = near.seg.shape[1]
+        lane, key = self._match_rows(h, np.repeat(np.arange(n), k), near.seg.ravel(), near.dist.ravel(), near.t.ravel())
+        key = np.where(near.found, key.reshape(n, k), np.inf)
+        j = np.argmin(key, axis=1) if k else np.zeros(n, dtype=np.intp)
+        rows = np.arange(n)
+        done = np.zeros(n, dtype=bool) if not k else (key[rows, j] < _OUTSIDE_PENALTY) & (near.dist[rows, j] <= near.safe)
+        out[done] = lane.reshape(n, k)[rows[done], j[done]]
         rest = np.flatnonzero(~done)
         if rest.size:  # off-lane or wrong-way points: search the full radius
             pt, seg = self._seg.near(p[rest], max_dist)
-            lane, key, _dist = self._match_rows(p[rest], None if h is None else h[rest], pt, seg, max_dist)
-            best = best_per_point(pt, key, rest.size)
+            dist, t = self._seg.distance(p[rest][pt], seg)
+            lane, key = self._match_rows(None if h is None else h[rest], pt, seg, dist, t)
+            best = best_per_point(pt, np.where(dist <= max_dist, key, np.inf), rest.size)
             hit = best >= 0
             out[rest[hit]] = lane[best[hit]]
-        return out, rows
+        return out, near
+
+    def _near(self, p: np.ndarray, radius: float) -> _Near:
+        seg, found, safe = self._seg.knn(p, _KNN, radius)
+        k = seg.shape[1]
+        dist, t = self._seg.distance(np.repeat(p, k, axis=0), seg.ravel())
+        return _Near(seg, found, safe, dist.reshape(-1, k), t.reshape(-1, k))
 
     def _match_rows(
-        self, p: np.ndarray, h: np.ndarray | None, pt: np.ndarray, seg: np.ndarray, max_dist: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per (point, segment) row: lane, ranking key (inf beyond max_dist) and distance."""
-        dist, t = self._seg.distance(p[pt], seg)
+        self, h: np.ndarray | None, pt: np.ndarray, seg: np.ndarray, dist: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per (point, segment) row: lane and ranking key (see match)."""
         lane = self._seg.owner[seg]
-        beyond_ends = (self._seg.first[seg] & (t < 0.0)) | (self._seg.last[seg] & (t > 1.0))
-        inside_normal = ~self.is_internal[lane] & (dist <= self.width[lane] / 2.0) & ~beyond_ends
+        g = self._seg_attrs[seg]
+        beyond_ends = ((g[:, 0] > 0) & (t < 0.0)) | ((g[:, 1] > 0) & (t > 1.0))
+        inside_normal = (g[:, 2] > 0) & (dist <= g[:, 3]) & ~beyond_ends
         key = dist + _OUTSIDE_PENALTY * ~inside_normal
         if h is not None:
             hh = h[pt]
-            facing = self._seg.unit[seg, 0] * np.cos(hh) + self._seg.unit[seg, 1] * np.sin(hh)
+            facing = g[:, 4] * np.cos(hh) + g[:, 5] * np.sin(hh)
             key = key + _HEADING_PENALTY * (facing < 0.0)
-        return lane, np.where(dist <= max_dist, key, np.inf), dist
+        return lane, key
+
+    @cached_property
+    def _seg_attrs(self) -> np.ndarray:
+        """Per segment, packed for one gather: first, last, normal-lane flag, half width, unit x, unit y."""
+        sg = self._seg
+        own = sg.owner
+        return np.column_stack(
+            [sg.first, sg.last, ~self.is_internal[own], self.width[own] / 2.0, sg.unit]
+        ).astype(float)
 
     def frenet(self, xy: np.ndarray, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s, d) of each point relative to its lane; NaN where the lane is -1."""
         p = _as_points(xy)
         lanes = np.asarray(lanes, dtype=np.intp).reshape(-1)
-        return self._frenet(p, lanes, self._seg.knn(p, _KNN, _NEAR_RADIUS))
+        return self._frenet(p, lanes, self._near(p, _NEAR_RADIUS))
 
-    def _frenet(
-        self, p: np.ndarray, lanes: np.ndarray, rows: tuple[np.ndarray, np.ndarray, np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Frenet from candidate rows near each point; points the rows cannot settle search their whole lane."""
+    def _frenet(self, p: np.ndarray, lanes: np.ndarray, near: _Near) -> tuple[np.ndarray, np.ndarray]:
+        """Frenet on the lane's nearest nearby segment and its two neighbours; else the whole lane."""
         n = len(p)
-        pt, seg, safe = rows
         s_out, d_out = np.full(n, np.nan), np.full(n, np.nan)
-        mine = self._seg.owner[seg] == lanes[pt]
-        pt, seg = pt[mine], seg[mine]
-        s, d, valid = self._seg.frame(p[pt], seg)
-        key = np.where(valid, np.abs(d), np.inf)
-        best = best_per_point(pt, key, n)
-        done = best >= 0
-        done[done] = key[best[done]] <= safe[done]  # a closer piece of the lane cannot have been missed
-        s_out[done], d_out[done] = s[best[done]], d[best[done]]
+        rows = np.arange(n)
+        done = np.zeros(n, dtype=bool)
+        if near.seg.shape[1]:
+            mine = near.found & (self._seg.owner[near.seg] == lanes[:, None])
+            j = np.argmin(np.where(mine, near.dist, np.inf), axis=1)
+            has = mine[rows, j]
+            safe_lanes = np.maximum(lanes, 0)
+            lo, hi = self._seg.offsets[safe_lanes], self._seg.offsets[safe_lanes + 1] - 1
+            cand = np.clip(near.seg[rows, j][:, None] + _NEIGHBOURS, lo[:, None], hi[:, None])
+            s, d, valid = self._seg.frame(np.repeat(p, 3, axis=0), cand.ravel())
+            key = np.where(valid, np.abs(d), np.inf).reshape(n, 3)
+            jj = np.argmin(key, axis=1)
+            best = key[rows, jj]
+            done = has & (best <= near.safe)  # no closer piece of the lane can have been missed
+            pick = rows * 3 + jj
+            s_out[done], d_out[done] = s[pick[done]], d[pick[done]]
         todo = np.flatnonzero(~done & (lanes >= 0))
         if todo.size:
             s_out[todo], d_out[todo] = self._frenet_whole_lane(p[todo], lanes[todo])

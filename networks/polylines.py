@@ -107,10 +107,10 @@ class SegmentTable:
         return np.repeat(np.arange(len(hits)), counts), seg
 
     def knn(self, xy: np.ndarray, k: int, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rows for the k nearest segment midpoints within radius + half_max of each point.
+        """The k nearest segments (by midpoint, within radius + half_max) of each point, dense.
 
-        Also returns per point the radius within which no segment can have been missed: segments
-        not returned lie further than this from the point.
+        Returns seg [N,k] (padded with 0), found [N,k], and per point the distance within which no
+        segment can have been missed: segments not returned lie further than this from the point.
         """
         k = min(k, len(self.length))
         reach = radius + self.half_max
@@ -118,8 +118,7 @@ class SegmentTable:
         dist, idx = dist.reshape(len(xy), k), idx.reshape(len(xy), k)
         found = idx < len(self.length)
         safe = np.where(found[:, -1], dist[:, -1], reach) - self.half_max
-        pt = np.broadcast_to(np.arange(len(xy))[:, None], idx.shape)
-        return pt[found], idx[found], safe
+        return np.where(found, idx, 0), found, safe
 
     def all_of(self, owners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row index into owners, segment index) for all segments of each given polyline."""

@@ -43,15 +43,16 @@ def test_layout_and_ego_frame(setting):
     assert obs.lanes.shape == (cfg.num_lanes, cfg.lane_points, 12)
     assert obs.route_lanes.shape == (cfg.num_route_lanes, cfg.lane_points, 12)
     assert obs.static_objects.shape == (5, 10) and obs.lanes_speed_limit.shape == (cfg.num_lanes, 1)
-    assert obs.neighbor_ids == ["lead", "left"] and obs.neighbor_mask.sum() == 2
-    lead_now = obs.neighbor_agents_past[0, -1]
+    assert obs.neighbor_ids == ["left", "lead"] and obs.neighbor_mask.sum() == 2  # nearest first
+    lead_now = obs.neighbor_agents_past[1, -1]
     offset = VehicleParams().center_offset  # the frame's origin is the ego's rear axle
     assert lead_now[0] == pytest.approx(25.0 + offset, abs=0.05) and abs(lead_now[1]) < 0.05
     assert lead_now[4] == pytest.approx(20.0, abs=1e-6) and abs(lead_now[5]) < 1e-6  # vx, vy
-    left_now = obs.neighbor_agents_past[1, -1]
+    left_now = obs.neighbor_agents_past[0, -1]
     assert left_now[1] == pytest.approx(lm.width[lane1], abs=0.05)  # one lane to the left
     # "left" was seen for 20 frames of 21: the missing oldest frame is padded with its earliest state
-    np.testing.assert_allclose(obs.neighbor_agents_past[1, 0], obs.neighbor_agents_past[1, 1])
+    np.testing.assert_allclose(obs.neighbor_agents_past[0, 0], obs.neighbor_agents_past[0, 1])
+    assert obs.neighbor_agents_past[0, 0, 0] == pytest.approx((120.0 - 5.0) - 158.0 + offset, abs=0.05)  # frame 10
     assert not obs.neighbor_agents_past[2:].any() and not obs.lanes[~obs.lane_mask].any()
     assert obs.lane_mask.sum() > 10 and obs.route_mask.any()
     # lane points lie within the radius, speed limits filled, directions point forward on lane 1

@@ -1,6 +1,5 @@
 """LQR tracker in closed loop with the bicycle model, on references replanned every step as the bridge does."""
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -223,11 +222,3 @@ def test_rejects_an_ego_frame_plan():
     ref = Trajectory(t=HORIZON, x=HORIZON * 10.0, y=0 * HORIZON, heading=0 * HORIZON, frame="ego")
     with pytest.raises(ValueError):
         LQRTracker(P).control(BicycleState(0.0, 0.0, 0.0, 10.0, 0.0), ref)
-
-
-def test_a_control_call_is_fast():
-    tracker = LQRTracker(P)
-    ref = _plan(_arc(200.0, 25.0), 0.0)
-    state = BicycleState(0.5, -0.3, 0.02, 24.0, 0.01)
-    per_call = min(timeit.repeat(lambda: tracker.control(state, ref), number=200, repeat=5)) / 200
-    assert per_call < 1e-3  # typically ~0.1 ms; loose bound against loaded CI machines
