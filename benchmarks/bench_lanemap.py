@@ -1,7 +1,7 @@
 """Time LaneMap's vectorised lane matching + Frenet projection against sumolib's per-call helpers.
 
-Run: python benchmarks/bench_lanemap.py [--points 50] [--seed 0]
-Uses the network cache (SUMO_BRIDGE_CACHE or the user cache dir) to build highway-curved once.
+Run: python benchmarks/bench_lanemap.py [--points 50] [--seed 0] [--network highway-curved]
+Uses the network cache (SUMO_BRIDGE_CACHE or the user cache dir) to build the network once.
 Reports the best of several repeats (least disturbed by other load) and the median.
 """
 
@@ -30,6 +30,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--network", default="highway-curved", help="preset or .net.xml (default highway-curved)")
     ap.add_argument("--radius", type=float, default=4.0, help="search radius for sumolib.getNeighboringLanes (m)")
     args = ap.parse_args()
 
@@ -38,7 +39,7 @@ def main() -> None:
 
     from networks import LaneMap, resolve_network
 
-    path = resolve_network("highway-curved")
+    path = resolve_network(args.network)
     lm = LaneMap.from_net(path)
     warnings.filterwarnings("ignore", message=".*rtree.*")  # sumolib without rtree is the setup measured
     net = sumolib.net.readNet(str(path))
@@ -82,7 +83,7 @@ def main() -> None:
     best_p, _ = _time(their_offsets, number=3)
     us = 1e6 / n
     points_per_lane = np.mean([len(lm.centerline(i)) for i in pool])
-    print(f"network: highway-curved ({lm.n_lanes} lanes), {n} points, sumolib radius {args.radius} m")
+    print(f"network: {args.network} ({lm.n_lanes} lanes), {n} points, sumolib radius {args.radius} m")
     print(f"LaneMap.match + frenet : {best_o * us:8.2f} us/point (median {med_o * us:.2f})")
     print(f"LaneMap.locate         : {best_l * us:8.2f} us/point (median {med_l * us:.2f})")
     print(f"sumolib per-call       : {best_t * us:8.2f} us/point (median {med_t * us:.2f})")

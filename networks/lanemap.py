@@ -23,7 +23,7 @@ from networks.polylines import SegmentTable, best_per_point
 SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local
 BOUNDARY_SEGMENT_MAX = 2.0  # m, for the drivable-area boundary
 _NEAR_RADIUS = 5.0  # m; fast-path search radius: points further from their lane take the slow path
-_KNN = 8  # nearest segment midpoints looked at on the fast path
+_KNN = 16  # nearest segment midpoints looked at on the fast path
 _HEADING_PENALTY = 1e4  # ranks lanes facing the wrong way behind every lane facing the right way
 _OUTSIDE_PENALTY = 1e3  # ranks lanes the point is not inside (or internal ones) behind normal lanes containing it
 _NEIGHBOURS = np.array([-1, 0, 1])

@@ -17,6 +17,7 @@ class NominalScenario:
     duration: float = 20.0
     seed: int = 0
     density: float = 18.0  # background vehicles per km per lane
+    flow: float | None = None  # vehicles per hour per lane; when set it defines the density (k = q / v)
     ego_start: float = 250.0  # m along the main route
     ego_lane: int = 1  # SUMO lane index (0 = rightmost), clipped to the edge's lanes
     ego_speed: float | None = None  # m/s at insertion; None: 80 % of the lane speed limit

@@ -68,8 +68,10 @@ def write_demand(scene: Scene, path: Path) -> Path:
     lengths, counts = _edge_info(lm, scene.route_edges)
     start = sum(lengths[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
     first = lm.index[f"{scene.route_edges[0]}_0"]
+    speed = 0.8 * float(lm.speed_limit[first])
+    density = scn.density if scn.flow is None else scn.flow / (3.6 * speed)
     demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
-                    speed=0.8 * float(lm.speed_limit[first]), density=scn.density,
+                    speed=speed, density=density,
                     keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
                     ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
                                  scene.ego_speed))

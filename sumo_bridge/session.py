@@ -5,13 +5,13 @@ second session in a process must wait until the first is closed.
 """
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from networks.errors import UserError
+from networks.sumo_tools import find_tool
 
 from .states import VehicleStates
 from .traffic_models import check_lane_change_model
@@ -35,7 +35,7 @@ class SessionConfig:
     extra_args: list[str] = field(default_factory=list)
 
     def command_line(self) -> list[str]:
-        binary = _binary("sumo-gui" if self.gui else "sumo")
+        binary = find_tool("sumo-gui" if self.gui else "sumo")
         args = [binary, "-n", str(self.net_path), "--step-length", str(self.step_length), "--seed", str(self.seed),
                 "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
                 # collisions of remote-controlled vehicles are only seen with these (REFERENCE 1.2)
@@ -53,21 +53,6 @@ class SessionConfig:
         if self.gui:
             args += ["--start", "true", "--quit-on-end", "true"]
         return args + list(self.extra_args)
-
-
-def _binary(name: str) -> str:
-    try:
-        import sumo  # eclipse-sumo ships the binaries
-
-        candidate = Path(sumo.SUMO_HOME) / "bin" / name
-        if candidate.exists():
-            return str(candidate)
-    except ImportError:
-        pass
-    found = shutil.which(name)
-    if not found:
-        raise UserError(f"cannot find the SUMO binary {name!r}; install eclipse-sumo (pip install eclipse-sumo)")
-    return found
 
 
 class SumoSession:

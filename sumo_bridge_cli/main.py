@@ -23,6 +23,8 @@ def _run_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="SUMO and demand seed (default 0)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time (default 20)")
     p.add_argument("--density", type=float, default=18.0, help="background vehicles per km per lane (default 18)")
+    p.add_argument("--flow", type=float, default=None,
+                   help="background vehicles per hour per lane; overrides --density (k = q / v)")
     p.add_argument("-o", "--out", default="runs", help="output directory (default ./runs)")
     p.add_argument("--gui", action="store_true", help="run live in sumo-gui through TraCI (needs a display)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, only the score table")
@@ -38,8 +40,10 @@ def _cmd_run(args) -> int:
         raise UserError(f"--duration must be positive, got {args.duration}")
     if args.density < 0:
         raise UserError(f"--density must be >= 0, got {args.density}")
+    if args.flow is not None and args.flow < 0:
+        raise UserError(f"--flow must be >= 0, got {args.flow}")
     scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
-                          duration=args.duration, seed=args.seed, density=args.density)
+                          duration=args.duration, seed=args.seed, density=args.density, flow=args.flow)
     outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui)
     print(score_table(outcome.result))
     print(f"run directory: {outcome.run_dir}")

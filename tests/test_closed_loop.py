@@ -67,3 +67,20 @@ def test_faulty_planner_gets_fallback_and_run_goes_on(tmp_path, planner):
     assert faults and res.result["planner_faults"] == len(faults)
     assert res.result["duration_s"] >= 4.8
     assert all(e["error"] for e in faults)
+
+
+@pytest.mark.parametrize("model", ["eidm", "krauss", "acc", "w99"])
+def test_traffic_models_swap_around_the_same_planner(tmp_path, model):
+    res = run_nominal(NominalScenario(duration=4.0, traffic_model=model, seed=2), out=tmp_path, progress=False)
+    assert res.result["end_reason"] == "duration" and res.result["num_vehicles"] > 20
+
+
+def test_sublane_model_and_flow_demand(tmp_path):
+    res = run_nominal(NominalScenario(duration=4.0, lane_change="sl2015", flow=1200.0, seed=4), out=tmp_path,
+                      progress=False)
+    assert res.result["end_reason"] == "duration" and res.result["metrics"]["collisions"] == []
+
+
+def test_run_ends_at_the_end_of_the_route(tmp_path):
+    res = run_nominal(NominalScenario(duration=30.0, ego_start=1e6, density=5.0), out=tmp_path, progress=False)
+    assert res.result["end_reason"] == "route_end" and res.result["duration_s"] < 5.0

@@ -7,9 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 import sumolib
 
 from networks import PRESETS, LaneMap, main_route_edges, resolve_network
+
+pytestmark = pytest.mark.filterwarnings("ignore:Module 'rtree' not available")
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -204,8 +207,18 @@ def test_drivable_area_signed_distance(curved):
     off, _ = curved.to_xy(lanes, np.full(100, 10.0), np.full(100, 30.0 + 3.0 * 3.5))
     sd = curved.signed_distance_to_road(off)
     assert (sd < 0.0).all()
-    exact = -np.array([curved.drivable_area.exterior.distance(__import__("shapely").Point(p)) for p in off[:10]])
+    exact = -np.array([curved.drivable_area.exterior.distance(shapely.Point(p)) for p in off[:10]])
     assert sd[:10] == pytest.approx(exact, abs=0.01)
+
+
+def test_signed_distance_matches_shapely(grid):
+    rng = np.random.default_rng(8)
+    x0, y0, x1, y1 = grid.bounds
+    p = rng.uniform([x0, y0], [x1, y1], (400, 2))
+    area = grid.drivable_area
+    exact = shapely.distance(area.boundary, shapely.points(p))
+    exact = np.where(shapely.contains_xy(area, p[:, 0], p[:, 1]), exact, -exact)
+    assert grid.signed_distance_to_road(p) == pytest.approx(exact, abs=0.01)
 
 
 def test_from_net_cached_per_mtime(net_path, tmp_path):

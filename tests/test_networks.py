@@ -203,3 +203,49 @@ def test_tool_failure_reports_stderr(tmp_path):
     with pytest.raises(SumoToolError, match="netconvert failed") as err:
         run_tool("netconvert", ["--node-files", "missing.nod.xml", "-o", "x.net.xml"], cwd=tmp_path)
     assert "missing.nod.xml" in str(err.value)
+
+
+def _simulate(net: Path, routes: str, tmp_path: Path, end: int = 250) -> tuple[ET.Element, str]:
+    rou = tmp_path / "r.rou.xml"
+    rou.write_text(routes)
+    out = run_tool(
+        "sumo",
+        ["-n", str(net), "-r", str(rou), "--end", str(end), "--no-step-log", "--duration-log.statistics",
+         "--tripinfo-output", str(tmp_path / "ti.xml"), "--xml-validation", "never"],
+    )
+    return ET.parse(tmp_path / "ti.xml").getroot(), out
+
+
+def test_sumo_drives_ramps_and_lane_drop(nets, tmp_path):
+    """SUMO's own vehicles merge off the acceleration lane, take the exit and squeeze past the lane drop."""
+    flows = (
+        '<flow id="{id}" route="{route}" begin="0" end="60" vehsPerHour="{vph}" departSpeed="max" departLane="{lane}"/>'
+    )
+    cases = {
+        "highway-onramp": {"ramp": "onramp main.1 main.2 main.3", "main": "main.0 main.1 main.2 main.3"},
+        "highway-offramp": {"ramp": "main.0 main.1 main.2 offramp", "main": "main.0 main.1 main.2 main.3"},
+        "highway-lanedrop": {"ramp": "main.0 main.1 main.2 main.3", "main": "main.0 main.1 main.2 main.3"},
+    }
+    for name, routes in cases.items():
+        xml = "<routes>\n" + "".join(f'<route id="{r}" edges="{e}"/>\n' for r, e in routes.items())
+        xml += flows.format(id="a", route="ramp", vph=900, lane="best") + "\n"
+        xml += flows.format(id="b", route="main", vph=1800, lane="random") + "\n</routes>\n"
+        trips, log = _simulate(nets[name], xml, tmp_path)
+        ramp_trips = [t for t in trips.iter("tripinfo") if t.get("id").startswith("a")]
+        assert len(ramp_trips) >= 10, name
+        assert "Teleports" not in log, name
+
+
+def _build_small(_i: int) -> str:
+    return str(build_highway(HighwayParams(lanes=2, length=450.0, curvature="constant", radius=300.0)))
+
+
+def test_two_processes_racing_on_one_entry(tmp_path, monkeypatch):
+    from concurrent.futures import ProcessPoolExecutor
+
+    monkeypatch.setenv("SUMO_BRIDGE_CACHE", str(tmp_path))
+    with ProcessPoolExecutor(2) as pool:
+        paths = list(pool.map(_build_small, range(4)))
+    assert len(set(paths)) == 1 and LaneMap.from_net(paths[0]).n_lanes > 0
+    leftovers = [p for p in (tmp_path / "networks").iterdir() if p.name.startswith(".")]
+    assert leftovers == []
