@@ -6,7 +6,8 @@ The lowest layer of the project: it imports nothing from sumo_bridge, planners o
 from networks.errors import UserError
 from networks.highway import HighwayParams, build_highway, main_edge_ids
 from networks.lanemap import LaneMap
-from networks.presets import DEFAULT_NETWORK, PRESETS, main_route_edges, resolve_network
+from networks.presets import DEFAULT_NETWORK, PRESETS, resolve_network
+from networks.routes import main_route, route_lanes
 from networks.urban import UrbanGridParams, build_urban_grid
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "build_highway",
     "build_urban_grid",
     "main_edge_ids",
-    "main_route_edges",
+    "main_route",
+    "route_lanes",
     "resolve_network",
 ]

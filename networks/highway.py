@@ -263,7 +263,9 @@ def plain_xml(p: HighwayParams) -> dict[str, str]:
     edges: list[str] = []
     connections: list[str] = []
 
-    def edge_xml(eid: str, frm: str, to: str, lanes: int, speed: float, prio: int, shape: np.ndarray, spread: str) -> str:
+    def edge_xml(
+        eid: str, frm: str, to: str, lanes: int, speed: float, prio: int, shape: np.ndarray, spread: str
+    ) -> str:
         return (
             f'  <edge id="{eid}" from="{frm}" to="{to}" numLanes="{lanes}" speed="{speed:.3f}" '
             f'priority="{prio}" width="{w:.3f}" spreadType="{spread}" shape="{_fmt(shape)}"/>'

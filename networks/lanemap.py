@@ -236,11 +236,12 @@ class LaneMap:
         # fast path: a few nearby segments settle every point that lies inside a lane facing its way
         near = self._near(p, min(_NEAR_RADIUS, max_dist))
         k = near.seg.shape[1]
-        lane, key = self._match_rows(h, np.repeat(np.arange(n), k), near.seg.ravel(), near.dist.ravel(), near.t.ravel())
+        pt = np.repeat(np.arange(n), k)
+        lane, key = self._match_rows(h, pt, near.seg.ravel(), near.dist.ravel(), near.t.ravel())
         key = np.where(near.found, key.reshape(n, k), np.inf)
-        j = np.argmin(key, axis=1) if k else np.zeros(n, dtype=np.intp)
         rows = np.arange(n)
-        done = np.zeros(n, dtype=bool) if not k else (key[rows, j] < _OUTSIDE_PENALTY) & (near.dist[rows, j] <= near.safe)
+        j = np.argmin(key, axis=1)
+        done = (key[rows, j] < _OUTSIDE_PENALTY) & (near.dist[rows, j] <= near.safe)
         out[done] = lane.reshape(n, k)[rows[done], j[done]]
         rest = np.flatnonzero(~done)
         if rest.size:  # off-lane or wrong-way points: search the full radius
@@ -293,21 +294,18 @@ class LaneMap:
         n = len(p)
         s_out, d_out = np.full(n, np.nan), np.full(n, np.nan)
         rows = np.arange(n)
-        done = np.zeros(n, dtype=bool)
-        if near.seg.shape[1]:
-            mine = near.found & (self._seg.owner[near.seg] == lanes[:, None])
-            j = np.argmin(np.where(mine, near.dist, np.inf), axis=1)
-            has = mine[rows, j]
-            safe_lanes = np.maximum(lanes, 0)
-            lo, hi = self._seg.offsets[safe_lanes], self._seg.offsets[safe_lanes + 1] - 1
-            cand = np.clip(near.seg[rows, j][:, None] + _NEIGHBOURS, lo[:, None], hi[:, None])
-            s, d, valid = self._seg.frame(np.repeat(p, 3, axis=0), cand.ravel())
-            key = np.where(valid, np.abs(d), np.inf).reshape(n, 3)
-            jj = np.argmin(key, axis=1)
-            best = key[rows, jj]
-            done = has & (best <= near.safe)  # no closer piece of the lane can have been missed
-            pick = rows * 3 + jj
-            s_out[done], d_out[done] = s[pick[done]], d[pick[done]]
+        mine = near.found & (self._seg.owner[near.seg] == lanes[:, None])
+        j = np.argmin(np.where(mine, near.dist, np.inf), axis=1)
+        has = mine[rows, j]
+        safe_lanes = np.maximum(lanes, 0)
+        lo, hi = self._seg.offsets[safe_lanes], self._seg.offsets[safe_lanes + 1] - 1
+        cand = np.clip(near.seg[rows, j][:, None] + _NEIGHBOURS, lo[:, None], hi[:, None])
+        s, d, valid = self._seg.frame(np.repeat(p, 3, axis=0), cand.ravel())
+        key = np.where(valid, np.abs(d), np.inf).reshape(n, 3)
+        jj = np.argmin(key, axis=1)
+        done = has & (key[rows, jj] <= near.safe)  # no closer piece of the lane can have been missed
+        pick = rows * 3 + jj
+        s_out[done], d_out[done] = s[pick[done]], d[pick[done]]
         todo = np.flatnonzero(~done & (lanes >= 0))
         if todo.size:
             s_out[todo], d_out[todo] = self._frenet_whole_lane(p[todo], lanes[todo])
@@ -331,7 +329,8 @@ class LaneMap:
             sg = seg[in_rest][r]
             tc = np.clip(t[r], 0.0, 1.0)
             foot = self._seg.start[sg] + tc[:, None] * self._seg.vec[sg]
-            side = np.sign(np.einsum("ij,ij->i", p[idx] - foot, self._seg.n0[sg] + tc[:, None] * (self._seg.n1[sg] - self._seg.n0[sg])))
+            normal = self._seg.n0[sg] + tc[:, None] * (self._seg.n1[sg] - self._seg.n0[sg])
+            side = np.sign(np.einsum("ij,ij->i", p[idx] - foot, normal))
             s_out[idx], d_out[idx] = self._seg.s0[sg] + tc * self._seg.length[sg], side * dist[r]
         return s_out, d_out
 

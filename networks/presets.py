@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import gzip
-import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -24,7 +23,6 @@ PRESETS: dict[str, HighwayParams | UrbanGridParams] = {
 }
 
 NET_SUFFIXES = (".net.xml", ".net.xml.gz")
-_MAIN_EDGE = re.compile(r"^main\.(\d+)$")
 
 
 def build_preset(name: str) -> Path:
@@ -67,15 +65,3 @@ def resolve_network(spec: str | Path) -> Path:
     raise UserError(
         f"unknown network '{text}': expected a preset ({', '.join(PRESETS)}) or a path to a .net.xml file"
     )
-
-
-def main_route_edges(net_path: str | Path) -> list[str]:
-    """Main carriageway edges entry to exit (``main.0 .. main.K``) of a generated highway; [] otherwise."""
-    found: list[tuple[int, str]] = []
-    with _open(Path(net_path)) as fh:
-        for _event, elem in ET.iterparse(fh, events=("start",)):
-            if elem.tag == "edge":
-                m = _MAIN_EDGE.match(elem.get("id", ""))
-                if m:
-                    found.append((int(m.group(1)), m.group(0)))
-    return [edge for _i, edge in sorted(found)]

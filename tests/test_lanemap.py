@@ -10,7 +10,7 @@ import pytest
 import shapely
 import sumolib
 
-from networks import PRESETS, LaneMap, main_route_edges, resolve_network
+from networks import PRESETS, LaneMap, main_route, resolve_network
 
 pytestmark = pytest.mark.filterwarnings("ignore:Module 'rtree' not available")
 
@@ -146,7 +146,7 @@ def test_route_path_reaches_last_main_edge(net_path):
             continue
         path = net_path(name)
         lm = LaneMap.from_net(path)
-        edges = main_route_edges(path)
+        edges = main_route(lm)
         route = lm.route_path(lm.lanes_of(edges[0])[-1], 1e9)  # leftmost lane
         assert lm.edge_ids[lm.edge_of[route[-1]]] == edges[-1]
         assert all(lm.is_internal[route[1::2]]) and not any(lm.is_internal[route[::2]])

@@ -403,10 +403,10 @@ def test_score_run_reports_at_fault_collisions(lanemap):
 
 
 def test_lane_following_on_a_curve_is_clean(curved_lanemap):
-    from networks import main_route_edges
+    from networks import main_route
 
     lm = curved_lanemap
-    lanes = lm.route_path(int(lm.lanes_of(main_route_edges(lm.net_path)[0])[1]), 3000.0)
+    lanes = lm.route_path(int(lm.lanes_of(main_route(lm)[0])[1]), 3000.0)
     T, v = 400, 25.0
     s = 100.0 + np.arange(T) * DT * v
     start = np.concatenate([[0.0], np.cumsum(lm.length[lanes])])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import networks
-from networks import PRESETS, HighwayParams, LaneMap, UserError, main_route_edges, resolve_network
+from networks import PRESETS, HighwayParams, LaneMap, UserError, main_route, resolve_network
 from networks.cache import entry_dir
 from networks.highway import build_highway, reference_curve
 from networks.sumo_tools import SumoToolError, find_tool, run_tool
@@ -56,7 +56,7 @@ EXPECTED_MAIN_LANES = {
 
 @pytest.mark.parametrize("name", list(EXPECTED_MAIN_LANES))
 def test_highway_presets_lane_counts_and_main_route(name, nets, maps):
-    edges = main_route_edges(nets[name])
+    edges = main_route(LaneMap.from_net(nets[name]))
     assert edges == [f"main.{i}" for i in range(len(edges))]
     assert [_edge_lanes(maps[name], e) for e in edges] == EXPECTED_MAIN_LANES[name]
     assert edges == networks.main_edge_ids(PRESETS[name])
@@ -102,7 +102,7 @@ def test_source_coordinates_kept(nets, maps):
     end, _ = reference_curve(p, np.array([p.length]))
     assert float(j["m0"].get("x")) == pytest.approx(0.0, abs=0.01)
     assert float(j["m0"].get("y")) == pytest.approx(0.0, abs=0.01)
-    last = j[f"m{len(main_route_edges(nets['highway-curved']))}"]
+    last = j[f"m{len(main_route(LaneMap.from_net(nets['highway-curved'])))}"]
     assert (float(last.get("x")), float(last.get("y"))) == pytest.approx(tuple(end[0]), abs=0.01)
     # the leftmost lane's centreline sits half a lane right of the median, starting at x = 0
     lm = maps["highway-3lane"]
