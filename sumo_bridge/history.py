@@ -29,7 +29,7 @@ class AgentHistory:
         nT, nA = max(T, steps), max(A, agents)
         if (nT, nA) == (T, A):
             return
-        nT, nA = (2 * T if nT > T else T), (2 * A if nA > A else A)
+        nT, nA = (max(2 * T, nT) if nT > T else T), (max(2 * A, nA) if nA > A else A)
         self.t = np.concatenate([self.t, np.full(nT - T, np.nan)])
         for k, arr in self.data.items():
             grown = np.full((nT, nA), np.nan)

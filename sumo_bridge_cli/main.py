@@ -11,7 +11,7 @@ import sys
 
 from networks.errors import UserError
 
-SUBCOMMANDS = ["run"]
+SUBCOMMANDS = ["run", "collect"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -74,3 +74,14 @@ def test_same_observation_from_a_saved_log(setting):
         np.testing.assert_array_equal(a.neighbor_agents_past, c.neighbor_agents_past)
         np.testing.assert_array_equal(a.lanes, c.lanes)
         np.testing.assert_array_equal(a.ego_state, c.ego_state)
+
+
+def test_history_grows_past_any_capacity():
+    h = AgentHistory(0.1, capacity_steps=2, capacity_agents=2)
+    for k in range(5):
+        n = 10 * (k + 1)  # more new agents at once than double the capacity
+        ids = [f"v{i}" for i in range(n)]
+        h.append(0.1 * k, VehicleStates(ids, np.arange(n, dtype=float), np.zeros(n), np.zeros(n), np.ones(n),
+                                        np.zeros(n), np.full(n, 4.0), np.full(n, 2.0)))
+    arrays = h.trimmed()
+    assert arrays["x"].shape == (5, 50) and np.isnan(arrays["x"][0, 10:]).all() and arrays["x"][4, 49] == 49.0

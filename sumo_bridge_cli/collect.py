@@ -1,0 +1,31 @@
+"""`sumo-bridge collect`: record SUMO traffic and slice it into training samples."""
+from __future__ import annotations
+
+from networks.errors import UserError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("collect", help="record SUMO traffic on generated networks into sample shards",
+                       description="Record SUMO traffic at 10 Hz on a family of generated networks (random lane "
+                                   "counts, curvature, ramps, lane drops, urban grid; traffic models, densities, "
+                                   "lane-change models) and slice it with the closed loop's observation builder.")
+    p.add_argument("-o", "--out", required=True, help="data directory (shards + manifest.json)")
+    p.add_argument("--sims", type=int, default=96, help="simulations to record (default 96)")
+    p.add_argument("--record", type=float, default=60.0, help="seconds recorded per simulation (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="recipe seed: same seed, same data (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=execute)
+
+
+def execute(args) -> int:
+    from planners.data.collect import collect
+    from planners.data.recipe import Recipe
+
+    if args.sims < 1 or args.workers < 1 or args.record <= 10.0:
+        raise UserError("--sims and --workers must be >= 1 and --record > 10 s (history + future need 10 s)")
+    manifest = collect(Recipe(sims=args.sims, seed=args.seed, record_s=args.record), args.out, args.workers,
+                       progress=not args.quiet)
+    print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards, {manifest['wall_s']:.0f} s wall, "
+          f"{manifest['samples_per_s_per_core']:.1f} samples/s per core -> {args.out}")
+    return 0
