@@ -47,6 +47,17 @@ def _polygons(geom) -> list[Polygon]:
     return [g for g in shapely.get_parts(geom) if g.geom_type == "Polygon" and g.area > 0.0]
 
 
+def _map_drivable_area(net_path: Path | None) -> list[Polygon]:
+    """The map's own drivable area where a converter left one beside the net (nuPlan maps:
+    ``OUT.drivable.poly.xml``): road segments, intersections, car parks are wider than SUMO's lanes."""
+    if net_path is None:
+        return []
+    from networks.nuplan.drivable import drivable_path, read_drivable  # noqa: PLC0415 - only for converted maps
+
+    area = read_drivable(drivable_path(Path(net_path)))
+    return [] if area is None else _polygons(area)
+
+
 def _as_points(xy: np.ndarray) -> np.ndarray:
     return np.asarray(xy, dtype=float).reshape(-1, 2)
 
@@ -194,12 +205,14 @@ class LaneMap:
 
     @cached_property
     def drivable_area(self):
-        """Union of every lane polygon and junction shape (a shapely (Multi)Polygon)."""
+        """Union of every lane polygon and junction shape, and of the map's drivable area where one lies
+        beside the net (a shapely (Multi)Polygon)."""
         ok = self.length > 1e-6
         lines = [LineString(self._centerlines[i]) for i in np.flatnonzero(ok)]
         polys = list(shapely.buffer(np.array(lines, dtype=object), self.width[ok] / 2.0, cap_style="flat"))
         for shape in self.junction_shapes:
             polys.extend(_polygons(shapely.make_valid(Polygon(shape))))
+        polys.extend(_map_drivable_area(self.net_path))
         area = shapely.union_all(_polygons(shapely.union_all(polys)))
         shapely.prepare(area)
         return area

@@ -136,13 +136,19 @@ def _widths(raw: RawMap, lines: list[np.ndarray], left: np.ndarray, right: np.nd
     if ok.size == 0:
         return width
     k = len(WIDTH_SAMPLES)
-    base = shapely.linestrings([lines[i] for i in ok]) if ok.size else np.array([])
+    base = linestrings([lines[i] for i in ok])
     pts = shapely.line_interpolate_point(np.repeat(base, k), np.tile(WIDTH_SAMPLES, ok.size), normalized=True)
     dl = shapely.distance(pts, np.repeat(bnd.geom[li[ok]], k)).reshape(-1, k)
     dr = shapely.distance(pts, np.repeat(bnd.geom[ri[ok]], k)).reshape(-1, k)
     w = np.median(dl + dr, axis=1)
     width[ok] = np.where(np.isfinite(w) & (w >= MIN_WIDTH) & (w <= MAX_WIDTH), w, DEFAULT_WIDTH)
     return width
+
+
+def linestrings(lines: list[np.ndarray]) -> np.ndarray:
+    """Many polylines -> an array of LineStrings in one shapely call."""
+    sizes = np.array([len(p) for p in lines], dtype=np.intp)
+    return shapely.linestrings(np.concatenate(lines), indices=np.repeat(np.arange(len(lines)), sizes))
 
 
 def _stop_lines(text: str) -> tuple[str, ...]:

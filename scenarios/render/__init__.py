@@ -7,8 +7,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from .animation import RenderStats, check_output, frame_steps, write_gif, write_png
 from .data import OVERLAYS, RunView, load_run
 from .frame import FrameRenderer
@@ -56,5 +54,3 @@ def render_run(run_dir: str | Path, out: str | Path, at: float | None = None, fp
         n = write_gif((renderer.render(k) for k in bar), out, seconds, style)
     return RenderStats(out, n, time.perf_counter() - t_start, (style.width_px, style.height_px))
 
-
-_ = np  # numpy is part of the public array API of this package

@@ -6,10 +6,9 @@ long run never holds every frame in memory.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Iterable, Iterator
 
 import numpy as np
 from PIL import Image
@@ -94,11 +93,5 @@ def write_gif(frames: Iterable[np.ndarray], path: str | Path, seconds_per_frame:
 class RenderStats:
     path: Path
     frames: int
-    seconds: float
+    seconds: float  # wall time of the whole render, loading included
     size: tuple[int, int]  # (width, height) pixels
-
-
-def timed(fn: Callable[[], tuple[Path, int]], size: tuple[int, int]) -> RenderStats:
-    t0 = time.perf_counter()
-    path, n = fn()
-    return RenderStats(path, n, time.perf_counter() - t0, size)

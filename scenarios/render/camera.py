@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+LOOKAHEAD_FRACTION = 0.4  # at most this share of the half window between the ego and the view centre
+
 
 def _ffill(a: np.ndarray) -> np.ndarray:
     """Forward- then back-fill NaNs along axis 0, so frames without an ego keep the last view."""
@@ -29,9 +31,12 @@ def _smooth(a: np.ndarray, window: int) -> np.ndarray:
 def follow(x: np.ndarray, y: np.ndarray, heading: np.ndarray, width_m: float, aspect: float,
            lookahead_m: float = 20.0, smooth_steps: int = 11) -> np.ndarray:
     """[T, 4] (xmin, xmax, ymin, ymax) per frame: a width_m x width_m*aspect window, north up, centred
-    `lookahead_m` ahead of the ego along its (smoothed) heading. aspect = axes height / axes width."""
+    `lookahead_m` ahead of the ego along its (smoothed) heading, each component capped at LOOKAHEAD_FRACTION
+    of the half window (a wide, flat window must not push a northbound ego out of the picture).
+    aspect = axes height / axes width."""
     x, y = _ffill(x), _ffill(y)
     h = _smooth(np.unwrap(_ffill(heading)), smooth_steps)
-    cx, cy = x + lookahead_m * np.cos(h), y + lookahead_m * np.sin(h)
     hw, hh = 0.5 * width_m, 0.5 * width_m * aspect
+    cx = x + np.clip(lookahead_m * np.cos(h), -LOOKAHEAD_FRACTION * hw, LOOKAHEAD_FRACTION * hw)
+    cy = y + np.clip(lookahead_m * np.sin(h), -LOOKAHEAD_FRACTION * hh, LOOKAHEAD_FRACTION * hh)
     return np.stack([cx - hw, cx + hw, cy - hh, cy + hh], axis=-1)

@@ -5,8 +5,9 @@ RunLog attributes); each is drawn when present, so the renderer is ready before 
 """
 from __future__ import annotations
 
+import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -72,14 +73,20 @@ def read_result(run_dir: Path) -> dict:
         raise UserError(f"cannot read {run_dir / 'result.json'}: {err}") from err
 
 
-def _overlays(log: RunLog, npz: Path) -> dict[str, np.ndarray]:
-    """Optional arrays: RunLog attributes first (once the engine records them), else keys of runlog.npz."""
-    out = {name: np.asarray(getattr(log, name)) for name in OVERLAYS if getattr(log, name, None) is not None}
-    missing = [n for n in OVERLAYS if n not in out]
-    if missing:
-        with np.load(npz, allow_pickle=False) as z:
-            out.update({n: z[n] for n in missing if n in z.files})
-    return {k: v.astype(float) for k, v in out.items() if v.size}
+def read_log(npz: Path) -> tuple[RunLog, dict[str, np.ndarray]]:
+    """(the run log, overlays). Overlays come from RunLog attributes once the engine records them, else
+    from extra keys of runlog.npz; RunLog.load stays the one reader of the log, fed the known keys only."""
+    known = {f.name for f in fields(RunLog)}
+    with np.load(npz, allow_pickle=False) as z:
+        extra = {k: z[k] for k in z.files if k not in known}
+        if extra:
+            buf = io.BytesIO()
+            np.savez(buf, **{k: z[k] for k in z.files if k in known})
+            buf.seek(0)
+    log = RunLog.load(buf if extra else npz)
+    out = {n: np.asarray(getattr(log, n)) for n in OVERLAYS if getattr(log, n, None) is not None}
+    out.update({n: extra[n] for n in OVERLAYS if n in extra and n not in out})
+    return log, {k: v.astype(float) for k, v in out.items() if v.size}
 
 
 def load_run(run_dir: str | Path) -> RunView:
@@ -90,9 +97,9 @@ def load_run(run_dir: str | Path) -> RunView:
     if not net:
         raise UserError(f"{path / 'result.json'} names no network (config.net_path)")
     try:
-        log = RunLog.load(path / "runlog.npz")
-    except (OSError, ValueError, KeyError, TypeError) as err:
+        log, overlays = read_log(path / "runlog.npz")
+    except (OSError, ValueError, KeyError, TypeError, EOFError) as err:
         raise UserError(f"cannot read {path / 'runlog.npz'}: {err}") from err
     if log.num_steps == 0:
         raise UserError(f"{path} holds an empty run log")
-    return RunView(path, log, LaneMap.from_net(net), result, _overlays(log, path / "runlog.npz"))
+    return RunView(path, log, LaneMap.from_net(net), result, overlays)

@@ -59,7 +59,7 @@ class FrameRenderer:
         self._order = np.argsort(prio, kind="stable")
         self._boxes = PolyCollection([], edgecolors="none", zorder=5)
         self._fronts = LineCollection([], colors=style.front_edge, linewidths=1.5, zorder=5.5)
-        self._preds = LineCollection([], colors=style.prediction, linewidths=1.0, alpha=0.8, zorder=3)
+        self._preds = LineCollection([], colors=style.prediction, linewidths=1.2, zorder=3)
         for a in (self._boxes, self._fronts, self._preds):
             self.ax.add_collection(a, autolim=False)
         (self._ego_plan,) = self.ax.plot([], [], color=style.ego_plan, lw=2.0, zorder=4, solid_capstyle="round")
@@ -83,7 +83,7 @@ class FrameRenderer:
             handles.append(Line2D([], [], color=s.prediction, lw=1, label="predictions"))
         if "guide_path" in ov:
             handles.append(Line2D([], [], color=s.guide_path, lw=1.5, ls="--", label="guidance target"))
-        self.ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.8, ncol=len(handles))
+        self.ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.8, ncol=min(len(handles), 4))
 
     # --- per frame -------------------------------------------------------------------------
 

@@ -38,12 +38,12 @@ def score_line(result: dict) -> str:
     if "score" not in m:
         return ""
     failed = [k for k, v in (m.get("multipliers") or {}).items() if v < 1.0]
-    low = [k for k, v in (m.get("weighted") or {}).items() if v < 0.999]
-    parts = [f"score {100.0 * m['score']:.1f}"]
+    parts = [f"score {100.0 * m['score']:.2f}"]
     if failed:
         parts.append("x0: " + ", ".join(failed))
-    if low:
-        parts.append("low: " + ", ".join(low))
+    weighted = m.get("weighted") or {}
+    if weighted:
+        parts.append(" ".join(f"{k} {v:.2f}" for k, v in weighted.items()))
     ttc = m.get("min_ttc")
     if ttc is not None and np.isfinite(ttc):
         parts.append(f"min TTC {ttc:.2f} s")

@@ -1,0 +1,1 @@
+"""The diffusion traffic model: scene encoder, DiT and SSDS decoders, VP SDE, DPM-Solver++."""

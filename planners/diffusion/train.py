@@ -1,0 +1,136 @@
+"""Training: AdamW with warm-up, EMA, gradient clipping, perturbation augmentation, resumable checkpoints."""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from networks.errors import UserError
+from planners.data.shards import load_shards, read_manifest
+
+from . import checkpoint, sde
+from .augment import perturb
+from .batch import model_batch, to_tensors
+from .encoder import ModelConfig
+from .evaluate import validate, x0_loss
+from .model import DiffusionModel
+from .normalise import compute_stats, traj_to_model
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class TrainConfig:
+    decoder: str = "dit"
+    steps: int = 20000
+    batch: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup: int = 500
+    ema: float = 0.999
+    clip: float = 5.0
+    augment_p: float = 0.5
+    seed: int = 0
+    eval_every: int = 1000
+    val_fraction: float = 0.1
+    threads: int = 2
+    dim: int = 96
+    decoder_depth: int = 3
+
+
+def split_shards(manifest: dict, fraction: float) -> tuple[list[str], list[str]]:
+    """Held out by simulation (whole shards), so validation scenes are never seen in training."""
+    names = [s["file"] for s in manifest["shards"] if s["samples"]]
+    if len(names) < 2:
+        raise UserError("the data directory needs at least 2 non-empty shards (train + validation)")
+    n_val = max(1, int(round(fraction * len(names))))
+    return names[:-n_val], names[-n_val:]
+
+
+def _lr(step: int, cfg: TrainConfig) -> float:
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    frac = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0))))
+
+
+def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: bool = True) -> dict:
+    torch.set_num_threads(cfg.threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = read_manifest(data_dir)
+    train_names, val_names = split_shards(manifest, cfg.val_fraction)
+    arrays = load_shards(data_dir, train_names)
+    val = load_shards(data_dir, val_names)
+    obs_config = manifest["recipe"]["observation"]
+    n_pred = manifest["recipe"]["predicted_neighbors"]
+    mcfg = ModelConfig(dim=cfg.dim, decoder=cfg.decoder, decoder_depth=cfg.decoder_depth, agents=1 + n_pred,
+                       future=manifest["recipe"]["future_frames"], past_frames=manifest["recipe"]["past_frames"],
+                       lane_points=obs_config["lane_points"])
+    ckpt_path = out / CHECKPOINT
+    model = DiffusionModel(mcfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    meta = {"train": asdict(cfg), "data": {"dir": str(data_dir), "recipe_key": manifest["recipe_key"],
+                                           "recipe": manifest["recipe"], "train_samples": len(arrays["future"]),
+                                           "val_samples": len(val["future"])},
+            "step": 0, "wall_s": 0.0, "history": []}
+    if ckpt_path.is_file():  # resume
+        model, stats, _, meta, blob = checkpoint.load(ckpt_path, expect_decoder=cfg.decoder, use_ema=False)
+        model.train()
+        opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        opt.load_state_dict(blob["optimizer"])
+        ema = blob["ema"]
+        meta["train"]["steps"] = cfg.steps
+    else:
+        stats = compute_stats(to_tensors(arrays, np.arange(min(len(arrays["future"]), 5000))))
+    rng = np.random.default_rng(cfg.seed + meta["step"])
+    gen = torch.Generator().manual_seed(cfg.seed + meta["step"])
+    n = len(arrays["future"])
+    start, tic = meta["step"], time.perf_counter()
+    bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.decoder}", unit="step", disable=not progress)
+    model.train()
+    step = start
+    for step in range(start, cfg.steps):
+        raw = to_tensors(arrays, rng.integers(0, n, cfg.batch))
+        raw = perturb(raw, cfg.augment_p, generator=gen)
+        b = model_batch(raw, stats, mcfg.agents)
+        x0 = traj_to_model(raw["future"])
+        t = sde.T_MIN + (1 - sde.T_MIN) * torch.rand(cfg.batch, generator=gen)
+        loss = x0_loss(model, b, x0, t, torch.randn(x0.shape, generator=gen))
+        for g in opt.param_groups:
+            g["lr"] = _lr(step, cfg)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+        opt.step()
+        with torch.no_grad():
+            for k, v in model.state_dict().items():
+                if v.dtype.is_floating_point:
+                    ema[k].mul_(cfg.ema).add_(v.detach(), alpha=1 - cfg.ema)
+                else:
+                    ema[k].copy_(v)
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss.item():.4f}")
+        done = step + 1
+        if done % cfg.eval_every == 0 or done == cfg.steps:
+            meta["step"] = done
+            meta["wall_s"] += time.perf_counter() - tic
+            tic = time.perf_counter()
+            ema_model = DiffusionModel(mcfg)
+            ema_model.load_state_dict(ema)
+            ema_model.eval()
+            metrics = validate(ema_model, val, stats)
+            metrics.update(step=done, train_loss=float(loss.item()), wall_s=meta["wall_s"])
+            meta["history"].append(metrics)
+            meta["validation"] = metrics
+            checkpoint.save(ckpt_path, model, stats, obs_config, meta, ema=ema, optimizer=opt.state_dict())
+            (out / "history.json").write_text(json.dumps(meta["history"], indent=2))
+            bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}))
+    bar.close()
+    return meta

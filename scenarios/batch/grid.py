@@ -1,0 +1,224 @@
+"""The grid file (TOML): factors whose cartesian product is the batch.
+
+    name = "tm-sweep"                 # optional, default: the file's stem
+    [batch]
+    timeout_s = 120                   # per run; default 60 s + 10 x the simulated duration
+    [grid]
+    scenarios = ["nominal"]
+    planners = ["idm"]
+    networks = ["highway-3lane", {family = "highway", lanes = [2, 3], curvature = ["straight", "s-curve"]}]
+    traffic_models = ["idm", "krauss", {model = "idm", tau = {min = 1.0, max = 2.0, num = 3}}]
+    lane_change = "lc2013"
+    seeds = 4                          # the first 4 seeds, or a list, or a range table
+    duration = 20.0
+
+Everything is checked while the file is read (names, ranges, generator parameters, planner
+imports) so that a bad grid fails with one line before any run starts.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from networks.errors import UserError
+from networks.presets import DEFAULT_NETWORK
+from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
+
+from .netspec import NetworkSpec, PreparedNetwork, parse_networks
+from .registry import SCENARIOS, normalise, scenario_kind
+from .traffic import TrafficSpec, parse_traffic_models
+from .values import expand, fail
+
+HASH_VERSION = 1
+MAX_RUNS = 100_000
+TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
+STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One cell of the grid, before its network is resolved."""
+
+    scenario: str
+    planner: str
+    network: NetworkSpec
+    traffic: TrafficSpec
+    params: dict
+
+    def factors(self) -> dict[str, Any]:
+        """Flat factor columns for the store and the reports."""
+        return {"scenario": self.scenario, "planner": self.planner, **self.network.factors(),
+                **self.traffic.factors(), **self.params}
+
+    def config(self, net: PreparedNetwork) -> dict:
+        """The full configuration of the run: what its hash (identity) is computed over."""
+        return {"hash_version": HASH_VERSION, "scenario": self.scenario, "planner": self.planner,
+                "network": net.identity(), "traffic": {"model": self.traffic.model,
+                                                       "overrides": self.traffic.vtype_overrides()},
+                "params": self.params}
+
+
+@dataclass
+class RayOptions:
+    """How a Ray cluster gets code that is not installed on its nodes."""
+
+    py_modules: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Grid:
+    name: str
+    path: Path
+    text: str
+    runs: list[RunSpec]
+    timeout_s: float | None = None
+    ray: RayOptions = field(default_factory=RayOptions)
+
+    def run_timeout(self, spec: RunSpec) -> float:
+        if self.timeout_s is not None:
+            return self.timeout_s
+        return 60.0 + 10.0 * float(spec.params.get("duration") or 20.0)
+
+
+def load_grid(path: str | Path) -> Grid:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise UserError(f"cannot read grid file {path}: {err.strerror or err}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise UserError(f"grid file {path} is not valid TOML: {err}") from None
+    return parse_grid(data, path, text)
+
+
+def parse_grid(data: dict, path: Path, text: str = "") -> Grid:
+    unknown = sorted(set(data) - set(TOP_LEVEL))
+    if unknown:
+        raise UserError(f"grid {path.name}: unknown key {unknown[0]!r} at the top level; "
+                        f"expected {', '.join(TOP_LEVEL)} (factors go under [grid])")
+    name = str(data.get("name", path.stem.removesuffix(".grid")))
+    timeout = _batch_options(data.get("batch", {}))
+    ray = _ray_options(data.get("ray", {}))
+    runs = expand_grid(_table(data.get("grid", {}), "[grid]"), path.parent)
+    return Grid(name, path, text, runs, timeout, ray)
+
+
+def _table(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise fail(where, "must be a table")
+    return value
+
+
+def _batch_options(raw: Any) -> float | None:
+    raw = _table(raw, "[batch]")
+    for key in raw:
+        if key != "timeout_s":
+            raise fail("[batch]", f"unknown key {key!r}; expected timeout_s")
+    if "timeout_s" not in raw:
+        return None
+    t = raw["timeout_s"]
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+        raise fail("[batch] timeout_s", f"{t!r} must be a positive number of seconds")
+    return float(t)
+
+
+def _ray_options(raw: Any) -> RayOptions:
+    raw = _table(raw, "[ray]")
+    for key in raw:
+        if key != "py_modules":
+            raise fail("[ray]", f"unknown key {key!r}; expected py_modules")
+    mods = raw.get("py_modules", [])
+    if not isinstance(mods, list) or not all(isinstance(m, str) for m in mods):
+        raise fail("[ray] py_modules", "must be a list of module names")
+    return RayOptions(list(mods))
+
+
+def _names(grid: dict, key: str, default: str) -> list[str]:
+    levels = expand(key, grid.get(key, default))
+    for i, v in enumerate(levels):
+        if not isinstance(v, str):
+            raise fail(f"{key}[{i}]", f"{v!r} must be a name")
+    return levels
+
+
+def check_planner(where: str, spec: str) -> None:
+    """Built-in name or an importable `package.module:Class` (constructed only in the workers)."""
+    from planners.registry import BUILTIN
+
+    if spec in BUILTIN:
+        return
+    if ":" not in spec:
+        raise fail(where, f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
+    module_name, _, cls_name = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as err:
+        raise fail(where, f"cannot import planner module {module_name!r}: {err}") from None
+    if not hasattr(module, cls_name):
+        raise fail(where, f"module {module_name!r} has no class {cls_name!r}")
+
+
+def _seeds(raw: Any) -> list[int]:
+    if isinstance(raw, int) and not isinstance(raw, bool):
+        if raw < 1:
+            raise fail("seeds", f"{raw} must be >= 1 (the first N seeds), a list or a range table")
+        return list(range(raw))
+    levels = expand("seeds", raw, integer=True)
+    for v in levels:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise fail("seeds", f"{v!r} must be an integer >= 0")
+    return levels
+
+
+def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
+    """All cells of the grid, in a fixed order (seeds innermost), duplicates removed."""
+    scenarios = _names(grid, "scenarios", "nominal")
+    kinds = [scenario_kind(s, "scenarios") for s in scenarios]
+    param_names = {p for kind in kinds for p in kind.params}
+    known = set(STRUCTURAL) | {p for name in SCENARIOS for p in SCENARIOS[name]().params}
+    for key in grid:
+        if key not in known or key == "seed":
+            raise fail(key, f"unknown factor {key!r}; known factors: {', '.join(sorted(known - {'seed'}))}")
+        if key not in STRUCTURAL and key not in param_names:
+            raise fail(key, f"factor {key!r} does not apply to scenarios {', '.join(scenarios)}")
+    planners = _names(grid, "planners", "idm")
+    for i, p in enumerate(planners):
+        check_planner(f"planners[{i}]", p)
+    networks = parse_networks(grid.get("networks", DEFAULT_NETWORK), base_dir)
+    traffic = parse_traffic_models(grid.get("traffic_models", DEFAULT_TRAFFIC_MODEL))
+    seeds = _seeds(grid.get("seeds", 1))
+
+    runs: list[RunSpec] = []
+    for scenario, kind in zip(scenarios, kinds):
+        levels: list[tuple[str, list]] = []
+        for name, param in kind.params.items():
+            if name == "seed":
+                continue
+            values = expand(name, grid[name], integer=param.integer) if name in grid else [param.default]
+            for i, v in enumerate(values):
+                if name in grid:
+                    param.check(f"{name}[{i}]" if len(values) > 1 else name, v)
+            levels.append((name, values))
+        levels.append(("seed", seeds))
+        combos: list[dict] = [{}]
+        for name, values in levels:
+            combos = [{**c, name: v} for c in combos for v in values]
+            if len(combos) * len(planners) * len(networks) * len(traffic) > MAX_RUNS:
+                raise UserError(f"grid expands to more than {MAX_RUNS} runs; split it")
+        for planner in planners:
+            for net in networks:
+                for tm in traffic:
+                    for combo in combos:
+                        runs.append(RunSpec(scenario, planner, net, tm, normalise(kind, combo)))
+    unique = {_key(r): r for r in runs}
+    return list(unique.values())
+
+
+def _key(r: RunSpec) -> tuple:
+    return (r.scenario, r.planner, r.network, r.traffic, tuple(sorted(r.params.items(), key=lambda kv: kv[0])))

@@ -1,0 +1,149 @@
+"""The local engine: a pool of worker processes, one SUMO each, fed one task at a time.
+
+Not concurrent.futures: a run stuck past its timeout must be killed without losing the pool, and
+a worker that dies (a crash inside SUMO) must cost one run, not the batch. Workers are started
+through forkserver (spawn where there is none), never plain fork, since libsumo holds global state;
+the forkserver preloads the heavy imports so replacing a worker is cheap. A worker exits after a
+failed run, so a broken libsumo state never leaks into the next run.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import multiprocessing.connection as mpc
+import signal
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from .task import RunRecord, RunTask
+from .worker import HARD_TIMEOUT_GRACE_S, worker_name
+
+PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm"]
+
+
+def _context():
+    methods = mp.get_all_start_methods()
+    if "forkserver" in methods:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+        return ctx
+    return mp.get_context("spawn")
+
+
+def _worker_main(conn) -> None:
+    """Run tasks from the pipe until it closes; exit after a failure (fresh libsumo next time)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
+    from .worker import execute
+
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        rec = execute(task, Path(task.net_path), Path(task.run_dir))
+        try:
+            conn.send(rec)
+        except (BrokenPipeError, OSError):
+            return
+        if not rec.ok:
+            return
+
+
+@dataclass
+class _Slot:
+    proc: mp.process.BaseProcess
+    conn: mpc.Connection
+    task: RunTask | None = None
+    deadline: float = 0.0
+    started: float = 0.0
+
+
+class LocalPool:
+    def __init__(self, workers: int):
+        self.workers = max(1, workers)
+        self.ctx = _context()
+
+    def _spawn(self) -> _Slot:
+        parent, child = self.ctx.Pipe(duplex=True)
+        proc = self.ctx.Process(target=_worker_main, args=(child,), daemon=True, name="sumo-bridge-worker")
+        proc.start()
+        child.close()
+        return _Slot(proc, parent)
+
+    @staticmethod
+    def _stop(slot: _Slot, kill: bool = False) -> None:
+        if kill and slot.proc.is_alive():
+            slot.proc.kill()
+        else:
+            try:
+                slot.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        slot.proc.join(timeout=5.0)
+        if slot.proc.is_alive():
+            slot.proc.kill()
+            slot.proc.join(timeout=5.0)
+        slot.conn.close()
+
+    def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
+        queue = deque(tasks)
+        idle = [self._spawn() for _ in range(min(self.workers, len(tasks)))]
+        busy: list[_Slot] = []
+        try:
+            while queue or busy:
+                while queue and idle:
+                    slot = idle.pop()
+                    slot.task = queue.popleft()
+                    slot.started = time.time()
+                    slot.deadline = time.monotonic() + slot.task.timeout_s + HARD_TIMEOUT_GRACE_S
+                    slot.conn.send(slot.task)
+                    busy.append(slot)
+                wait_s = max(0.0, min(s.deadline for s in busy) - time.monotonic())
+                mpc.wait([s.conn for s in busy] + [s.proc.sentinel for s in busy], timeout=wait_s)
+                for slot in list(busy):
+                    rec = self._collect(slot)
+                    if rec is None:
+                        continue
+                    busy.remove(slot)
+                    task, slot.task = slot.task, None
+                    if rec.ok and slot.proc.is_alive():
+                        idle.append(slot)
+                    else:  # the worker exits after a failure by itself (or was killed at the hard timeout)
+                        self._stop(slot)
+                        if queue:
+                            idle.append(self._spawn())
+                    on_record(rec)
+        finally:
+            for slot in idle:
+                self._stop(slot)
+            for slot in busy:
+                self._stop(slot, kill=True)
+
+    def _collect(self, slot: _Slot) -> RunRecord | None:
+        """The slot's record if its run is over: sent back, died, or past the hard timeout."""
+        task = slot.task
+        if slot.conn.poll():
+            try:
+                return slot.conn.recv()
+            except (EOFError, OSError):
+                pass
+        elif slot.proc.is_alive():
+            if time.monotonic() < slot.deadline:
+                return None
+            slot.proc.kill()
+            return _failed(task, slot, "timeout",
+                           f"RunTimeout: killed after {task.timeout_s + HARD_TIMEOUT_GRACE_S:g} s (hard timeout)")
+        slot.proc.join(timeout=1.0)
+        return _failed(task, slot, "worker", f"WorkerDied: worker process exited with code {slot.proc.exitcode} "
+                                             "during the run (a crash in SUMO or the planner?)")
+
+
+def _failed(task: RunTask, slot: _Slot, kind: str, error: str) -> RunRecord:
+    now = time.time()
+    pid = slot.proc.pid
+    return RunRecord(task.config_hash, "failed", kind, error, started_at=slot.started, finished_at=now,
+                     wall_s=now - slot.started, worker=f"{worker_name().split(':')[0]}:{pid}")

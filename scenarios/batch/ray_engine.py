@@ -1,0 +1,160 @@
+"""The Ray engine: the same tasks as the local pool, as Ray tasks on a local instance or a cluster.
+
+A worker on another machine cannot read the driver's disk, so each task gets its network as bytes
+through Ray's object store (one `ray.put` per distinct network), its configuration in the task, and
+the planner as a module name (installed there, or shipped with the grid's `[ray] py_modules`).
+The run directory comes back as bytes in the record and the driver writes it next to its store.
+A local instance starts with the dashboard off, no usage reporting, and as many CPUs as asked.
+"""
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+from networks.errors import UserError
+
+from .task import RunRecord, RunTask
+from .worker import HARD_TIMEOUT_GRACE_S, execute
+
+
+def materialise_network(digest: str, name: str, data: bytes) -> Path:
+    """The shipped network as a file in this machine's cache (written once, atomically)."""
+    from networks.cache import cache_root
+
+    path = cache_root() / "batch-networks" / f"{digest[:16]}-{name}"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    return path
+
+
+def run_remote(task: RunTask, net_bytes: bytes) -> RunRecord:
+    """The Ray task body: run in a private temp dir, return the record with the files attached."""
+    net_path = materialise_network(task.net_digest, task.net_name, net_bytes)
+    tmp = Path(tempfile.mkdtemp(prefix="sumo-bridge-run-"))
+    try:
+        run_dir = tmp / "run"
+        rec = execute(task, net_path, run_dir)
+        if rec.ok:
+            rec.files = {p.relative_to(run_dir).as_posix(): p.read_bytes()
+                         for p in sorted(run_dir.rglob("*")) if p.is_file()}
+        rec.run_dir = None
+        return rec
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_run_files(run_dir: Path, files: dict[str, bytes]) -> None:
+    """Put a shipped run directory in place, complete or not at all."""
+    partial = run_dir.with_name(f"{run_dir.name}.partial-driver")
+    shutil.rmtree(partial, ignore_errors=True)
+    for rel, data in files.items():
+        target = partial / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+    shutil.rmtree(run_dir, ignore_errors=True)
+    os.replace(partial, run_dir)
+
+
+def _module_dirs(names: list[str]) -> list[str]:
+    out = []
+    for name in names:
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None:
+            raise UserError(f"[ray] py_modules: cannot find module {name!r} to ship")
+        path = Path(spec.origin)
+        out.append(str(path.parent if path.name == "__init__.py" else path))
+    return out
+
+
+class RayEngine:
+    def __init__(self, address: str | None = None, workers: int | None = None, py_modules: list[str] | None = None):
+        self.address = address
+        self.workers = workers
+        self.py_modules = py_modules or []
+        self._started = False
+
+    def _init(self):
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        try:
+            import ray
+        except ImportError as err:
+            raise UserError(f"--engine ray needs the ray package: {err}") from None
+        if ray.is_initialized():
+            return ray
+        runtime_env = {"py_modules": _module_dirs(self.py_modules)} if self.py_modules else None
+        kwargs = dict(log_to_driver=False, runtime_env=runtime_env, configure_logging=False)
+        try:
+            if self.address:
+                ray.init(address=self.address, **kwargs)
+            else:
+                ray.init(num_cpus=self.workers or os.cpu_count(), include_dashboard=False,
+                         dashboard_host="127.0.0.1", **kwargs)
+        except (ConnectionError, RuntimeError, ValueError) as err:
+            where = self.address or "a local instance"
+            raise UserError(f"cannot start Ray on {where}: {' '.join(str(err).split())[:300]}") from None
+        self._started = True
+        return ray
+
+    def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
+        if not tasks:
+            return
+        ray = self._init()
+        try:
+            self._run(ray, tasks, on_record)
+        finally:
+            if self._started:
+                ray.shutdown()
+                self._started = False
+
+    def _run(self, ray, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_remote)
+        refs: dict[str, object] = {}
+        for task in tasks:  # one object per distinct network, shared by all its runs
+            if task.net_digest not in refs:
+                refs[task.net_digest] = ray.put(Path(task.net_path).read_bytes())
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        window = max(1, min(cpus, self.workers or cpus))  # in flight ~ running, so deadlines mean something
+        queue = list(reversed(tasks))
+        flight: dict[object, tuple[RunTask, float, float]] = {}
+        while queue or flight:
+            while queue and len(flight) < window:
+                task = queue.pop()
+                ship = RunTask(**{**task.__dict__, "net_path": None, "run_dir": None})
+                ref = remote.remote(ship, refs[task.net_digest])
+                flight[ref] = (task, time.time(), time.monotonic() + task.timeout_s + HARD_TIMEOUT_GRACE_S)
+            wait_s = max(0.1, min(d for _, _, d in flight.values()) - time.monotonic())
+            ready, _ = ray.wait(list(flight), num_returns=1, timeout=wait_s)
+            for ref in ready:
+                task, started, _ = flight.pop(ref)
+                on_record(self._finish(ray, ref, task, started))
+            now = time.monotonic()
+            for ref in [r for r, (_, _, d) in flight.items() if d < now]:
+                task, started, _ = flight.pop(ref)
+                ray.cancel(ref, force=True)
+                on_record(RunRecord(task.config_hash, "failed", "timeout",
+                                    f"RunTimeout: cancelled after {task.timeout_s + HARD_TIMEOUT_GRACE_S:g} s "
+                                    "(hard timeout)", started_at=started, finished_at=time.time(),
+                                    wall_s=time.time() - started, worker="ray"))
+
+    @staticmethod
+    def _finish(ray, ref, task: RunTask, started: float) -> RunRecord:
+        try:
+            rec: RunRecord = ray.get(ref)
+        except Exception as err:  # the worker died or Ray lost the task: that run fails, the batch goes on
+            msg = " ".join(str(err).split())[:500]
+            return RunRecord(task.config_hash, "failed", "worker", f"{type(err).__name__}: {msg}",
+                             started_at=started, finished_at=time.time(), wall_s=time.time() - started,
+                             worker="ray")
+        if rec.ok and rec.files is not None:
+            write_run_files(Path(task.run_dir), rec.files)
+            rec.run_dir = task.run_dir
+        rec.files = None
+        return rec

@@ -1,0 +1,200 @@
+"""The durable results store: one SQLite file (WAL), one row per run, keyed by the config hash.
+
+Only the driver writes. A run's row is written in one transaction when the run finishes, and a
+run counts as finished only once that transaction has committed, so a batch killed at any moment
+(kill -9 included) loses at most the runs in flight and never leaves a half-written row. The
+UNIQUE hash makes a second row for the same configuration impossible; a 'done' row is never
+overwritten (a 'failed' one is, when failures are retried).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any
+
+from .task import RunRecord
+
+STORE_NAME = "results.sqlite"
+SCHEMA_VERSION = 1
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS runs (
+    config_hash   TEXT PRIMARY KEY NOT NULL UNIQUE,
+    grid          TEXT NOT NULL,
+    scenario      TEXT NOT NULL,
+    planner       TEXT NOT NULL,
+    network       TEXT NOT NULL,
+    traffic_model TEXT NOT NULL,
+    seed          INTEGER,
+    status        TEXT NOT NULL CHECK (status IN ('done', 'failed')),
+    error_kind    TEXT,
+    error         TEXT,
+    detail        TEXT,
+    factors       TEXT NOT NULL,
+    config        TEXT NOT NULL,
+    summary       TEXT NOT NULL,
+    run_dir       TEXT,
+    result_path   TEXT,
+    log_path      TEXT,
+    fcd_path      TEXT,
+    started_at    REAL,
+    finished_at   REAL,
+    wall_s        REAL,
+    worker        TEXT,
+    attempts      INTEGER NOT NULL DEFAULT 1,
+    versions      TEXT
+);
+CREATE INDEX IF NOT EXISTS runs_status ON runs (status);
+CREATE TABLE IF NOT EXISTS grids (name TEXT NOT NULL, text TEXT NOT NULL, started_at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+"""
+
+COLUMNS = ("config_hash", "grid", "scenario", "planner", "network", "traffic_model", "seed", "status",
+           "error_kind", "error", "detail", "factors", "config", "summary", "run_dir", "result_path",
+           "log_path", "fcd_path", "started_at", "finished_at", "wall_s", "worker", "versions")
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe: non-finite floats (an infinite TTC) become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def _json(value: Any) -> str:
+    return json.dumps(_clean(value), sort_keys=True, allow_nan=False)
+
+
+def store_path(path: str | Path) -> Path:
+    """A batch directory or the store file itself -> the store file."""
+    path = Path(path)
+    return path / STORE_NAME if path.is_dir() or not path.suffix else path
+
+
+class ResultStore:
+    def __init__(self, path: str | Path, create: bool = True):
+        self.path = store_path(path)
+        if not create and not self.path.is_file():
+            from networks.errors import UserError
+
+            raise UserError(f"no results store at {self.path}")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        self.conn.row_factory = sqlite3.Row
+        self.conn.execute("PRAGMA journal_mode=WAL")
+        self.conn.execute("PRAGMA synchronous=FULL")
+        self.conn.execute("PRAGMA busy_timeout=30000")
+        if create:
+            self.conn.executescript(SCHEMA)
+            self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self) -> "ResultStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _rel(self, path: str | Path | None) -> str | None:
+        """Paths inside the batch directory are stored relative to it, so the directory can move."""
+        if path is None:
+            return None
+        p = Path(path).resolve()
+        try:
+            return str(p.relative_to(self.path.parent.resolve()))
+        except ValueError:
+            return str(p)
+
+    def resolve(self, stored: str | None) -> Path | None:
+        if stored is None:
+            return None
+        p = Path(stored)
+        return p if p.is_absolute() else self.path.parent / p
+
+    def note_grid(self, name: str, text: str) -> None:
+        with self.conn:
+            self.conn.execute("INSERT INTO grids VALUES (?, ?, ?)", (name, text, time.time()))
+
+    def finished(self, retry_failed: bool = False) -> set[str]:
+        """Hashes not to run again: 'done' rows, and 'failed' ones unless failures are retried."""
+        query = "SELECT config_hash FROM runs" + (" WHERE status = 'done'" if retry_failed else "")
+        return {row[0] for row in self.conn.execute(query)}
+
+    def record(self, grid: str, factors: dict, config: dict, rec: RunRecord) -> None:
+        """Commit one finished run (one transaction); a 'done' row already there is left alone."""
+        run_dir = Path(rec.run_dir) if rec.run_dir else None
+        files = {name: (run_dir / name if run_dir and (run_dir / name).exists() else None)
+                 for name in ("result.json", "runlog.npz", "fcd.xml")}
+        row = {
+            "config_hash": rec.config_hash, "grid": grid, "scenario": factors["scenario"],
+            "planner": factors["planner"], "network": factors["network"], "traffic_model": factors["traffic_model"],
+            "seed": factors.get("seed"), "status": rec.status, "error_kind": rec.error_kind, "error": rec.error,
+            "detail": rec.detail, "factors": _json(factors), "config": _json(config), "summary": _json(rec.summary),
+            "run_dir": self._rel(run_dir), "result_path": self._rel(files["result.json"]),
+            "log_path": self._rel(files["runlog.npz"]), "fcd_path": self._rel(files["fcd.xml"]),
+            "started_at": rec.started_at, "finished_at": rec.finished_at, "wall_s": rec.wall_s,
+            "worker": rec.worker, "versions": _json(rec.versions),
+        }
+        names = ", ".join(COLUMNS)
+        marks = ", ".join(f":{c}" for c in COLUMNS)
+        updates = ", ".join(f"{c} = excluded.{c}" for c in COLUMNS if c != "config_hash")
+        with self.conn:  # BEGIN ... COMMIT
+            self.conn.execute("BEGIN IMMEDIATE")
+            self.conn.execute(
+                f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT(config_hash) DO UPDATE SET {updates}, "
+                "attempts = runs.attempts + 1 WHERE runs.status != 'done'", row)
+
+    def rows(self, status: str | None = None) -> list[dict]:
+        query = "SELECT * FROM runs" + (" WHERE status = ?" if status else "") + " ORDER BY finished_at"
+        out = []
+        for r in self.conn.execute(query, (status,) if status else ()):
+            d = dict(r)
+            for key in ("factors", "config", "summary", "versions"):
+                d[key] = json.loads(d[key]) if d[key] else {}
+            out.append(d)
+        return out
+
+    def counts(self) -> dict[str, int]:
+        return {r[0]: r[1] for r in self.conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status")}
+
+
+def done_count(path: str | Path) -> int:
+    """Committed 'done' rows, read without creating anything (for watchers and tests)."""
+    p = store_path(path)
+    if not p.is_file():
+        return 0
+    conn = sqlite3.connect(f"file:{p}?mode=ro", uri=True, timeout=10.0)
+    try:
+        return conn.execute("SELECT COUNT(*) FROM runs WHERE status = 'done'").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+    finally:
+        conn.close()
+
+
+def lock_batch_dir(out: Path):
+    """Exclusive lock on the batch directory (released by the OS even on kill -9)."""
+    import fcntl
+
+    from networks.errors import UserError
+
+    out.mkdir(parents=True, exist_ok=True)
+    fh = open(out / ".batch.lock", "w")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise UserError(f"another batch is running on {out} (it holds {out / '.batch.lock'})") from None
+    fh.write(str(os.getpid()))
+    fh.flush()
+    return fh

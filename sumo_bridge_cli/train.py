@@ -1,0 +1,41 @@
+"""`sumo-bridge train`: train the diffusion model (DiT or SSDS decoder), resumable."""
+from __future__ import annotations
+
+from networks.errors import UserError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train", help="train the diffusion traffic model on collected data (resumable)",
+                       description="Train the joint ego + neighbour diffusion model. Re-running with the same -o "
+                                   "resumes from OUT/checkpoint.pt; --steps is the total to reach.")
+    p.add_argument("--decoder", choices=["dit", "ssds"], default="dit", help="decoder architecture (default dit)")
+    p.add_argument("--data", required=True, help="data directory made by `sumo-bridge collect`")
+    p.add_argument("-o", "--out", required=True, help="training directory (checkpoint.pt, history.json)")
+    p.add_argument("--steps", type=int, default=20000, help="total optimiser steps (default 20000)")
+    p.add_argument("--batch", type=int, default=64, help="batch size (default 64)")
+    p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (default 1e-3)")
+    p.add_argument("--dim", type=int, default=96, help="model width (default 96)")
+    p.add_argument("--eval-every", type=int, default=1000, help="steps between validation + checkpoint")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--card", default=None, help="also export the EMA weights and a model card to this .pt path")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=execute)
+
+
+def execute(args) -> int:
+    from planners.diffusion.modelcard import export
+    from planners.diffusion.train import CHECKPOINT, TrainConfig, train
+
+    if args.steps < 1 or args.batch < 1 or args.eval_every < 1:
+        raise UserError("--steps, --batch and --eval-every must be >= 1")
+    cfg = TrainConfig(decoder=args.decoder, steps=args.steps, batch=args.batch, lr=args.lr, dim=args.dim,
+                      eval_every=min(args.eval_every, args.steps), threads=args.threads, seed=args.seed)
+    meta = train(args.data, args.out, cfg, progress=not args.quiet)
+    v = meta.get("validation", {})
+    print(f"{args.decoder}: step {meta['step']}, val loss {v.get('val_loss', float('nan')):.4f}, "
+          f"ADE {v.get('ade_model', float('nan')):.2f} m vs CV {v.get('ade_cv', float('nan')):.2f} m")
+    if args.card:
+        path = export(f"{args.out}/{CHECKPOINT}", args.card)
+        print(f"exported {path} and its model card")
+    return 0

@@ -1,0 +1,66 @@
+"""kill -9 in the middle of a batch, start it again: every run ends up in the store exactly once."""
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from scenarios.batch.store import done_count
+
+ROOT = Path(__file__).resolve().parents[1]
+GRID = """
+name = "resume"
+[grid]
+traffic_models = ["idm", "krauss", "acc"]
+seeds = 2
+duration = 4
+"""
+
+
+def batch(grid: Path, out: Path, **kw) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "sumo_bridge_cli.main", "batch", str(grid), "-o", str(out), "--workers", "1",
+           "--quiet"]
+    return subprocess.Popen(cmd, cwd=ROOT, env=os.environ.copy(), start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def rows(out: Path) -> list[tuple]:
+    conn = sqlite3.connect(out / "results.sqlite")
+    try:
+        return conn.execute("SELECT config_hash, status, finished_at FROM runs").fetchall()
+    finally:
+        conn.close()
+
+
+def test_kill_9_then_resume_finishes_every_run_exactly_once(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID)
+    out = tmp_path / "out"
+    proc = batch(grid, out)
+    deadline = time.monotonic() + 90
+    try:
+        while done_count(out) < 1:
+            assert proc.poll() is None, f"batch ended before it could be killed: {proc.communicate()}"
+            assert time.monotonic() < deadline, "no run finished within 90 s"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-batch
+        proc.wait(timeout=30)
+    first = rows(out)
+    assert 1 <= len(first) < 6, "the kill should land in the middle of the batch"
+
+    proc = batch(grid, out)
+    stdout, stderr = proc.communicate(timeout=180)
+    assert proc.returncode == 0, stderr
+    assert f"{len(first)} already in the store" in stdout
+    final = rows(out)
+    hashes = [h for h, _, _ in final]
+    assert len(final) == 6 and len(set(hashes)) == 6
+    assert {s for _, s, _ in final} == {"done"}
+    assert set(first) <= set(final)  # finished runs were not redone (same row, same finish time)
+    run_dirs = sorted(p.name for p in (out / "runs").iterdir())
+    assert run_dirs == sorted(h[:16] for h in hashes)  # one directory per run, no leftovers
