@@ -20,7 +20,20 @@ def _example() -> Planner:
     return KeepLanePlanner()
 
 
-BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example}
+def _diffusion(decoder: str) -> Callable[[], Planner]:
+    def make() -> Planner:
+        from .diffusion.planner import DiffusionPlanner, shipped_weights
+
+        if not shipped_weights(decoder).is_file():
+            raise UserError(f"no shipped weights for diffusion-{decoder} at {shipped_weights(decoder)}; "
+                            f"train them with `sumo-bridge train --decoder {decoder} --card ...`")
+        return DiffusionPlanner(decoder=decoder)
+
+    return make
+
+
+BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example, "diffusion-dit": _diffusion("dit"),
+                                             "diffusion-ssds": _diffusion("ssds")}
 
 
 def load_planner(spec: str) -> Planner:

@@ -8,12 +8,13 @@ from pathlib import Path
 
 from planners.registry import load_planner
 from sumo_bridge.engine import ClosedLoop, LoopConfig
-from sumo_bridge.observation import ObservationBuilder
+from sumo_bridge.observation import ObservationBuilder, ObservationConfig
 from sumo_bridge.planner import PlannerContext
 
 from .expert import expert_path
 from .metrics import score_run
 from .nominal import NominalScenario
+from .replay import write_replay
 from .rundir import make_run_dir, versions, write_result
 from .scene import insert_ego, prepare_scene, start_session, write_demand
 
@@ -42,7 +43,9 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
         agent.reset(PlannerContext(net_path=scene.net_path, lanemap=scene.lanemap, route_edges=scene.route_edges,
                                    route_lanes=scene.route_lanes, dt=session.config.step_length,
                                    vehicle=scene.params, seed=scn.seed))
-        loop = ClosedLoop(session, scene.lanemap, ego, agent, ObservationBuilder(scene.lanemap, ego_params=scene.params),
+        obs_config = getattr(agent, "observation_config", ObservationConfig())  # a model's own sizes
+        builder = ObservationBuilder(scene.lanemap, obs_config, ego_params=scene.params)
+        loop = ClosedLoop(session, scene.lanemap, ego, agent, builder,
                           scene.route_lanes, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"))
         outcome = loop.run()
     finally:
@@ -68,4 +71,5 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
         "wall_time_s": time.perf_counter() - wall,
     }
     write_result(run, result)
+    write_replay(run)  # every run can be watched again: sumo-gui -c RUN/replay.sumocfg
     return RunOutcome(run, result)

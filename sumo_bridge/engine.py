@@ -81,6 +81,7 @@ class ClosedLoop:
         self.events: list[dict] = []
         self.timings = StepTimings()
         self._collided: set[str] = set()
+        self._predictions: dict[int, np.ndarray] = {}  # step -> [M, H, 2] world frame, from planners that predict
         self._route_set = set(int(i) for i in self.route_lanes)
         self._last_route_lane = int(self.route_lanes[-1]) if len(self.route_lanes) else -1
 
@@ -133,7 +134,7 @@ class ClosedLoop:
             if self.planner is not None:
                 if ref is None or k % cfg.replan_every == 0:
                     ego_state = np.array([state.speed, accel, yaw_rate(state, self.params), state.steer])
-                    ref = self._plan(ego_state, state, k * dt)
+                    ref = self._plan(ego_state, state, k * dt, k)
                 plans[k] = _resample(ref, dt)
                 tic3 = time.perf_counter()
                 accel, steer_rate = self.tracker.control(state, _shift(ref, k, cfg.replan_every, dt))
@@ -155,7 +156,7 @@ class ClosedLoop:
         log.events.append({"t": round(k * dt, 3), "kind": "end", "reason": end_reason})
         return LoopResult(log, end_reason, self.timings, log.events)
 
-    def _plan(self, ego_state: np.ndarray, state: BicycleState, t: float) -> Trajectory:
+    def _plan(self, ego_state: np.ndarray, state: BicycleState, t: float, k: int) -> Trajectory:
         """Ask the planner; any exception, NaN or malformed answer becomes a braking fallback and an event."""
         tic = time.perf_counter()
         obs = self.builder.build(self.history, self.ego.id, self.route_lanes, ego_state=ego_state)
@@ -166,6 +167,9 @@ class ClosedLoop:
             if not isinstance(traj, Trajectory):
                 raise TypeError(f"plan() returned {type(traj).__name__}, not a Trajectory")
             traj.validate()
+            pred = getattr(self.planner, "neighbor_predictions", None)
+            if pred is not None and np.ndim(pred) == 3:
+                self._predictions[k] = obs.to_world(np.asarray(pred, float)[..., :2])
         except Exception as err:  # a planner fault must never stop the run
             self.events.append({"t": round(t, 3), "kind": "planner_fault", "error": f"{type(err).__name__}: {err}"})
             traj = braking_fallback(state.speed, dt=self.dt)
@@ -209,9 +213,18 @@ class ClosedLoop:
         role = np.full(len(ids), ROLE_BACKGROUND, np.int8)
         role[self.history.column[self.ego.id]] = ROLE_EGO
         T = len(h["t"])
+        extras = {}
+        if self._predictions:
+            M, H = max(p.shape[0] for p in self._predictions.values()), max(p.shape[1] for p in self._predictions.values())
+            pred = np.full((T, M, H, 2), np.nan)
+            for k, p in self._predictions.items():
+                if k < T:
+                    pred[k, : p.shape[0], : p.shape[1]] = p
+            extras["neighbor_pred"] = pred
         return RunLog(dt=self.dt, t=h["t"], agent_ids=ids, role=role, length=h["length"], width=h["width"],
                       x=h["x"], y=h["y"], heading=h["heading"], speed=h["speed"], accel=h["accel"],
-                      ego_plan=plans[:T], ego_steer=steer[:T], ego_params=self.params, events=list(self.events))
+                      ego_plan=plans[:T], ego_steer=steer[:T], ego_params=self.params, events=list(self.events),
+                      extras=extras)
 
 
 def _resample(traj: Trajectory, dt: float) -> np.ndarray:

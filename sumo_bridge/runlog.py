@@ -10,6 +10,7 @@ import numpy as np
 from .vehicle import VehicleParams
 
 ROLE_EGO, ROLE_ADVERSARY, ROLE_BACKGROUND = 0, 1, 2
+EXTRA = "extra."  # key prefix of optional recordings in runlog.npz
 
 
 @dataclass
@@ -34,6 +35,8 @@ class RunLog:
     ego_steer: np.ndarray  # [T] front-wheel angle, rad
     ego_params: VehicleParams = field(default_factory=VehicleParams)
     events: list[dict] = field(default_factory=list)  # {"t": s, "kind": str, ...}, JSON-serialisable
+    # optional recordings by name (adv_plan [T,H,3], neighbor_pred [T,M,H,2], guide_path, guide_speed, ...)
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def ego_index(self) -> int:
@@ -48,7 +51,8 @@ class RunLog:
         return {k: getattr(self, k)[:, i] for k in ("x", "y", "heading", "speed", "accel")}
 
     def save(self, path: str | Path) -> None:
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("ego_params", "events")}
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("ego_params", "events", "extras")}
+        arrays.update({EXTRA + k: np.asarray(v) for k, v in self.extras.items()})
         arrays["dt"] = np.asarray(self.dt)
         arrays["ego_params"] = np.asarray(json.dumps(vars(self.ego_params)))
         arrays["events"] = np.asarray(json.dumps(self.events))
@@ -61,4 +65,5 @@ class RunLog:
         kw["dt"] = float(kw["dt"])
         kw["ego_params"] = VehicleParams(**json.loads(str(kw["ego_params"])))
         kw["events"] = json.loads(str(kw["events"]))
+        kw["extras"] = {k[len(EXTRA):]: kw.pop(k) for k in list(kw) if k.startswith(EXTRA)}
         return cls(**kw)

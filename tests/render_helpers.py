@@ -22,25 +22,24 @@ def with_adversary(run: Path, dst: Path, k: int) -> tuple[Path, int]:
     shutil.copytree(run, dst)
     path = dst / "runlog.npz"
     log = RunLog.load(path)
-    z = dict(np.load(path))
     e = log.ego_index
     d = np.hypot(log.x[k] - log.x[k, e], log.y[k] - log.y[k, e])
     d[e] = np.inf
     d[~np.isfinite(d)] = np.inf
     a = int(np.argmin(d))
-    z["role"] = z["role"].copy()
-    z["role"][a] = ROLE_ADVERSARY
+    log.role = log.role.copy()
+    log.role[a] = ROLE_ADVERSARY
     T, H = log.num_steps, 41
     tau = 0.1 * np.arange(H)
-    z["adv_plan"] = np.stack([log.x[:, a, None] + np.nan_to_num(log.speed[:, a, None]) * tau,
-                              log.y[:, a, None] + np.zeros(H), np.zeros((T, H))], -1)
+    log.extras["adv_plan"] = np.stack([log.x[:, a, None] + np.nan_to_num(log.speed[:, a, None]) * tau,
+                                       log.y[:, a, None] + np.zeros(H), np.zeros((T, H))], -1)
     others = [j for j in np.argsort(d)[1:3] if np.isfinite(d[j])]
     pred = np.full((T, len(others), H, 2), np.nan)
     for m, j in enumerate(others):
         pred[:, m, :, 0] = log.x[:, j, None] + np.nan_to_num(log.speed[:, j, None]) * tau
         pred[:, m, :, 1] = log.y[:, j, None]
-    z["neighbor_pred"] = pred
-    z["guide_path"] = np.stack([log.x[k, e] + np.linspace(-50, 150, 30), np.full(30, log.y[k, e])], -1)
-    z["guide_speed"] = np.maximum(0.0, np.nan_to_num(log.speed[:, a, None]) - 3.0 * tau)
-    np.savez_compressed(path, **z)
+    log.extras["neighbor_pred"] = pred
+    log.extras["guide_path"] = np.stack([log.x[k, e] + np.linspace(-50, 150, 30), np.full(30, log.y[k, e])], -1)
+    log.extras["guide_speed"] = np.maximum(0.0, np.nan_to_num(log.speed[:, a, None]) - 3.0 * tau)
+    log.save(path)
     return dst, a

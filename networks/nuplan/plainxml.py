@@ -93,7 +93,7 @@ def to_plain(m: NuplanMap, use_intersection_shapes: bool = True) -> PlainNet:
         if it >= 0:
             uf.union(a, 2 * n_groups + inter_pos[int(it)])
     roots = np.array([uf.find(k) for k in range(len(uf.parent))])
-    # name and place every cluster
+    # name, place and shape every cluster (= junction)
     ends = np.array([np.mean([m.lane_line[r][-1] for r in rows], axis=0) for rows in lanes_of]).reshape(-1, 2)
     starts = np.array([np.mean([m.lane_line[r][0] for r in rows], axis=0) for rows in lanes_of]).reshape(-1, 2)
     member_xy = np.zeros((len(roots), 2))
@@ -165,13 +165,11 @@ def to_plain(m: NuplanMap, use_intersection_shapes: bool = True) -> PlainNet:
         n = len(rows)
         longest = max(rows, key=lambda r: _length(m.lane_line[r]))
         speed = float(np.max(m.lane_speed[rows]))
-        lane_xml = []
-        for rank, row in enumerate(rows):
-            lane_xml.append(
-                f'    <lane index="{n - 1 - rank}" speed="{m.lane_speed[row]:.3f}" width="{m.lane_width[row]:.3f}" '
-                f'shape="{_fmt(m.lane_line[row])}"/>'
-            )
-        lane_xml.sort(key=lambda s: int(s.split('index="')[1].split('"')[0]))
+        lane_xml = [  # SUMO index order: rightmost (the last nuPlan rank) first
+            f'    <lane index="{k}" speed="{m.lane_speed[row]:.3f}" width="{m.lane_width[row]:.3f}" '
+            f'shape="{_fmt(m.lane_line[row])}"/>'
+            for k, row in enumerate(rows[::-1])
+        ]
         edge_lines.append(
             f'  <edge id="{eid}" from="{frm}" to="{to}" numLanes="{n}" speed="{speed:.3f}" priority="{n}" '
             f'spreadType="center" shape="{_fmt(m.lane_line[longest])}">\n' + "\n".join(lane_xml) + "\n  </edge>"

@@ -27,16 +27,22 @@ class MixerBlock(nn.Module):
 
 
 class MixerEncoder(nn.Module):
-    """[B, N, P, F] sequences -> [B, N, D] by a linear lift, Mixer blocks and a mean over P."""
+    """[B, N, P, F] sequences -> [B, N, D] by a linear lift, Mixer blocks and a mean over P.
 
-    def __init__(self, points: int, features: int, dim: int, depth: int):
+    The Mixer runs at a narrower width than the model (per-point work dominates the CPU cost) and
+    is projected up after pooling.
+    """
+
+    def __init__(self, points: int, features: int, dim: int, depth: int, inner: int | None = None):
         super().__init__()
-        self.lift = nn.Linear(features, dim)
-        self.blocks = nn.Sequential(*[MixerBlock(points, dim) for _ in range(depth)])
+        inner = inner or max(32, dim // 2)
+        self.lift = nn.Linear(features, inner)
+        self.blocks = nn.Sequential(*[MixerBlock(points, inner) for _ in range(depth)])
+        self.out = nn.Sequential(nn.LayerNorm(inner), nn.Linear(inner, dim))
         self.norm = nn.LayerNorm(dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.norm(self.blocks(self.lift(x)).mean(dim=-2))
+        return self.norm(self.out(self.blocks(self.lift(x)).mean(dim=-2)))
 
 
 def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:

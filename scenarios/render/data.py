@@ -5,9 +5,8 @@ RunLog attributes); each is drawn when present, so the renderer is ready before 
 """
 from __future__ import annotations
 
-import io
 import json
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -74,19 +73,10 @@ def read_result(run_dir: Path) -> dict:
 
 
 def read_log(npz: Path) -> tuple[RunLog, dict[str, np.ndarray]]:
-    """(the run log, overlays). Overlays come from RunLog attributes once the engine records them, else
-    from extra keys of runlog.npz; RunLog.load stays the one reader of the log, fed the known keys only."""
-    known = {f.name for f in fields(RunLog)}
-    with np.load(npz, allow_pickle=False) as z:
-        extra = {k: z[k] for k in z.files if k not in known}
-        if extra:
-            buf = io.BytesIO()
-            np.savez(buf, **{k: z[k] for k in z.files if k in known})
-            buf.seek(0)
-    log = RunLog.load(buf if extra else npz)
-    out = {n: np.asarray(getattr(log, n)) for n in OVERLAYS if getattr(log, n, None) is not None}
-    out.update({n: extra[n] for n in OVERLAYS if n in extra and n not in out})
-    return log, {k: v.astype(float) for k, v in out.items() if v.size}
+    """(the run log, the overlays among its optional recordings)."""
+    log = RunLog.load(npz)
+    out = {n: np.asarray(log.extras[n], float) for n in OVERLAYS if n in log.extras}
+    return log, {k: v for k, v in out.items() if v.size}
 
 
 def load_run(run_dir: str | Path) -> RunView:

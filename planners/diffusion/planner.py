@@ -1,0 +1,70 @@
+"""The diffusion ego planner: the ego's row of a joint (ego + neighbours) sample of the trained model.
+
+Neighbour predictions of the same sample are exposed as `neighbor_predictions` (ego frame), which the
+engine keeps in the run log. The model's own observation sizes come from its checkpoint.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sumo_bridge.observation import Observation, ObservationConfig
+from sumo_bridge.planner import PlannerContext
+from sumo_bridge.trajectory import Trajectory
+
+from . import checkpoint
+from .batch import INPUT_KEYS, model_batch
+from .evaluate import STEP_S, plan_samples
+
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+
+
+def shipped_weights(decoder: str) -> Path:
+    return WEIGHTS_DIR / f"{decoder}.pt"
+
+
+def observation_tensors(obs: Observation, agents: int) -> dict[str, torch.Tensor]:
+    """A batch of one from a live observation, in the layout of the training samples."""
+    raw = {k: torch.as_tensor(np.asarray(getattr(obs, k)))[None] for k in INPUT_KEYS}
+    raw = {k: v.bool() if "mask" in k else v.float() for k, v in raw.items()}
+    n = agents - 1
+    current = torch.zeros(1, agents, 4)
+    current[0, 0, 2] = 1.0
+    current[0, 1:] = raw["neighbor_agents_past"][0, :n, -1, :4]
+    mask = torch.zeros(1, agents, dtype=torch.bool)
+    mask[0, 0] = True
+    mask[0, 1:] = raw["neighbor_mask"][0, :n]
+    raw["current"], raw["agent_mask"] = current, mask
+    return raw
+
+
+class DiffusionPlanner:
+    def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
+                 temperature: float = 0.5, threads: int = 2):
+        path = Path(weights) if weights is not None else shipped_weights(decoder)
+        self.model, self.stats, obs_cfg, self.meta, _ = checkpoint.load(path, expect_decoder=decoder)
+        self.observation_config = ObservationConfig(**obs_cfg)
+        self.steps, self.temperature, self.threads = steps, temperature, threads
+        self.neighbor_predictions: np.ndarray | None = None
+
+    def reset(self, context: PlannerContext) -> None:
+        torch.set_num_threads(self.threads)
+        self.generator = torch.Generator().manual_seed(context.seed)
+        self.dt = context.dt
+
+    def plan(self, obs: Observation) -> Trajectory:
+        agents = self.model.cfg.agents
+        raw = observation_tensors(obs, agents)
+        with torch.no_grad():
+            b = model_batch(raw, self.stats, agents)
+            x = plan_samples(self.model, b, self.steps, self.temperature, self.generator)[0].numpy()
+        valid = raw["agent_mask"][0, 1:].numpy()
+        self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
+        ego = x[0]
+        t = STEP_S * np.arange(0, ego.shape[0] + 1)
+        xs = np.concatenate([[0.0], ego[:, 0]])
+        ys = np.concatenate([[0.0], ego[:, 1]])
+        heading = np.unwrap(np.concatenate([[0.0], np.arctan2(ego[:, 3], ego[:, 2])]))
+        return Trajectory(t=t, x=xs, y=ys, heading=heading, frame="ego")
