@@ -4,7 +4,8 @@ Run: python benchmarks/bench_batch.py [--runs 12] [--duration 10]
 Every measurement runs the same grid into a fresh batch directory with the networks already built
 and the expert cache emptied, so each does the same work (closed loop + expert + metrics per run).
 Ray's start-up is timed apart (a cluster is started once, not per batch); the local pool's worker
-start-up is inside its time, since it pays that on every batch. Prints figures from this one run.
+start-up is inside its time, since it pays that on every batch. Ray is timed twice: cold (its
+workers import the bridge during the first runs) and warm (the same grid again on the instance). Prints figures from this one run.
 """
 from __future__ import annotations
 
@@ -37,8 +38,8 @@ def measure(grid, tmp: Path, tag: str, **opts) -> tuple[float, int]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=12)
-    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--runs", type=int, default=16)
+    ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--skip-ray", action="store_true")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-batch-"))
@@ -63,10 +64,13 @@ def main() -> None:
         start = time.perf_counter() - tic
         try:
             tr, _ = measure(grid, tmp, "ray-2", engine="ray", workers=2)
+            tw, _ = measure(grid, tmp, "ray-2-warm", engine="ray", workers=2)
         finally:
             ray.shutdown()
-        print(f"ray, 2 CPUs          : {tr:6.1f} s  {n / tr:.2f} runs/s  ray/local {tr / t2:.2f} "
+        print(f"ray, 2 CPUs, cold    : {tr:6.1f} s  {n / tr:.2f} runs/s  ray/local {tr / t2:.2f} "
               f"({100 * (tr / t2 - 1):+.0f} %, target within 10 %); ray.init took {start:.1f} s more")
+        print(f"ray, 2 CPUs, warm    : {tw:6.1f} s  {n / tw:.2f} runs/s  ray/local {tw / t2:.2f} "
+              f"({100 * (tw / t2 - 1):+.0f} %) - the same grid again on the same instance (workers imported)")
     shutil.rmtree(tmp, ignore_errors=True)
 
 

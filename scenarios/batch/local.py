@@ -21,6 +21,7 @@ from .task import RunRecord, RunTask
 from .worker import HARD_TIMEOUT_GRACE_S, worker_name
 
 PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm"]
+START_TIMEOUT_S = 120.0
 
 
 def _context():
@@ -37,6 +38,7 @@ def _worker_main(conn) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
     from .worker import execute
 
+    conn.send("ready")
     while True:
         try:
             task = conn.recv()
@@ -74,6 +76,22 @@ class LocalPool:
         child.close()
         return _Slot(proc, parent)
 
+    def _ready(self, slots: list[_Slot]) -> list[_Slot]:
+        """Wait for each worker's hello: one that dies first means no worker can start (fail the batch)."""
+        for slot in slots:
+            ok = slot.conn.poll(START_TIMEOUT_S)
+            try:
+                hello = slot.conn.recv() if ok else None
+            except (EOFError, OSError):
+                hello = None
+            if hello != "ready":
+                for s in slots:
+                    self._stop(s, kill=True)
+                raise RuntimeError("batch worker processes cannot start (exit code "
+                                   f"{slot.proc.exitcode}); a script that runs a batch needs an "
+                                   "`if __name__ == '__main__':` guard (workers are started with forkserver/spawn)")
+        return slots
+
     @staticmethod
     def _stop(slot: _Slot, kill: bool = False) -> None:
         if kill and slot.proc.is_alive():
@@ -91,7 +109,7 @@ class LocalPool:
 
     def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
         queue = deque(tasks)
-        idle = [self._spawn() for _ in range(min(self.workers, len(tasks)))]
+        idle = self._ready([self._spawn() for _ in range(min(self.workers, len(tasks)))])
         busy: list[_Slot] = []
         try:
             while queue or busy:
@@ -115,7 +133,7 @@ class LocalPool:
                     else:  # the worker exits after a failure by itself (or was killed at the hard timeout)
                         self._stop(slot)
                         if queue:
-                            idle.append(self._spawn())
+                            idle.extend(self._ready([self._spawn()]))
                     on_record(rec)
         finally:
             for slot in idle:

@@ -1,0 +1,43 @@
+"""`sumo-bridge collect` on real SUMO: shards, manifest, determinism per seed, sample layout."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planners.data.collect import collect
+from planners.data.recipe import Recipe
+from planners.data.shards import load_shards, read_manifest
+
+TINY = dict(sims=2, record_s=12.0, warmup_s=4.0, egos_per_time=3, urban_share=0.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    collect(Recipe(**TINY), root, workers=2, progress=False)
+    return root
+
+
+def test_manifest_and_layout(tiny_data):
+    m = read_manifest(tiny_data)
+    assert m["samples"] > 0 and len(m["shards"]) == 2 and m["recipe"]["sims"] == 2
+    assert m["samples_per_s_per_core"] > 0
+    d = load_shards(tiny_data)
+    n = len(d["future"])
+    cfg = Recipe().observation
+    assert d["neighbor_agents_past"].shape == (n, cfg.num_neighbors, 21, 11)
+    assert d["lanes"].shape == (n, cfg.num_lanes, cfg.lane_points, 12)
+    assert d["future"].shape == (n, 11, 80, 4) and d["future_mask"][:, 0].all()
+    # the ego starts at the origin of its own frame, heading along x, and moves forward
+    np.testing.assert_allclose(d["current"][:, 0], np.tile([0.0, 0.0, 1.0, 0.0], (n, 1)), atol=1e-5)
+    assert (d["future"][:, 0, -1, 0] > 0).mean() > 0.95
+    # predicted neighbours are the observation's nearest ones: the same current positions
+    ok = d["agent_mask"][:, 1]
+    np.testing.assert_allclose(d["current"][ok, 1, :2], d["neighbor_agents_past"][ok, 0, -1, :2], atol=1e-4)
+
+
+def test_deterministic_per_seed(tiny_data, tmp_path):
+    collect(Recipe(**TINY), tmp_path, workers=1, progress=False)
+    a, b = load_shards(tiny_data), load_shards(tmp_path)
+    for k in ("future", "lanes", "neighbor_agents_past"):
+        np.testing.assert_array_equal(a[k], b[k])
