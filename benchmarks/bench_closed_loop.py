@@ -47,6 +47,7 @@ def closed_loop(scene, route_file, steps: int, traci: bool) -> tuple[dict, float
         planner.reset(PlannerContext(scene.net_path, scene.lanemap, scene.route_edges, scene.route_lanes,
                                      session.config.step_length, scene.params, 0))
         loop = ClosedLoop(session, scene.lanemap, ego, planner, ObservationBuilder(scene.lanemap), scene.route_lanes,
+                          scene.route_edges,
                           LoopConfig(duration=steps * 0.1, progress=False))
         tic = time.perf_counter()
         res = loop.run()

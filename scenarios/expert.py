@@ -15,7 +15,7 @@ from sumo_bridge.engine import ClosedLoop, LoopConfig
 
 from .scene import EGO_ID, Scene, insert_ego, start_session, write_demand
 
-EXPERT_VERSION = 1
+EXPERT_VERSION = 2  # 2: runs end on the route's last edge, whatever its id
 
 
 def expert_path(scene: Scene, progress: bool = False) -> np.ndarray:
@@ -29,7 +29,7 @@ def expert_path(scene: Scene, progress: bool = False) -> np.ndarray:
         session = start_session(scene, route_file)
         try:
             ego = insert_ego(session, scene, external=False)
-            loop = ClosedLoop(session, scene.lanemap, ego, None, None, scene.route_lanes,
+            loop = ClosedLoop(session, scene.lanemap, ego, None, None, scene.route_lanes, scene.route_edges,
                               LoopConfig(duration=scene.scenario.duration, progress=progress, desc="expert"))
             log = loop.run().log
         finally:

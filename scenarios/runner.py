@@ -46,7 +46,7 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
         obs_config = getattr(agent, "observation_config", ObservationConfig())  # a model's own sizes
         builder = ObservationBuilder(scene.lanemap, obs_config, ego_params=scene.params)
         loop = ClosedLoop(session, scene.lanemap, ego, agent, builder,
-                          scene.route_lanes, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"))
+                          scene.route_lanes, scene.route_edges, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"))
         outcome = loop.run()
     finally:
         session.close()  # also flushes fcd.xml

@@ -71,7 +71,8 @@ class ClosedLoop:
     """Runs one external ego (planner-driven) or, with planner=None, lets SUMO drive it (the expert)."""
 
     def __init__(self, session: SumoSession, lanemap: LaneMap, ego: ExternalVehicle, planner: Planner | None,
-                 builder: ObservationBuilder | None, route_lanes: np.ndarray, config: LoopConfig = LoopConfig()):
+                 builder: ObservationBuilder | None, route_lanes: np.ndarray, route_edges: list[str],
+                 config: LoopConfig = LoopConfig()):
         self.session, self.lanemap, self.ego, self.planner = session, lanemap, ego, planner
         self.builder, self.route_lanes, self.config = builder, np.asarray(route_lanes), config
         self.params: VehicleParams = ego.params
@@ -83,7 +84,7 @@ class ClosedLoop:
         self._collided: set[str] = set()
         self._predictions: dict[int, np.ndarray] = {}  # step -> [M, H, 2] world frame, from planners that predict
         self._route_set = set(int(i) for i in self.route_lanes)
-        self._last_route_lane = int(self.route_lanes[-1]) if len(self.route_lanes) else -1
+        self._last_edge = int(lanemap.edge_index[route_edges[-1]])  # the run ends near this edge's end
 
     # ---- one-time set-up -------------------------------------------------------------------
     def _initial_state(self) -> BicycleState:
@@ -201,7 +202,7 @@ class ClosedLoop:
         lane = int(self.lanemap.match(xy, np.array([states.heading[r]]))[0])
         if lane < 0:
             return "ego_left_network"
-        if lane == self._last_route_lane or (self.lanemap.edge_of[lane] == self.lanemap.edge_of[self._last_route_lane]):
+        if self.lanemap.edge_of[lane] == self._last_edge:
             s, _ = self.lanemap.frenet(xy, np.array([lane]))
             if self.lanemap.length[lane] - s[0] < self.params.length + 5.0:
                 return "route_end"
