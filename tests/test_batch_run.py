@@ -93,8 +93,8 @@ duration = 2
 
 
 def test_failures_are_recorded_and_the_batch_goes_on(tmp_path):
-    text = FAILING + '\n'  # plus one SUMO error: a vType value SUMO cannot parse
-    grid = load_grid(write(tmp_path, text))
+    grid = load_grid(write(tmp_path, FAILING))
+    # and a SUMO error: a vType value SUMO cannot parse (the grid checks names, SUMO checks values)
     bad_sumo = load_grid(write(tmp_path, TINY.replace('["idm", "krauss"]', '[{model = "idm", tau = "fast"}]')
                                .replace("seeds = 2", "seeds = 1"), "sumo.toml"))
     out = tmp_path / "out"

@@ -22,6 +22,7 @@ from .model import DiffusionModel
 from .normalise import compute_stats, traj_to_model
 
 CHECKPOINT = "checkpoint.pt"
+EMA_VERSION = 2  # 2: the EMA decay warms up, so early averages are not dominated by the initial weights
 
 
 @dataclass
@@ -79,13 +80,15 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
     meta = {"train": asdict(cfg), "data": {"dir": str(data_dir), "recipe_key": manifest["recipe_key"],
                                            "recipe": manifest["recipe"], "train_samples": len(arrays["future"]),
                                            "val_samples": len(val["future"])},
-            "step": 0, "wall_s": 0.0, "history": []}
+            "step": 0, "wall_s": 0.0, "history": [], "ema_version": EMA_VERSION}
     if ckpt_path.is_file():  # resume
         model, stats, _, meta, blob = checkpoint.load(ckpt_path, expect_decoder=cfg.decoder, use_ema=False)
         model.train()
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         opt.load_state_dict(blob["optimizer"])
         ema = blob["ema"]
+        if meta.get("ema_version") != EMA_VERSION:  # an average from before the warm-up fix: start it afresh
+            ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
         meta["train"]["steps"] = cfg.steps
     else:
         stats = compute_stats(to_tensors(arrays, np.arange(min(len(arrays["future"]), 5000))))
@@ -109,10 +112,11 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
         opt.step()
+        decay = min(cfg.ema, (1.0 + step) / (10.0 + step))
         with torch.no_grad():
             for k, v in model.state_dict().items():
                 if v.dtype.is_floating_point:
-                    ema[k].mul_(cfg.ema).add_(v.detach(), alpha=1 - cfg.ema)
+                    ema[k].mul_(decay).add_(v.detach(), alpha=1 - decay)
                 else:
                     ema[k].copy_(v)
         bar.update(1)
@@ -129,6 +133,7 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
             metrics.update(step=done, train_loss=float(loss.item()), wall_s=meta["wall_s"])
             meta["history"].append(metrics)
             meta["validation"] = metrics
+            meta["ema_version"] = EMA_VERSION
             checkpoint.save(ckpt_path, model, stats, obs_config, meta, ema=ema, optimizer=opt.state_dict())
             (out / "history.json").write_text(json.dumps(meta["history"], indent=2))
             bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}))

@@ -1,0 +1,37 @@
+"""Glue shared by the samplers: energies on normalised x0, row masks, headings from guided waypoints."""
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+from planners.diffusion.normalise import traj_from_model, traj_to_model
+
+from .energies.base import Energy, Scene, headings_from_positions
+
+EnergyFn = Callable[[torch.Tensor], torch.Tensor]
+
+
+def energy_on_model(energy: Energy, scene: Scene) -> EnergyFn:
+    """E(x0) for normalised ego-frame x0 [B, A, T, 4]: converted to metres inside, so autograd sees the map."""
+    return lambda x0: energy(traj_from_model(x0), scene)
+
+
+def row_mask(x: torch.Tensor, rows) -> torch.Tensor:
+    """[1, A, 1, 1] mask of the agent rows guidance may move."""
+    m = torch.zeros(1, x.shape[1], 1, 1, dtype=x.dtype)
+    m[0, list(rows)] = 1.0
+    return m
+
+
+def recompute_headings(x0: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+    """Replace cos/sin of the selected rows by the direction of their (guided) waypoints (normalised x0)."""
+    m = traj_from_model(x0)
+    rows = list(rows)
+    cur = scene.current[rows].to(x0)
+    pos = torch.cat([cur[None, :, None, :2].expand(x0.shape[0], -1, 1, -1), m[:, rows, :, :2]], 2)
+    first = cur[None, :, 2:4].expand(x0.shape[0], -1, -1)
+    h = headings_from_positions(pos, first)
+    out = m.clone()
+    out[:, rows, :, 2:4] = h
+    return traj_to_model(out)

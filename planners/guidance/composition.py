@@ -1,0 +1,76 @@
+"""Composing energies: weighted sums, and sequences whose stages switch on a latched condition.
+
+Both are energies themselves (rows, update, reset, __call__), so compositions nest. A sequence moves to
+its next stage once the switch condition holds on the current state; it never goes back (one-shot).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import torch
+
+from .energies.base import Energy, Scene
+
+Condition = Callable[[Scene], bool]
+
+
+@dataclass
+class Weighted:
+    terms: list[tuple[float, Energy]]
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        return tuple(sorted({r for _, e in self.terms for r in e.rows}))
+
+    @property
+    def active(self) -> bool:
+        return any(getattr(e, "active", True) for _, e in self.terms)
+
+    def update(self, scene: Scene) -> None:
+        for _, e in self.terms:
+            e.update(scene)
+
+    def reset(self) -> None:
+        for _, e in self.terms:
+            e.reset()
+
+    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+        out = traj.new_zeros(traj.shape[0])
+        for w, e in self.terms:
+            out = out + w * e(traj, scene)
+        return out
+
+
+@dataclass
+class Sequence:
+    """stages[i] is active until switches[i](scene) first holds, then stages[i + 1]."""
+
+    stages: list[Energy]
+    switches: list[Condition]
+    stage: int = field(default=0, init=False)
+
+    def __post_init__(self) -> None:
+        if len(self.switches) != len(self.stages) - 1:
+            raise ValueError("a sequence needs one switch condition between each pair of stages")
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        return tuple(sorted({r for e in self.stages for r in e.rows}))
+
+    @property
+    def active(self) -> bool:
+        return getattr(self.stages[self.stage], "active", True)
+
+    def update(self, scene: Scene) -> None:
+        while self.stage < len(self.switches) and self.switches[self.stage](scene):
+            self.stage += 1
+        self.stages[self.stage].update(scene)
+
+    def reset(self) -> None:
+        self.stage = 0
+        for e in self.stages:
+            e.reset()
+
+    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+        return self.stages[self.stage](traj, scene)

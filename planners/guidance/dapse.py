@@ -1,0 +1,148 @@
+"""DAPSE (the paper's Eq. for DAPS with an energy): decoupled annealing with Langevin steps on x0.
+
+Per annealing level t_i (high noise -> low):
+  1. x0_hat = reverse ODE (DPM-Solver++) from x_t down to ~0 - the unguided clean estimate;
+  2. J Langevin steps on x0 targeting N(x0; x0_hat, r_t^2 I) * exp(-beta E(x0)):
+       x0 <- x0 - eta (x0 - x0_hat)/r_t^2 - eta beta grad E(x0) + sqrt(2 eta) eps;
+  3. re-noise to the next level in VP form x = a_next x0 + s_next eps (the only inputs the model knows).
+After the last level the output is either the last Langevin sample ("langevin", exact in the limit) or a
+re-noise to `final_t` plus one short reverse ODE ("denoise", the paper's figure: it removes the jitter the
+Langevin noise leaves).
+
+x0_hat: DAPS centres the Gaussian on the reverse-ODE solution, which is a *sample* of the prior, not the
+posterior mean, so with the true posterior variance it over-disperses (measured on a 2-D Gaussian: 1.6x
+the covariance); "tweedie" (the model's x0 prediction = E[x0 | x_t]) with r_t = the true posterior std
+makes the scheme exact at convergence, which tests/test_guidance_dapse.py checks analytically.
+
+Langevin runs in the model's normalised units, where r_t = r_scale * sigma_t/alpha_t (DAPS' r_t = sigma_VE).
+eta is relative: the absolute step is eta * r_t^2 * decay_i, so the reconstruction term is stable at every
+level; decay runs linearly from 1 to eta_end over levels. Only the guided rows move; the others keep x0_hat.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import torch
+
+from planners.diffusion import sde, solver
+
+EnergyFn = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class DAPSEConfig:
+    levels: int = 4
+    t_max: float = 1.0
+    t_min: float = 0.02
+    ode_steps: int = 3
+    J: int = 10
+    eta: float = 0.1
+    eta_end: float = 0.5
+    beta: float = 1.0
+    r_scale: float = 1.0
+    final: str = "denoise"
+    final_t: float = 0.01
+    final_steps: int = 2
+    temperature: float = 0.5
+    x0_hat: str = "ode"  # "ode": DAPS' reverse-ODE estimate; "tweedie": one model call, the posterior mean
+    r_t: Callable[[float], float] | None = field(default=None, repr=False)  # overrides r_scale * sigma/alpha
+
+    def __post_init__(self) -> None:
+        if self.final not in ("denoise", "langevin"):
+            raise ValueError(f"dapse final {self.final!r}: denoise or langevin")
+        if self.x0_hat not in ("ode", "tweedie"):
+            raise ValueError(f"dapse x0_hat {self.x0_hat!r}: ode or tweedie")
+        if self.levels < 1 or self.J < 0 or self.ode_steps < 1:
+            raise ValueError("dapse needs levels >= 1, J >= 0, ode_steps >= 1")
+
+
+PRESETS = {
+    # 10 Hz replanning: 2 levels x 2 ODE steps + a 2-step final, about 10 model calls (the unguided plan is 11)
+    "fast": dict(levels=2, t_max=1.0, t_min=0.05, ode_steps=2, J=10, eta=0.15, final_steps=2),
+    "default": dict(),
+    "accurate": dict(levels=8, ode_steps=4, J=30),
+}
+
+
+def levels(cfg: DAPSEConfig) -> list[float]:
+    """Annealing levels uniform in logSNR from t_max to t_min."""
+    if cfg.levels == 1:
+        return [cfg.t_max]
+    ls = torch.linspace(sde.lam(cfg.t_max), sde.lam(cfg.t_min), cfg.levels).tolist()
+    return [cfg.t_max] + [sde.t_of_lambda(l) for l in ls[1:-1]] + [cfg.t_min]
+
+
+def r_of(cfg: DAPSEConfig, t: float) -> float:
+    return cfg.r_t(t) if cfg.r_t is not None else cfg.r_scale * sde.sigma(t) / sde.alpha(t)
+
+
+def ode_x0(denoise, x: torch.Tensor, t: float, steps: int, t_end: float = 1e-3) -> torch.Tensor:
+    """Reverse probability-flow ODE from x at t to a clean estimate."""
+    if t <= t_end:
+        return denoise(x, t)
+    return solver.sample(denoise, x, solver.time_steps(steps, t, t_end, "logsnr"))
+
+
+def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r: float, eta: float, beta: float,
+             J: int, mask: torch.Tensor | float = 1.0, generator: torch.Generator | None = None) -> torch.Tensor:
+    """J steps of the DAPSE update (Eq. dapse) on the rows where mask = 1."""
+    x = x0.detach().clone()
+    for _ in range(J):
+        grad_rec = (x - x0_hat) / r ** 2
+        if energy is not None and beta > 0:
+            with torch.enable_grad():
+                xg = x.clone().requires_grad_(True)
+                (g,) = torch.autograd.grad(energy(xg).sum(), xg, allow_unused=True)
+            g = torch.zeros_like(x) if g is None else g
+        else:
+            g = torch.zeros_like(x)
+        noise = torch.randn(x.shape, generator=generator, dtype=x.dtype)
+        x = x + mask * (-eta * grad_rec - eta * beta * g + math.sqrt(2 * eta) * noise)
+    return x
+
+
+@dataclass
+class DAPSETrace:
+    """Intermediate samples for the paper's figure: first unguided x0_hat, first Langevin output, final."""
+
+    unguided: torch.Tensor | None = None
+    langevin: torch.Tensor | None = None
+    final: torch.Tensor | None = None
+    model_calls: int = 0
+
+
+def dapse_sample(denoise, x_T: torch.Tensor, energy: EnergyFn | None, cfg: DAPSEConfig = DAPSEConfig(),
+                 mask: torch.Tensor | float = 1.0, generator: torch.Generator | None = None,
+                 trace: DAPSETrace | None = None) -> torch.Tensor:
+    """Sample of the tilted distribution q0(x0) exp(-beta E(x0)) starting from x_T at level t_max."""
+    calls = [0]
+
+    def counted(x, t):
+        calls[0] += 1
+        return denoise(x, t)
+
+    ts = levels(cfg)
+    x = x_T
+    x0 = x_T
+    for i, t in enumerate(ts):
+        x0_hat = counted(x, t) if cfg.x0_hat == "tweedie" else ode_x0(counted, x, t, cfg.ode_steps)
+        decay = 1.0 + (cfg.eta_end - 1.0) * (i / max(1, len(ts) - 1))
+        r = r_of(cfg, t)
+        eta = cfg.eta * r ** 2 * decay
+        x0 = langevin(x0_hat, x0_hat, energy, r, eta, cfg.beta, cfg.J, mask, generator)
+        x0 = mask * x0 + (1 - mask) * x0_hat if torch.is_tensor(mask) else x0
+        if trace is not None and i == 0:
+            trace.unguided, trace.langevin = x0_hat.detach().clone(), x0.detach().clone()
+        if i + 1 < len(ts):
+            t_next = ts[i + 1]
+            eps = torch.randn(x0.shape, generator=generator, dtype=x0.dtype)
+            x = sde.alpha(t_next) * x0 + sde.sigma(t_next) * eps
+    if cfg.final == "denoise":
+        eps = torch.randn(x0.shape, generator=generator, dtype=x0.dtype)
+        x = sde.alpha(cfg.final_t) * x0 + sde.sigma(cfg.final_t) * eps
+        x0 = ode_x0(counted, x, cfg.final_t, cfg.final_steps)
+    if trace is not None:
+        trace.final, trace.model_calls = x0.detach().clone(), calls[0]
+    return x0

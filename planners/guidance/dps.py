@@ -1,0 +1,73 @@
+"""DPS for the adversary: gradient steps on the x0 estimate at low noise, on selected rows only.
+
+REFERENCE 6: guidance written into the noise prediction moves x0 by s sigma_t^2/alpha_t grad, which is
+~0 at t = 0.01, so "DPS at low noise" done that way does nothing. Here the step is applied to the model's
+x0 estimate itself (straight-through, dx0/dx_t = I as in Diffusion Planner) with an explicit size in
+metres, at every solver step with t <= t_guide and on the final output. The schedule has 20 steps, three
+quarters of them uniform in logSNR over [8e-4, 0.1]. Headings of the guided rows are recomputed from the
+guided waypoints, as the paper does before tracking.
+
+Step: delta = -lr * T * dE/dp per waypoint (T = horizon steps; for a mean of squared residuals, lr = 0.5
+cancels the residual in one step), clipped to max_step metres per waypoint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from planners.diffusion import solver
+from planners.diffusion.normalise import traj_from_model, traj_to_model
+
+from .common import recompute_headings, row_mask
+from .energies.base import Energy, Scene
+
+
+@dataclass
+class DPSConfig:
+    steps: int = 20
+    t_guide: float = 0.1
+    t_end: float = 8e-4
+    lr: float = 0.3
+    inner: int = 1
+    max_step: float = 2.0
+    temperature: float = 0.5
+    recompute_heading: bool = True
+
+
+def schedule(cfg: DPSConfig) -> list[float]:
+    return solver.time_steps(cfg.steps, 1.0, cfg.t_end, "low-noise")
+
+
+def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: float, inner: int = 1,
+                  max_step: float = 2.0) -> torch.Tensor:
+    """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`."""
+    mask = row_mask(x0, rows)[..., 0]  # [1, A, 1]
+    m = traj_from_model(x0).detach()
+    T = m.shape[2]
+    for _ in range(inner):
+        pos = m[..., :2].clone().requires_grad_(True)
+        with torch.enable_grad():
+            e = energy(torch.cat([pos, m[..., 2:]], -1), scene).sum()
+            (g,) = torch.autograd.grad(e, pos, allow_unused=True)
+        if g is None:
+            break
+        delta = -lr * T * g * mask[..., None]
+        norm = delta.norm(dim=-1, keepdim=True)
+        delta = delta * torch.clamp(max_step / norm.clamp(min=1e-12), max=1.0)
+        m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
+    return traj_to_model(m)
+
+
+def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: Scene, cfg: DPSConfig = DPSConfig(),
+               rows=None) -> torch.Tensor:
+    """Guided joint sample (normalised x0) from x_T; denoise(x_t, t) -> x0 is the model."""
+    rows = energy.rows if rows is None else rows
+
+    def on_x0(x0, t, i):
+        if t > cfg.t_guide + 1e-12 or not getattr(energy, "active", True):
+            return None
+        out = guidance_step(x0, energy, scene, rows, cfg.lr, cfg.inner, cfg.max_step)
+        return recompute_headings(out, scene, rows) if cfg.recompute_heading else out
+
+    return solver.sample(denoise, x_T, schedule(cfg), on_x0=on_x0)

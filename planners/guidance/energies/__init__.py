@@ -1,0 +1,11 @@
+"""One module per energy family; all work in metres in the ego frame (see base.Scene)."""
+from .base import Scene
+from .braking import Braking
+from .collision import CollisionAvoidance
+from .combined import combined
+from .drivable import DrivableArea
+from .lane_change import LaneChange
+from .speed import TargetSpeed
+from .ttc import TTC
+
+__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "DrivableArea", "LaneChange", "TargetSpeed", "TTC"]

@@ -1,0 +1,140 @@
+"""What every energy sees: the sampled trajectories in metres and the scene they were sampled in.
+
+An energy is an object with `rows` (the agent rows its gradient may move), `update(scene)` (evaluates its
+triggers on the *current* state, once per plan, so a one-shot trigger latches across replanning steps),
+`reset()` and `__call__(traj, scene) -> [B]`. The maths lives in pure functions beside each class.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from ..geometry import SceneMap
+
+DT = 0.1
+EPS = 1e-6
+
+
+@dataclass
+class Scene:
+    """One scene, ego frame, metres. Row 0 is the ego (reference: rear axle), rows 1.. neighbours (box centre)."""
+
+    current: torch.Tensor  # [A, 4] x, y, cos, sin
+    velocity: torch.Tensor  # [A, 2]
+    agent_mask: torch.Tensor  # [A] bool
+    length: torch.Tensor  # [A]
+    width: torch.Tensor  # [A]
+    map: SceneMap | None = None
+    dt: float = DT
+    center_offset: torch.Tensor = field(default=None)  # [A] reference point -> box centre along the heading
+
+    def __post_init__(self) -> None:
+        if self.center_offset is None:
+            self.center_offset = torch.zeros_like(self.length)
+
+    @property
+    def speed(self) -> torch.Tensor:
+        return self.velocity.norm(dim=-1)
+
+    def to(self, dtype) -> "Scene":
+        m = None
+        if self.map is not None:
+            m = SceneMap(self.map.lanes.to(dtype), self.map.ego_lane.to(dtype))
+        return Scene(self.current.to(dtype), self.velocity.to(dtype), self.agent_mask, self.length.to(dtype),
+                     self.width.to(dtype), m, self.dt, self.center_offset.to(dtype))
+
+    def require_map(self, who: str) -> SceneMap:
+        if self.map is None:
+            raise ValueError(f"the {who} energy needs lane geometry (a LaneMap or the observation's lanes)")
+        return self.map
+
+
+class Energy(Protocol):
+    rows: tuple[int, ...]
+
+    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor: ...
+
+    def update(self, scene: Scene) -> None: ...
+
+    def reset(self) -> None: ...
+
+
+class Stateless:
+    """Mixin for energies without triggers."""
+
+    def update(self, scene: Scene) -> None:  # noqa: D401 - nothing to latch
+        return None
+
+    def reset(self) -> None:
+        return None
+
+    @property
+    def active(self) -> bool:
+        return True
+
+
+def with_current(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+    """Positions [B, R, T+1, 2] of the selected rows with the current position prepended (k = 0)."""
+    rows = list(rows)
+    cur = scene.current[rows, :2].to(traj)
+    return torch.cat([cur[None, :, None].expand(traj.shape[0], -1, 1, -1), traj[:, rows, :, :2]], dim=2)
+
+
+def step_velocity(pos: torch.Tensor, dt: float) -> torch.Tensor:
+    """Backward-difference velocities [..., T, 2] of positions [..., T+1, 2]: v(k) = (p(k) - p(k-1)) / dt."""
+    return (pos[..., 1:, :] - pos[..., :-1, :]) / dt
+
+
+def smooth_norm(v: torch.Tensor) -> torch.Tensor:
+    """|v| with a finite gradient at v = 0 (a standing vehicle must not give NaN)."""
+    return torch.sqrt((v ** 2).sum(-1) + EPS)
+
+
+def headings_from_positions(pos: torch.Tensor, first: torch.Tensor, min_step: float = 0.05) -> torch.Tensor:
+    """Unit headings [..., T, 2] along positions [..., T+1, 2]; where a step is shorter than min_step the
+    previous heading is kept (a standing vehicle keeps its direction). `first` [..., 2] seeds k = 0."""
+    d = pos[..., 1:, :] - pos[..., :-1, :]
+    n = d.norm(dim=-1, keepdim=True)
+    out = []
+    prev = first
+    for k in range(d.shape[-2]):
+        ok = n[..., k, :] > min_step
+        cur = torch.where(ok, d[..., k, :] / n[..., k, :].clamp(min=1e-9), prev)
+        out.append(cur)
+        prev = cur
+    return torch.stack(out, dim=-2)
+
+
+def box_centres(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+    """Box centres [B, R, T, 2] of the selected rows (the ego's reference is its rear axle)."""
+    rows = list(rows)
+    h = traj[:, rows, :, 2:4]
+    h = h / h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    off = scene.center_offset[rows].to(traj)[None, :, None, None]
+    return traj[:, rows, :, :2] + off * h
+
+
+def coverage_circles(traj: torch.Tensor, scene: Scene, rows, n: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+    """PLUTO coverage circles: centres [B, R, T, n, 2] spread over the body, radii [R] (REFERENCE 7).
+
+    radius = sqrt(W^2 + (L/n)^2)/2 - 0.2 m, centres at the box centre + (i - (n-1)/2) L/n along the heading.
+    """
+    rows = list(rows)
+    h = traj[:, rows, :, 2:4]
+    h = h / h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    centre = box_centres(traj, scene, rows)
+    L, W = scene.length[rows].to(traj), scene.width[rows].to(traj)
+    k = torch.arange(n, dtype=traj.dtype) - (n - 1) / 2.0
+    offs = (L[:, None] / n) * k[None]  # [R, n]
+    centres = centre[..., None, :] + offs[None, :, None, :, None] * h[..., None, :]
+    radius = torch.sqrt(W ** 2 + (L / n) ** 2) / 2.0 - 0.2
+    return centres, radius
+
+
+def as_rows(rows) -> tuple[int, ...]:
+    if isinstance(rows, (int, np.integer)):
+        return (int(rows),)
+    return tuple(int(r) for r in rows)

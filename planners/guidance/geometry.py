@@ -1,0 +1,211 @@
+"""Lane centrelines near one scene as torch tensors, in the ego frame, for differentiable map queries.
+
+Energies need distances to lane centrelines (lane change, keep-in-lane, drivable area). Precomputing the
+few polylines near the scene once per plan and measuring distances with torch ops keeps the queries exact
+along lanes, smooth and differentiable. Polylines are put into the ego frame (origin = ego rear axle)
+in float64 numpy first, which is the same maths as moving the samples into the world frame but keeps
+float32 precision where the samples live.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from networks.lanemap import LaneMap
+
+EPS = 1e-9
+
+
+def world_to_ego(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    d = np.asarray(xy, float) - origin[:2]
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def ego_to_world_torch(xy: torch.Tensor, origin) -> torch.Tensor:
+    """Ego-frame points [..., 2] -> world frame, differentiably (for energies written in world terms)."""
+    o = torch.as_tensor(np.asarray(origin, float), dtype=xy.dtype)
+    c, s = torch.cos(o[2]), torch.sin(o[2])
+    return torch.stack([o[0] + c * xy[..., 0] - s * xy[..., 1], o[1] + s * xy[..., 0] + c * xy[..., 1]], -1)
+
+
+@dataclass
+class Polylines:
+    """L polylines of up to P points, padded by repeating the last point. Ego frame, metres."""
+
+    points: torch.Tensor  # [L, P, 2]
+    seg_valid: torch.Tensor  # [L, P-1] bool
+    half_width: torch.Tensor  # [L]
+
+    @staticmethod
+    def from_list(lines: list[np.ndarray], half_widths, dtype=torch.float32) -> "Polylines":
+        P = max(2, max(len(l) for l in lines))
+        pts = np.zeros((len(lines), P, 2))
+        valid = np.zeros((len(lines), P - 1), bool)
+        for i, l in enumerate(lines):
+            pts[i, : len(l)] = l
+            pts[i, len(l):] = l[-1]
+            valid[i, : len(l) - 1] = np.linalg.norm(np.diff(l, axis=0), axis=1) > 1e-6
+        return Polylines(torch.as_tensor(pts, dtype=dtype), torch.as_tensor(valid),
+                         torch.as_tensor(np.asarray(half_widths, float), dtype=dtype))
+
+    def to(self, dtype) -> "Polylines":
+        return Polylines(self.points.to(dtype), self.seg_valid, self.half_width.to(dtype))
+
+
+def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Unsigned distance [..., L] and signed lateral offset (> 0 left) [..., L] of points xy [..., 2].
+
+    extend=True lets the first and last segment run on straight (the Frenet frame of a lane that is
+    followed past the polyline's ends); otherwise the ends are round caps.
+    """
+    a = lines.points[:, :-1]  # [L, S, 2]
+    u = lines.points[:, 1:] - a
+    seg_len2 = (u ** 2).sum(-1).clamp(min=EPS)
+    rel = xy[..., None, None, :] - a  # [..., L, S, 2]
+    t = (rel * u).sum(-1) / seg_len2
+    lo = torch.zeros_like(seg_len2)
+    hi = torch.ones_like(seg_len2)
+    if extend:
+        first = torch.zeros_like(lines.seg_valid)
+        first[:, 0] = True
+        last_idx = lines.seg_valid.long().cumsum(-1).argmax(-1)
+        last = torch.zeros_like(lines.seg_valid)
+        last[torch.arange(len(last_idx)), last_idx] = True
+        lo = torch.where(first, torch.full_like(lo, -1e6), lo)
+        hi = torch.where(last, torch.full_like(hi, 1e6), hi)
+    tc = torch.maximum(torch.minimum(t, hi), lo)
+    foot = a + tc[..., None] * u
+    diff = rel - (foot - a)
+    dist2 = (diff ** 2).sum(-1)
+    dist2 = torch.where(lines.seg_valid, dist2, torch.full_like(dist2, 1e12))
+    best = dist2.argmin(-1, keepdim=True)  # the nearest segment; min is differentiable where it is unique
+    d2 = dist2.gather(-1, best)[..., 0]
+    cross = (u[..., 0] * rel[..., 1] - u[..., 1] * rel[..., 0]) / seg_len2.sqrt()
+    lat = cross.expand_as(dist2).gather(-1, best)[..., 0]
+    return torch.sqrt(d2 + EPS), lat
+
+
+def signed_distance(lines: Polylines, xy: torch.Tensor) -> torch.Tensor:
+    """Signed distance to the union of lane strips, > 0 on the road: max over lanes of half width - distance.
+
+    Exact inside a straight lane strip and along curved ones away from the centre of curvature; a smooth
+    lower bound of the true distance to the road edge where strips overlap (the union's interior).
+    """
+    dist, _ = project(lines, xy)
+    return (lines.half_width - dist).max(-1).values
+
+
+def _resample(line: np.ndarray, spacing: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] < 1e-6:
+        return line[:1]
+    n = max(2, int(np.ceil(s[-1] / spacing)) + 1)
+    q = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(q, s, line[:, 0]), np.interp(q, s, line[:, 1])], -1)
+
+
+def _clip_window(line: np.ndarray, radius: float) -> list[np.ndarray]:
+    """Parts of a polyline inside a disc around the ego (plus one point either side, so they reach out)."""
+    inside = np.linalg.norm(line, axis=1) <= radius
+    if not inside.any():
+        return []
+    idx = np.flatnonzero(inside)
+    lo, hi = max(idx[0] - 1, 0), min(idx[-1] + 2, len(line))
+    return [line[lo:hi]]
+
+
+@dataclass
+class SceneMap:
+    """All lane strips near the scene, and the ego's lane (extended along its successors) as one polyline."""
+
+    lanes: Polylines
+    ego_lane: Polylines  # one polyline: the ego lane centreline, ahead and behind
+
+    def lane_of(self, xy: np.ndarray, heading: float | None = None) -> Polylines:
+        """The lane strip nearest a point (facing within 90 deg of heading when given), as one polyline."""
+        with torch.no_grad():
+            dist, _ = project(self.lanes, torch.as_tensor(np.asarray(xy, float), dtype=self.lanes.points.dtype))
+        d = dist.numpy().copy()
+        if heading is not None:
+            p = self.lanes.points.numpy()
+            seg = np.diff(p, axis=1)
+            rel = np.asarray(xy)[None, None] - p[:, :-1]
+            j = np.argmin((rel ** 2).sum(-1) + np.where(self.lanes.seg_valid.numpy(), 0, 1e12), axis=1)
+            u = seg[np.arange(len(p)), j]
+            facing = u @ np.array([np.cos(heading), np.sin(heading)]) > 0
+            d = np.where(facing, d, d + 1e6)
+        i = int(np.argmin(d))
+        return Polylines(self.lanes.points[i:i + 1], self.lanes.seg_valid[i:i + 1], self.lanes.half_width[i:i + 1])
+
+
+def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 120.0, spacing: float = 2.0,
+                       behind: float = 60.0, ahead: float = 250.0) -> SceneMap:
+    """Lane polylines within radius of the ego from the SUMO network (internal lanes included: junctions)."""
+    lanes = lm.lanes_near(origin[:2], radius)
+    lines, hw = [], []
+    for i in lanes:
+        pts = world_to_ego(_resample(lm.centerline(int(i)), spacing), origin)
+        for part in _clip_window(pts, radius):
+            if len(part) >= 2:
+                lines.append(part)
+                hw.append(0.5 * lm.width[int(i)])
+    ego = int(lm.match(origin[:2][None], np.array([origin[2]]))[0])
+    if ego < 0:
+        ego = int(lanes[0]) if len(lanes) else 0
+    path = lm.route_path(ego, ahead)
+    back = [ego]
+    total = 0.0
+    while total < behind and lm.predecessors[back[0]].size:
+        back.insert(0, int(lm.predecessors[back[0]][0]))
+        total += float(lm.length[back[0]])
+    chain = back[:-1] + path
+    pts = np.concatenate([lm.centerline(i) for i in chain])
+    ego_line = world_to_ego(_resample(pts, spacing), origin)
+    ego_line = _clip_window(ego_line, max(radius, ahead))[0] if len(_clip_window(ego_line, max(radius, ahead))) else ego_line
+    return SceneMap(Polylines.from_list(lines, hw), Polylines.from_list([ego_line], [0.5 * lm.width[ego]]))
+
+
+def _chain(points: np.ndarray, start: int, tol: float = 0.5) -> list[int]:
+    """Segments that join end to start, forward and backward from one segment (observation lane pieces)."""
+    order = [start]
+    used = {start}
+    for direction in (1, -1):
+        cur = start
+        while True:
+            end = points[cur, -1] if direction == 1 else points[cur, 0]
+            other = points[:, 0] if direction == 1 else points[:, -1]
+            gap = np.linalg.norm(other - end, axis=1)
+            gap[list(used)] = np.inf
+            j = int(np.argmin(gap))
+            if gap[j] > tol:
+                break
+            used.add(j)
+            order = order + [j] if direction == 1 else [j] + order
+            cur = j
+    return order
+
+
+def scene_from_observation(lanes: np.ndarray, lane_mask: np.ndarray) -> SceneMap:
+    """A SceneMap from an observation's lane features (ego frame: x, y, dir, left offset, right offset...).
+
+    Held-out data samples carry no world pose, only these 20 m lane pieces; chaining the pieces that join
+    end to start rebuilds the ego lane past the piece the ego stands on.
+    """
+    pts = np.asarray(lanes[lane_mask.astype(bool), :, :2], float)
+    half = np.linalg.norm(np.asarray(lanes[lane_mask.astype(bool), :, 4:6], float), axis=-1).mean(-1)
+    if len(pts) == 0:
+        raise ValueError("the observation has no lanes")
+    lines = Polylines.from_list(list(pts), half)
+    with torch.no_grad():
+        dist, _ = project(lines, torch.zeros(2))
+    seg = pts[:, -1] - pts[:, 0]
+    facing = seg[:, 0] > 0
+    d = np.where(facing, dist.numpy(), np.inf)
+    ego = int(np.argmin(d)) if np.isfinite(d).any() else int(np.argmin(dist.numpy()))
+    chain = _chain(pts, ego)
+    line = np.concatenate([pts[chain[0]]] + [pts[j][1:] for j in chain[1:]])
+    return SceneMap(lines, Polylines.from_list([line], [half[ego]]))
