@@ -5,6 +5,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from networks.errors import UserError
@@ -13,6 +14,8 @@ from .encoder import ModelConfig
 from .model import DiffusionModel
 
 FORMAT = "sumo-bridge-diffusion/1"
+_NUMPY_CORE = np._core if hasattr(np, "_core") else np.core
+_NUMPY_SCALARS = [_NUMPY_CORE.multiarray.scalar, np.dtype, type(np.dtype(np.float64))]
 
 
 def save(path: str | Path, model: DiffusionModel, stats: dict[str, torch.Tensor], obs_config: dict,
@@ -37,7 +40,9 @@ def load(path: str | Path, expect_decoder: str | None = None, use_ema: bool = Tr
     if not path.is_file():
         raise UserError(f"checkpoint {path} does not exist")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
+        # numpy scalars: learning rates that checkpoints of the first training runs kept in the optimiser state
+        with torch.serialization.safe_globals(_NUMPY_SCALARS):
+            blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
         raise UserError(f"checkpoint {path} is corrupted or not a torch file: {str(err).splitlines()[0]}")
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:

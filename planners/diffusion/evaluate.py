@@ -26,12 +26,14 @@ def x0_loss(model: DiffusionModel, b: dict, x0: torch.Tensor, t: torch.Tensor, e
 
 @torch.no_grad()
 def plan_samples(model: DiffusionModel, b: dict, steps: int = 10, temperature: float = 0.5,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
-    """[B, A, F, 4] sampled joint futures in metres (ego frame)."""
+                 generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> torch.Tensor:
+    """[B, A, F, 4] sampled joint futures in metres (ego frame); `noise` fixes the initial sample."""
     ctx = model.encode(b)
     B = b["current_n"].shape[0]
     cfg = model.cfg
-    x_T = temperature * torch.randn(B, cfg.agents, cfg.future, 4, generator=generator)
+    if noise is None:
+        noise = torch.randn(B, cfg.agents, cfg.future, 4, generator=generator)
+    x_T = temperature * noise
 
     def denoise(x, t):
         return model.denoise(ctx, b["current_n"], b["agent_mask"], x, torch.full((B,), t))

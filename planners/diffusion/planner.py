@@ -42,24 +42,29 @@ def observation_tensors(obs: Observation, agents: int) -> dict[str, torch.Tensor
 
 class DiffusionPlanner:
     def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
-                 temperature: float = 0.5, threads: int = 2):
+                 temperature: float = 0.5, threads: int = 1, fixed_noise: bool = True):
         path = Path(weights) if weights is not None else shipped_weights(decoder)
         self.model, self.stats, obs_cfg, self.meta, _ = checkpoint.load(path, expect_decoder=decoder)
         self.observation_config = ObservationConfig(**obs_cfg)
         self.steps, self.temperature, self.threads = steps, temperature, threads
+        # the same initial noise every replan: the ODE sampler is deterministic, so plans change only as
+        # the scene does, instead of jumping between modes every 0.1 s
+        self.fixed_noise = fixed_noise
         self.neighbor_predictions: np.ndarray | None = None
 
     def reset(self, context: PlannerContext) -> None:
         torch.set_num_threads(self.threads)
         self.generator = torch.Generator().manual_seed(context.seed)
         self.dt = context.dt
+        cfg = self.model.cfg
+        self.noise = torch.randn(1, cfg.agents, cfg.future, 4, generator=self.generator) if self.fixed_noise else None
 
     def plan(self, obs: Observation) -> Trajectory:
         agents = self.model.cfg.agents
         raw = observation_tensors(obs, agents)
         with torch.no_grad():
             b = model_batch(raw, self.stats, agents)
-            x = plan_samples(self.model, b, self.steps, self.temperature, self.generator)[0].numpy()
+            x = plan_samples(self.model, b, self.steps, self.temperature, self.generator, self.noise)[0].numpy()
         valid = raw["agent_mask"][0, 1:].numpy()
         self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
         ego = x[0]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -54,10 +55,11 @@ def split_shards(manifest: dict, fraction: float) -> tuple[list[str], list[str]]
 
 
 def _lr(step: int, cfg: TrainConfig) -> float:
+    """Plain Python floats: a numpy scalar in the optimiser state would not load with weights_only=True."""
     if step < cfg.warmup:
         return cfg.lr * (step + 1) / cfg.warmup
     frac = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
-    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0))))
+    return float(cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0)))))
 
 
 def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: bool = True) -> dict:

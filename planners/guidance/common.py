@@ -35,3 +35,25 @@ def recompute_headings(x0: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
     out = m.clone()
     out[:, rows, :, 2:4] = h
     return traj_to_model(out)
+
+
+def explicit_step(g: torch.Tensor, lr: float, order: int = 0, dt: float = 0.1, max_step: float | None = 2.0) -> torch.Tensor:
+    """Displacement [..., T, 2] in metres from the energy gradient g [..., T, 2] (metres), with an explicit size.
+
+    order 0 (position energies): delta_k = -lr T g_k, clipped to max_step metres per waypoint; for a mean of
+    squared position residuals lr = 0.5 cancels the residual in one step.
+    order 1 (speed energies): gradient descent on positions is hopelessly ill-conditioned for a function of
+    p_k - p_(k-1) (a zig-zag grows unless lr < ~0.002), so the step is taken in the velocities v_k the
+    waypoints integrate: g_v = dt * sum_(j>=k) g_j, dv = -lr T g_v (clipped to max_step m/s),
+    delta = dt * cumsum(dv); lr = 0.5 puts the speed on the band edge in one step.
+    """
+    T = g.shape[-2]
+    if order == 0:
+        d = -lr * T * g
+    else:
+        gv = dt * torch.flip(torch.cumsum(torch.flip(g, [-2]), -2), [-2])
+        d = -lr * T * gv
+    if max_step is not None:
+        n = d.norm(dim=-1, keepdim=True)
+        d = d * torch.clamp(max_step / n.clamp(min=1e-12), max=1.0)
+    return d if order == 0 else dt * torch.cumsum(d, -2)

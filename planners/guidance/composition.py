@@ -6,18 +6,19 @@ its next stage once the switch condition holds on the current state; it never go
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import torch
 
-from .energies.base import Energy, Scene
+if TYPE_CHECKING:  # energies import this module (combined), so only for type hints
+    from .energies.base import Energy, Scene
 
-Condition = Callable[[Scene], bool]
+Condition = Callable[["Scene"], bool]
 
 
 @dataclass
 class Weighted:
-    terms: list[tuple[float, Energy]]
+    terms: "list[tuple[float, Energy]]"
 
     @property
     def rows(self) -> tuple[int, ...]:
@@ -26,6 +27,11 @@ class Weighted:
     @property
     def active(self) -> bool:
         return any(getattr(e, "active", True) for _, e in self.terms)
+
+    @property
+    def order(self) -> int:
+        """1 if any term is a velocity-level energy (samplers then step in velocities)."""
+        return max((getattr(e, "order", 0) for _, e in self.terms), default=0)
 
     def update(self, scene: Scene) -> None:
         for _, e in self.terms:
@@ -46,8 +52,8 @@ class Weighted:
 class Sequence:
     """stages[i] is active until switches[i](scene) first holds, then stages[i + 1]."""
 
-    stages: list[Energy]
-    switches: list[Condition]
+    stages: "list[Energy]"
+    switches: "list[Condition]"
     stage: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:

@@ -42,6 +42,10 @@ class DAPSEConfig:
     eta_end: float = 0.5
     beta: float = 1.0
     r_scale: float = 1.0
+    r_max: float = 0.5  # cap on r_t (normalised; 0.5 = 10 m): sigma/alpha is ~150 at t = 1
+    energy_clip: float = 1.0  # metres per waypoint per Langevin step for the energy term (explicit step size)
+    energy_lr: float | None = None  # explicit energy step lr * T * dE/dp (metres, as DPS) in place of eta * beta
+    noise_scale: float = 1.0  # Langevin noise factor: 1 = the paper's sampler; < 1 trades diversity for smoothness
     final: str = "denoise"
     final_t: float = 0.01
     final_steps: int = 2
@@ -60,7 +64,11 @@ class DAPSEConfig:
 
 PRESETS = {
     # 10 Hz replanning: 2 levels x 2 ODE steps + a 2-step final, about 10 model calls (the unguided plan is 11)
-    "fast": dict(levels=2, t_max=1.0, t_min=0.05, ode_steps=2, J=10, eta=0.15, final_steps=2),
+    # measured on the DiT checkpoint: with noise_scale = 1 the Langevin jitter (r_t ~ metres per waypoint)
+    # dominates a stiff speed energy (speed = position difference / 0.1 s), so the planner preset damps the
+    # noise and takes explicit energy steps; "default" is the paper's update as written
+    "fast": dict(levels=3, t_max=1.0, t_min=0.02, ode_steps=2, J=10, eta=0.15, r_scale=0.5, final_t=0.02,
+                 final_steps=2, noise_scale=0.0, energy_lr=0.1, energy_clip=2.0),
     "default": dict(),
     "accurate": dict(levels=8, ode_steps=4, J=30),
 }
@@ -75,7 +83,7 @@ def levels(cfg: DAPSEConfig) -> list[float]:
 
 
 def r_of(cfg: DAPSEConfig, t: float) -> float:
-    return cfg.r_t(t) if cfg.r_t is not None else cfg.r_scale * sde.sigma(t) / sde.alpha(t)
+    return cfg.r_t(t) if cfg.r_t is not None else min(cfg.r_max, cfg.r_scale * sde.sigma(t) / sde.alpha(t))
 
 
 def ode_x0(denoise, x: torch.Tensor, t: float, steps: int, t_end: float = 1e-3) -> torch.Tensor:
@@ -86,8 +94,16 @@ def ode_x0(denoise, x: torch.Tensor, t: float, steps: int, t_end: float = 1e-3) 
 
 
 def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r: float, eta: float, beta: float,
-             J: int, mask: torch.Tensor | float = 1.0, generator: torch.Generator | None = None) -> torch.Tensor:
-    """J steps of the DAPSE update (Eq. dapse) on the rows where mask = 1."""
+             J: int, mask: torch.Tensor | float = 1.0, generator: torch.Generator | None = None,
+             clip: float | None = None, noise_scale: float = 1.0, energy_lr: float | None = None,
+             pos_scale: float = 20.0, order: int = 0, dt: float = 0.1) -> torch.Tensor:
+    """J steps of the DAPSE update (Eq. dapse) on the rows where mask = 1.
+
+    clip bounds the energy term's displacement per point (norm over the last axis, in x's units): stiff
+    energies (speed is a difference of positions / 0.1 s) would otherwise blow up a step sized for r_t.
+    energy_lr replaces eta * beta by the explicit DPS-style step lr * T * dE/dp in metres (pos_scale = metres
+    per unit of x), so the energy step no longer depends on r_t.
+    """
     x = x0.detach().clone()
     for _ in range(J):
         grad_rec = (x - x0_hat) / r ** 2
@@ -98,8 +114,19 @@ def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r:
             g = torch.zeros_like(x) if g is None else g
         else:
             g = torch.zeros_like(x)
+        if energy_lr is not None:  # explicit step in metres on the positions (x: [..., T, 4] trajectories)
+            from .common import explicit_step
+
+            d = explicit_step(g[..., :2] / pos_scale, energy_lr, order, dt, None if clip is None else clip * pos_scale)
+            step_e = torch.zeros_like(x)
+            step_e[..., :2] = -d / pos_scale
+        else:
+            step_e = eta * beta * g
+        if clip is not None and energy_lr is None:
+            n = step_e.norm(dim=-1, keepdim=True)
+            step_e = step_e * torch.clamp(clip / n.clamp(min=1e-12), max=1.0)
         noise = torch.randn(x.shape, generator=generator, dtype=x.dtype)
-        x = x + mask * (-eta * grad_rec - eta * beta * g + math.sqrt(2 * eta) * noise)
+        x = x + mask * (-eta * grad_rec - step_e + noise_scale * math.sqrt(2 * eta) * noise)
     return x
 
 
@@ -115,8 +142,10 @@ class DAPSETrace:
 
 def dapse_sample(denoise, x_T: torch.Tensor, energy: EnergyFn | None, cfg: DAPSEConfig = DAPSEConfig(),
                  mask: torch.Tensor | float = 1.0, generator: torch.Generator | None = None,
-                 trace: DAPSETrace | None = None) -> torch.Tensor:
-    """Sample of the tilted distribution q0(x0) exp(-beta E(x0)) starting from x_T at level t_max."""
+                 trace: DAPSETrace | None = None, clip_scale: float = 20.0, order: int = 0) -> torch.Tensor:
+    """Sample of the tilted distribution q0(x0) exp(-beta E(x0)) starting from x_T at level t_max.
+
+    clip_scale converts energy_clip (metres) to x's units (20: the model's position scale)."""
     calls = [0]
 
     def counted(x, t):
@@ -131,7 +160,9 @@ def dapse_sample(denoise, x_T: torch.Tensor, energy: EnergyFn | None, cfg: DAPSE
         decay = 1.0 + (cfg.eta_end - 1.0) * (i / max(1, len(ts) - 1))
         r = r_of(cfg, t)
         eta = cfg.eta * r ** 2 * decay
-        x0 = langevin(x0_hat, x0_hat, energy, r, eta, cfg.beta, cfg.J, mask, generator)
+        clip = None if cfg.energy_clip is None else cfg.energy_clip / clip_scale
+        x0 = langevin(x0_hat, x0_hat, energy, r, eta, cfg.beta, cfg.J, mask, generator, clip, cfg.noise_scale,
+                      cfg.energy_lr, clip_scale, order)
         x0 = mask * x0 + (1 - mask) * x0_hat if torch.is_tensor(mask) else x0
         if trace is not None and i == 0:
             trace.unguided, trace.langevin = x0_hat.detach().clone(), x0.detach().clone()

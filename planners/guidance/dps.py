@@ -7,8 +7,9 @@ metres, at every solver step with t <= t_guide and on the final output. The sche
 quarters of them uniform in logSNR over [8e-4, 0.1]. Headings of the guided rows are recomputed from the
 guided waypoints, as the paper does before tracking.
 
-Step: delta = -lr * T * dE/dp per waypoint (T = horizon steps; for a mean of squared residuals, lr = 0.5
-cancels the residual in one step), clipped to max_step metres per waypoint.
+Step: common.explicit_step - delta = -lr * T * dE/dp per waypoint (T = horizon steps; for a mean of squared
+residuals, lr = 0.5 cancels the residual in one step), clipped to max_step; speed energies (order 1) step in
+the velocities the waypoints integrate.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import torch
 from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
-from .common import recompute_headings, row_mask
+from .common import explicit_step, recompute_headings, row_mask
 from .energies.base import Energy, Scene
 
 
@@ -52,9 +53,7 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
             (g,) = torch.autograd.grad(e, pos, allow_unused=True)
         if g is None:
             break
-        delta = -lr * T * g * mask[..., None]
-        norm = delta.norm(dim=-1, keepdim=True)
-        delta = delta * torch.clamp(max_step / norm.clamp(min=1e-12), max=1.0)
+        delta = explicit_step(g, lr, getattr(energy, "order", 0), scene.dt, max_step) * mask[..., None]
         m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
     return traj_to_model(m)
 

@@ -88,14 +88,51 @@ def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[t
     return torch.sqrt(d2 + EPS), lat
 
 
-def signed_distance(lines: Polylines, xy: torch.Tensor) -> torch.Tensor:
-    """Signed distance to the union of lane strips, > 0 on the road: max over lanes of half width - distance.
+def signed_distance(lines: Polylines, xy: torch.Tensor, edges: Polylines | None = None) -> torch.Tensor:
+    """Signed distance to the road, > 0 on it.
 
-    Exact inside a straight lane strip and along curved ones away from the centre of curvature; a smooth
-    lower bound of the true distance to the road edge where strips overlap (the union's interior).
+    With `edges` (the drivable area's boundary near the scene): sign from the lane strips, magnitude the
+    distance to the nearest edge segment - exact, and a vehicle straddling two lanes is not "off-road".
+    Without: max over lanes of (half width - distance to the centreline), exact within a single strip and
+    a lower bound between adjacent lanes.
     """
     dist, _ = project(lines, xy)
-    return (lines.half_width - dist).max(-1).values
+    strip = (lines.half_width - dist).max(-1).values
+    if edges is None:
+        return strip
+    d_edge, _ = project(edges, xy)
+    d_edge = d_edge.min(-1).values
+    return torch.where(strip >= -1e-3, d_edge, -d_edge)  # on a shared lane boundary is inside
+
+
+def road_edges(area, radius: float, spacing: float = 2.0, dtype=torch.float32, origin=None) -> Polylines | None:
+    """Boundary of a shapely (multi)polygon (ego frame when origin is given) inside a box of half-size radius,
+    without the box's own sides (the road goes on past the window)."""
+    import shapely
+    import shapely.affinity
+    from shapely.geometry import box
+
+    if origin is not None:
+        c, s_ = np.cos(origin[2]), np.sin(origin[2])
+        # world -> ego: rotate by -heading about the origin
+        area = shapely.affinity.affine_transform(area, [c, s_, -s_, c, -(c * origin[0] + s_ * origin[1]),
+                                                         s_ * origin[0] - c * origin[1]])
+    clipped = area.intersection(box(-radius, -radius, radius, radius))
+    lines = []
+    for ring in shapely.get_parts(shapely.boundary(clipped)):
+        pts = _resample(np.asarray(ring.coords)[:, :2], spacing)
+        on_box = (np.abs(np.abs(pts) - radius) < 1e-3).any(-1)
+        keep = ~(on_box[:-1] & on_box[1:])
+        start = 0
+        for j in range(len(keep) + 1):  # split where a piece runs along the window
+            if j == len(keep) or not keep[j]:
+                if j - start >= 1:
+                    lines.append(pts[start:j + 1])
+                start = j + 1
+    lines = [l for l in lines if len(l) >= 2]
+    if not lines:
+        return None
+    return Polylines.from_list(lines, np.zeros(len(lines)), dtype)
 
 
 def _resample(line: np.ndarray, spacing: float) -> np.ndarray:
@@ -124,6 +161,10 @@ class SceneMap:
 
     lanes: Polylines
     ego_lane: Polylines  # one polyline: the ego lane centreline, ahead and behind
+    edges: Polylines | None = None  # road boundary near the scene (exact signed distance)
+
+    def signed_distance(self, xy: torch.Tensor) -> torch.Tensor:
+        return signed_distance(self.lanes.to(xy.dtype), xy, None if self.edges is None else self.edges.to(xy.dtype))
 
     def lane_of(self, xy: np.ndarray, heading: float | None = None) -> Polylines:
         """The lane strip nearest a point (facing within 90 deg of heading when given), as one polyline."""
@@ -142,7 +183,7 @@ class SceneMap:
         return Polylines(self.lanes.points[i:i + 1], self.lanes.seg_valid[i:i + 1], self.lanes.half_width[i:i + 1])
 
 
-def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 120.0, spacing: float = 2.0,
+def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, spacing: float = 2.0,
                        behind: float = 60.0, ahead: float = 250.0) -> SceneMap:
     """Lane polylines within radius of the ego from the SUMO network (internal lanes included: junctions)."""
     lanes = lm.lanes_near(origin[:2], radius)
@@ -166,7 +207,8 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 120.0, s
     pts = np.concatenate([lm.centerline(i) for i in chain])
     ego_line = world_to_ego(_resample(pts, spacing), origin)
     ego_line = _clip_window(ego_line, max(radius, ahead))[0] if len(_clip_window(ego_line, max(radius, ahead))) else ego_line
-    return SceneMap(Polylines.from_list(lines, hw), Polylines.from_list([ego_line], [0.5 * lm.width[ego]]))
+    edges = road_edges(lm.drivable_area, max(radius, ahead), spacing, origin=np.asarray(origin, float))
+    return SceneMap(Polylines.from_list(lines, hw), Polylines.from_list([ego_line], [0.5 * lm.width[ego]]), edges)
 
 
 def _chain(points: np.ndarray, start: int, tol: float = 0.5) -> list[int]:
@@ -208,4 +250,8 @@ def scene_from_observation(lanes: np.ndarray, lane_mask: np.ndarray) -> SceneMap
     ego = int(np.argmin(d)) if np.isfinite(d).any() else int(np.argmin(dist.numpy()))
     chain = _chain(pts, ego)
     line = np.concatenate([pts[chain[0]]] + [pts[j][1:] for j in chain[1:]])
-    return SceneMap(lines, Polylines.from_list([line], [half[ego]]))
+    from shapely import union_all
+    from shapely.geometry import LineString
+
+    strips = union_all([LineString(p).buffer(h, cap_style="flat") for p, h in zip(pts, half)])
+    return SceneMap(lines, Polylines.from_list([line], [half[ego]]), road_edges(strips, 1000.0))

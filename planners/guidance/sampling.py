@@ -66,7 +66,8 @@ def guided_sample(spec: GuidanceSpec, model: DiffusionModel, b: dict, scene: Sce
             rows = spec.rows if spec.rows is not None else spec.energy.rows
             mask = row_mask(x_T, rows)
             fn = energy_on_model(spec.energy, scene) if getattr(spec.energy, "active", True) else None
-            x = dapse_sample(denoise, x_T, fn, spec.dapse, mask, generator, trace)
+            x = dapse_sample(denoise, x_T, fn, spec.dapse, mask, generator, trace,
+                             order=getattr(spec.energy, "order", 0))
             x = recompute_headings(x, scene, rows)
     return traj_from_model(x)
 

@@ -42,7 +42,8 @@ class Scene:
     def to(self, dtype) -> "Scene":
         m = None
         if self.map is not None:
-            m = SceneMap(self.map.lanes.to(dtype), self.map.ego_lane.to(dtype))
+            m = SceneMap(self.map.lanes.to(dtype), self.map.ego_lane.to(dtype),
+                         None if self.map.edges is None else self.map.edges.to(dtype))
         return Scene(self.current.to(dtype), self.velocity.to(dtype), self.agent_mask, self.length.to(dtype),
                      self.width.to(dtype), m, self.dt, self.center_offset.to(dtype))
 
@@ -108,24 +109,37 @@ def headings_from_positions(pos: torch.Tensor, first: torch.Tensor, min_step: fl
     return torch.stack(out, dim=-2)
 
 
-def box_centres(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+def unit_headings(traj: torch.Tensor, scene: Scene, rows, from_positions: bool = True) -> torch.Tensor:
+    """[B, R, T, 2] headings of the selected rows: by default the direction of the waypoints (what the samplers
+    write back after guidance, so an energy's gradient sees how moving a point turns the body)."""
+    rows = list(rows)
+    if from_positions:
+        first = scene.current[rows, 2:4].to(traj)[None].expand(traj.shape[0], -1, -1)
+        return headings_from_positions(with_current(traj, scene, rows), first)
+    h = traj[:, rows, :, 2:4]
+    return h / h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+
+
+def box_centres(traj: torch.Tensor, scene: Scene, rows, h: torch.Tensor | None = None) -> torch.Tensor:
     """Box centres [B, R, T, 2] of the selected rows (the ego's reference is its rear axle)."""
     rows = list(rows)
-    h = traj[:, rows, :, 2:4]
-    h = h / h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    h = unit_headings(traj, scene, rows) if h is None else h
     off = scene.center_offset[rows].to(traj)[None, :, None, None]
     return traj[:, rows, :, :2] + off * h
 
 
-def coverage_circles(traj: torch.Tensor, scene: Scene, rows, n: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+def coverage_circles(traj: torch.Tensor, scene: Scene, rows, n: int = 3,
+                     heading_grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """PLUTO coverage circles: centres [B, R, T, n, 2] spread over the body, radii [R] (REFERENCE 7).
 
-    radius = sqrt(W^2 + (L/n)^2)/2 - 0.2 m, centres at the box centre + (i - (n-1)/2) L/n along the heading.
+    radius = sqrt(W^2 + (L/n)^2)/2 - 0.2 m, centres at the box centre + (i - (n-1)/2) L/n along the heading
+    (the direction of the waypoints, as the samplers write it back).
     """
     rows = list(rows)
-    h = traj[:, rows, :, 2:4]
-    h = h / h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-    centre = box_centres(traj, scene, rows)
+    h = unit_headings(traj, scene, rows)
+    if not heading_grad:  # the body translates with its waypoint; turning it by moving neighbours zig-zags
+        h = h.detach()
+    centre = box_centres(traj, scene, rows, h)
     L, W = scene.length[rows].to(traj), scene.width[rows].to(traj)
     k = torch.arange(n, dtype=traj.dtype) - (n - 1) / 2.0
     offs = (L[:, None] / n) * k[None]  # [R, n]

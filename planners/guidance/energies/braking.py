@@ -65,7 +65,7 @@ class Braking:
         gap = longitudinal_gap(scene, self.agent)
         was = self.trigger.fired
         if self.trigger.check(0.0 < gap <= self.trigger_distance):
-            if not was:
+            if not was or self.v_star is None:
                 self.v_star = float(scene.speed[self.agent])
             else:
                 self.v_star = max(self.v_min, self.v_star - self.decel * self.plan_dt)

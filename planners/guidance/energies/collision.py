@@ -25,7 +25,7 @@ class CollisionAvoidance(Stateless):
     rows: tuple[int, ...] = (0,)
 
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
-        others = [int(i) for i in torch.flatnonzero(scene.agent_mask) if int(i) != 0]
+        others = [int(i) for i in torch.nonzero(scene.agent_mask).flatten() if int(i) != 0]
         if not others:
             return traj.new_zeros(traj.shape[0])
         ec, er = coverage_circles(traj, scene, [0])

@@ -2,7 +2,7 @@
 
 "brake_then_cut_in": a lead too far ahead first brakes until its longitudinal gap to the ego (ego-anchor
 frame) is at most d_comb, then cuts in. "cut_in_then_brake": the adversary cuts in until its lateral
-offset from the ego lane centreline is at most d_comb, then brakes in the ego lane.
+offset from the ego lane centreline is at most d_comb, then brakes in the ego lane. Defaults: 15 m and 0.5 m.
 """
 from __future__ import annotations
 
@@ -22,13 +22,14 @@ def lateral_to_ego_lane(scene: Scene, agent: int) -> float:
         return float(lateral_deviation(scene.current[agent, :2].to(lane.points.dtype), lane))
 
 
-def combined(agent: int, order: str = "brake_then_cut_in", d_comb: float = 15.0, decel: float = 3.0,
+def combined(agent: int, order: str = "brake_then_cut_in", d_comb: float | None = None, decel: float = 3.0,
              v_min: float = 2.0, keep_in_lane: float = 1.0) -> Sequence:
     cut = LaneChange(agent, always=True)
     brake = Braking(agent, decel=decel, v_min=v_min, keep_in_lane=keep_in_lane, always=True)
     if order == "brake_then_cut_in":
+        d_comb = 15.0 if d_comb is None else d_comb
         return Sequence([brake, cut], [lambda s: abs(longitudinal_gap(s, agent)) <= d_comb])
     if order == "cut_in_then_brake":
-        brake.keep_in_lane = keep_in_lane
+        d_comb = 0.5 if d_comb is None else d_comb
         return Sequence([cut, brake], [lambda s: abs(lateral_to_ego_lane(s, agent)) <= d_comb])
     raise ValueError(f"combined order {order!r}: one of {', '.join(ORDERS)}")

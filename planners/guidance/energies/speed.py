@@ -29,6 +29,7 @@ class TargetSpeed(Stateless):
     v_high: float
     rows: tuple[int, ...] = (0,)
     settle_s: float = 0.0
+    order = 1  # a function of velocities: samplers precondition its steps (common.explicit_step)
 
     def __post_init__(self) -> None:
         if self.v_low > self.v_high:

@@ -1,0 +1,62 @@
+"""GuidedDiffusionPlanner: the diffusion ego planner with a [guidance] section (DPS or DAPSE).
+
+A subclass, so planners/diffusion/planner.py stays untouched; with guidance=None it plans exactly like
+DiffusionPlanner. Lane geometry for the energies comes from the run's LaneMap around the observation's
+origin (the ego rear axle world pose), rebuilt each plan; triggers latch across plans until reset().
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from planners.diffusion.batch import model_batch
+from planners.diffusion.evaluate import STEP_S
+from planners.diffusion.planner import DiffusionPlanner, observation_tensors
+from sumo_bridge.observation import Observation
+from sumo_bridge.planner import PlannerContext
+from sumo_bridge.trajectory import Trajectory
+
+from .config import GuidanceSpec, load_guidance
+from .geometry import scene_from_lanemap, scene_from_observation
+from .sampling import guided_sample, scene_from_raw
+
+
+class GuidedDiffusionPlanner(DiffusionPlanner):
+    def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
+                 temperature: float = 0.5, threads: int = 2, guidance: GuidanceSpec | str | Path | None = None):
+        super().__init__(weights, decoder, steps, temperature, threads)
+        self.guidance = load_guidance(guidance) if isinstance(guidance, (str, Path)) else guidance
+        self.lanemap = None
+        self.last_plan_s = 0.0
+
+    def reset(self, context: PlannerContext) -> None:
+        super().reset(context)
+        self.lanemap = context.lanemap
+        self.vehicle = context.vehicle
+        if self.guidance is not None and self.guidance.energy is not None:
+            self.guidance.energy.reset()
+
+    def plan(self, obs: Observation) -> Trajectory:
+        spec = self.guidance
+        if spec is None or spec.sampler == "none" or spec.energy is None:
+            return super().plan(obs)
+        agents = self.model.cfg.agents
+        raw = observation_tensors(obs, agents)
+        if self.lanemap is not None:
+            smap = scene_from_lanemap(self.lanemap, np.asarray(obs.origin, float))
+        else:
+            smap = scene_from_observation(np.asarray(obs.lanes), np.asarray(obs.lane_mask))
+        scene = scene_from_raw(raw, 0, smap, self.vehicle, self.dt)
+        spec.energy.update(scene)
+        with torch.no_grad():
+            b = model_batch(raw, self.stats, agents)
+        x = guided_sample(spec, self.model, b, scene, self.generator, self.temperature, self.steps)[0].numpy()
+        valid = raw["agent_mask"][0, 1:].numpy()
+        self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
+        ego = x[0]
+        t = STEP_S * np.arange(0, ego.shape[0] + 1)
+        heading = np.unwrap(np.concatenate([[0.0], np.arctan2(ego[:, 3], ego[:, 2])]))
+        return Trajectory(t=t, x=np.concatenate([[0.0], ego[:, 0]]), y=np.concatenate([[0.0], ego[:, 1]]),
+                          heading=heading, frame="ego")

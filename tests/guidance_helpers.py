@@ -1,0 +1,59 @@
+"""Synthetic scenes for the guidance tests: a straight three-lane road along x, agents at constant speed."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from planners.guidance.energies.base import Scene
+from planners.guidance.geometry import Polylines, SceneMap
+
+DT = 0.1
+
+
+def straight_map(dtype=torch.float64) -> SceneMap:
+    xs = np.linspace(-100.0, 200.0, 61)
+    lines = [np.stack([xs, np.full_like(xs, y)], -1) for y in (-3.5, 0.0, 3.5)]
+    lanes = Polylines.from_list(lines, [1.75] * 3, dtype)
+    edges = Polylines.from_list([np.stack([xs, np.full_like(xs, y)], -1) for y in (-5.25, 5.25)], [0.0, 0.0], dtype)
+    return SceneMap(lanes, Polylines.from_list([lines[1]], [1.75], dtype), edges)
+
+
+def scene(starts, speeds, dtype=torch.float64, smap: SceneMap | None = None) -> Scene:
+    """Agents at starts [(x, y)] heading along +x with speeds; row 0 is the ego."""
+    A = len(starts)
+    cur = torch.zeros(A, 4, dtype=dtype)
+    cur[:, :2] = torch.tensor(starts, dtype=dtype)
+    cur[:, 2] = 1.0
+    vel = torch.zeros(A, 2, dtype=dtype)
+    vel[:, 0] = torch.tensor(speeds, dtype=dtype)
+    return Scene(cur, vel, torch.ones(A, dtype=torch.bool), torch.full((A,), 4.5, dtype=dtype),
+                 torch.full((A,), 1.8, dtype=dtype), straight_map(dtype) if smap is None else smap, DT)
+
+
+def constant_velocity(sc: Scene, T: int = 80, lateral=None) -> torch.Tensor:
+    """[1, A, T, 4] straight-line futures of the scene's agents; `lateral` [A] offsets y linearly over T."""
+    k = torch.arange(1, T + 1, dtype=sc.current.dtype) * sc.dt
+    x = sc.current[:, None, 0] + sc.velocity[:, None, 0] * k
+    y = sc.current[:, None, 1].expand(-1, T).clone()
+    if lateral is not None:
+        y = y + torch.as_tensor(lateral, dtype=y.dtype)[:, None] * (k / k[-1])
+    traj = torch.stack([x, y, torch.ones_like(x), torch.zeros_like(x)], -1)
+    return traj[None]
+
+
+def fd_check(fn, traj: torch.Tensor, n: int = 12, h: float = 1e-5, seed: int = 0, rtol: float = 1e-4, atol: float = 1e-7):
+    """Compare autograd against central differences at n random coordinates of traj (float64)."""
+    t = traj.detach().clone().requires_grad_(True)
+    e = fn(t).sum()
+    (g,) = torch.autograd.grad(e, t)
+    rng = np.random.default_rng(seed)
+    flat = t.detach().reshape(-1)
+    nz = torch.nonzero(g.reshape(-1)).flatten().numpy()
+    pool = nz if len(nz) else np.arange(flat.numel())
+    for i in rng.choice(pool, size=min(n, len(pool)), replace=False):
+        p, m = flat.clone(), flat.clone()
+        p[i] += h
+        m[i] -= h
+        num = (fn(p.view_as(t)).sum() - fn(m.view_as(t)).sum()) / (2 * h)
+        assert abs(float(num) - float(g.reshape(-1)[i])) <= atol + rtol * max(1.0, abs(float(num))), (i, float(num), float(g.reshape(-1)[i]))
+    return g
