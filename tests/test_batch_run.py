@@ -83,7 +83,7 @@ def test_report_is_recomputed_from_the_store(tiny_batch, tmp_path):
 FAILING = """
 name = "failing"
 [batch]
-timeout_s = 3
+timeout_s = 12  # generous: an idm run of 2 s plus its expert must fit on a loaded machine
 [grid]
 planners = ["idm", "tests.test_batch_planners:CrashOnInit", "tests.test_batch_planners:CrashOnReset",
             "tests.test_batch_planners:Hangs"]

@@ -112,7 +112,7 @@ def test_collision_value_and_gradient():
     close = scene([(0, 0), (6.3, 0.7)], [12.0, 10.0])
     traj = constant_velocity(close, lateral=[0.37, -0.61])
     assert float(e(traj, close)) > 0.0
-    fd_check(lambda t: e(t, close), traj)
+    fd_check(lambda t: CollisionAvoidance(margin=1.0, heading_grad=True)(t, close), traj)
 
 
 def test_combined_switches_by_d_comb_in_either_order():

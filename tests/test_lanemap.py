@@ -15,14 +15,6 @@ from networks import PRESETS, LaneMap, main_route, resolve_network
 pytestmark = pytest.mark.filterwarnings("ignore:Module 'rtree' not available")
 
 
-@pytest.fixture(scope="session", autouse=True)
-def private_cache(tmp_path_factory: pytest.TempPathFactory):
-    """Every test session builds into its own cache, never the user's."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SUMO_BRIDGE_CACHE", str(tmp_path_factory.mktemp("sumo-bridge-cache")))
-        yield
-
-
 @pytest.fixture(scope="session")
 def net_path(private_cache):
     return lambda name: resolve_network(name)

@@ -17,14 +17,6 @@ from networks.sumo_tools import SumoToolError, find_tool, run_tool
 from networks.urban import UrbanGridParams
 
 
-@pytest.fixture(scope="session", autouse=True)
-def private_cache(tmp_path_factory: pytest.TempPathFactory):
-    """Every test session builds into its own cache, never the user's."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SUMO_BRIDGE_CACHE", str(tmp_path_factory.mktemp("sumo-bridge-cache")))
-        yield
-
-
 @pytest.fixture(scope="session")
 def nets(private_cache) -> dict[str, Path]:
     return {name: resolve_network(name) for name in PRESETS}

@@ -23,12 +23,13 @@ def circle_clearance(ego_c: torch.Tensor, ego_r: torch.Tensor, oth_c: torch.Tens
 class CollisionAvoidance(Stateless):
     margin: float = 1.0
     rows: tuple[int, ...] = (0,)
+    heading_grad: bool = False  # as DrivableArea: bodies translate with their waypoints by default
 
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
         others = [int(i) for i in torch.nonzero(scene.agent_mask).flatten() if int(i) != 0]
         if not others:
             return traj.new_zeros(traj.shape[0])
-        ec, er = coverage_circles(traj, scene, [0])
-        oc, orad = coverage_circles(traj, scene, others)
+        ec, er = coverage_circles(traj, scene, [0], heading_grad=self.heading_grad)
+        oc, orad = coverage_circles(traj, scene, others, heading_grad=self.heading_grad)
         clear = circle_clearance(ec[:, 0], er[0], oc, orad)
         return (torch.relu(self.margin - clear) ** 2).sum(1).mean(-1)
