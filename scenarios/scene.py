@@ -55,12 +55,9 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
 
 
 def _edge_info(lm: LaneMap, edges: list[str]) -> tuple[list[float], list[int]]:
-    lengths, counts = [], []
-    for e in edges:
-        idx = [i for i in range(len(lm.lane_ids)) if lm.edge_ids[lm.edge_of[i]] == e]
-        lengths.append(float(max(lm.length[i] for i in idx)))
-        counts.append(len(idx))
-    return lengths, counts
+    """Length (longest lane) and lane count of each edge."""
+    lanes = [lm.lanes_of(e) for e in edges]
+    return [float(lm.length[ln].max()) for ln in lanes], [len(ln) for ln in lanes]
 
 
 def write_demand(scene: Scene, path: Path) -> Path:
