@@ -87,3 +87,9 @@ def route_lanes(lm: LaneMap, edges: list[str]) -> np.ndarray:
             if ok:
                 lanes.update(chain)
     return np.array(sorted(lanes), dtype=int)
+
+
+def edge_sizes(lm: LaneMap, edges: list[str]) -> tuple[list[float], list[int]]:
+    """Length (of the longest lane) and lane count of each edge."""
+    lanes = [lm.lanes_of(e) for e in edges]
+    return [float(lm.length[ln].max()) for ln in lanes], [len(ln) for ln in lanes]

@@ -8,7 +8,7 @@ import numpy as np
 
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import main_route, route_lanes
+from networks.routes import edge_sizes, main_route, route_lanes
 from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -42,7 +42,7 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     lm = LaneMap.from_net(net)
     edges = main_route(lm)
     lanes = route_lanes(lm, edges)
-    lengths, counts = _edge_info(lm, edges)
+    lengths, counts = edge_sizes(lm, edges)
     s, k = scn.ego_start, 0
     while k < len(edges) - 1 and s > lengths[k] - 20.0:
         s -= lengths[k]
@@ -54,15 +54,9 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     return Scene(scn, net, lm, edges, lanes, edges[k], lane, s, speed, params)
 
 
-def _edge_info(lm: LaneMap, edges: list[str]) -> tuple[list[float], list[int]]:
-    """Length (longest lane) and lane count of each edge."""
-    lanes = [lm.lanes_of(e) for e in edges]
-    return [float(lm.length[ln].max()) for ln in lanes], [len(ln) for ln in lanes]
-
-
 def write_demand(scene: Scene, path: Path) -> Path:
     lm, scn = scene.lanemap, scene.scenario
-    lengths, counts = _edge_info(lm, scene.route_edges)
+    lengths, counts = edge_sizes(lm, scene.route_edges)
     start = sum(lengths[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
     first = lm.index[f"{scene.route_edges[0]}_0"]
     speed = 0.8 * float(lm.speed_limit[first])

@@ -10,7 +10,7 @@ import numpy as np
 from networks.highway import HighwayParams
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import edge_graph, main_route, route_lanes
+from networks.routes import edge_graph, edge_sizes, main_route, route_lanes
 from sumo_bridge.demand import Demand, write_route_file
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -67,11 +67,7 @@ def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> 
     lm = LaneMap.from_net(net)
     rng = np.random.default_rng(spec.seed)
     main = main_route(lm)
-    lengths, counts = [], []
-    for e in main:
-        lanes = lm.lanes_of(e)
-        lengths.append(float(lm.length[lanes].max()))
-        counts.append(len(lanes))
+    lengths, counts = edge_sizes(lm, main)
     speed = 0.8 * float(lm.speed_limit[lm.lanes_of(main[0])[0]])
     demand = Demand(route_edges=main, edge_lengths=lengths, edge_lanes=counts, speed=speed, density=spec.density,
                     extra_sources=_extra_flows(lm, main, spec.density * speed * 3.6 * 0.5, rng))
