@@ -237,7 +237,7 @@ def _figure(path: Path, trace: DAPSETrace, scene: Scene, band) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), sharex=True, sharey=True)
+    fig, axes = plt.subplots(3, 1, figsize=(12, 8), sharex=True, sharey=True)
     lanes = scene.map.lanes.points.numpy()
     titles = ("unguided sample (reverse ODE)", "after the Langevin energy update", "final (re-noised + reverse ODE)")
     for ax, x, title in zip(axes, (trace.unguided, trace.langevin, trace.final), titles):
@@ -251,9 +251,10 @@ def _figure(path: Path, trace: DAPSETrace, scene: Scene, band) -> None:
         v = np.linalg.norm(np.diff(pos, axis=0), axis=1) / DT
         sc = ax.scatter(pos[1:, 0], pos[1:, 1], c=v, cmap="viridis", s=8, vmin=0, vmax=max(band[1] * 1.6, 1))
         ax.set_title(f"{title}\nego end x = {pos[-1, 0]:.0f} m, mean v = {v.mean():.1f} m/s")
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x (m, ego frame)")
-    axes[0].set_ylabel("y (m)")
+        ax.set_ylim(-12, 12)
+        ax.set_xlim(-20, max(60.0, float(pos[:, 0].max()) + 20))
+        ax.set_ylabel("y (m)")
+    axes[-1].set_xlabel("x (m, ego frame; y stretched)")
     fig.colorbar(sc, ax=axes, label=f"ego speed (m/s); band {band[0]:.1f}-{band[1]:.1f}")
     fig.suptitle("Speed maintenance with DAPSE")
     fig.savefig(path, dpi=110)

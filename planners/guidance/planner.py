@@ -25,8 +25,9 @@ from .sampling import guided_sample, scene_from_raw
 
 class GuidedDiffusionPlanner(DiffusionPlanner):
     def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
-                 temperature: float = 0.5, threads: int = 2, guidance: GuidanceSpec | str | Path | None = None):
-        super().__init__(weights, decoder, steps, temperature, threads)
+                 temperature: float = 0.5, threads: int = 1, fixed_noise: bool = True,
+                 guidance: GuidanceSpec | str | Path | None = None):
+        super().__init__(weights, decoder, steps, temperature, threads, fixed_noise)
         self.guidance = load_guidance(guidance) if isinstance(guidance, (str, Path)) else guidance
         self.lanemap = None
         self.last_plan_s = 0.0
@@ -52,7 +53,8 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
         spec.energy.update(scene)
         with torch.no_grad():
             b = model_batch(raw, self.stats, agents)
-        x = guided_sample(spec, self.model, b, scene, self.generator, self.temperature, self.steps)[0].numpy()
+        x_T = None if getattr(self, "noise", None) is None else self.temperature * self.noise
+        x = guided_sample(spec, self.model, b, scene, self.generator, self.temperature, self.steps, x_T=x_T)[0].numpy()
         valid = raw["agent_mask"][0, 1:].numpy()
         self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
         ego = x[0]
