@@ -20,14 +20,18 @@ def _example() -> Planner:
     return KeepLanePlanner()
 
 
-def _diffusion(decoder: str) -> Callable[[], Planner]:
-    def make() -> Planner:
+def _diffusion(decoder: str) -> Callable[..., Planner]:
+    def make(guidance: str | None = None) -> Planner:
         from .diffusion.planner import DiffusionPlanner, shipped_weights
 
         if not shipped_weights(decoder).is_file():
             raise UserError(f"no shipped weights for diffusion-{decoder} at {shipped_weights(decoder)}; "
                             f"train them with `sumo-bridge train --decoder {decoder} --card ...`")
-        return DiffusionPlanner(decoder=decoder)
+        if guidance is None:
+            return DiffusionPlanner(decoder=decoder)
+        from .guidance.planner import GuidedDiffusionPlanner
+
+        return GuidedDiffusionPlanner(decoder=decoder, guidance=guidance)
 
     return make
 
@@ -36,8 +40,18 @@ BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example,
                                              "diffusion-ssds": _diffusion("ssds")}
 
 
-def load_planner(spec: str) -> Planner:
-    """A built-in name or `package.module:Class` (constructed without arguments)."""
+GUIDABLE = ("diffusion-dit", "diffusion-ssds")
+
+
+def load_planner(spec: str, guidance: str | None = None) -> Planner:
+    """A built-in name or `package.module:Class` (constructed without arguments).
+
+    `guidance`: a TOML file with a [guidance] table, for the diffusion planners only.
+    """
+    if guidance is not None and spec not in GUIDABLE:
+        raise UserError(f"--guidance steers the diffusion planners only ({', '.join(GUIDABLE)}), not {spec!r}")
+    if spec in GUIDABLE:
+        return BUILTIN[spec](guidance)
     if spec in BUILTIN:
         return BUILTIN[spec]()
     if ":" not in spec:

@@ -30,10 +30,10 @@ def _slug(text: str) -> str:
 
 
 def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "runs", progress: bool = True,
-                gui: bool = False) -> RunOutcome:
+                gui: bool = False, guidance: str | None = None) -> RunOutcome:
     """Closed-loop run of `planner` in the nominal scene; writes OUT/<run-id>/ and returns its result."""
     wall = time.perf_counter()
-    agent = load_planner(planner)
+    agent = load_planner(planner, guidance)
     scene = prepare_scene(scn)
     run = make_run_dir(out, f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}")
     route_file = write_demand(scene, run / "routes.rou.xml")
@@ -57,6 +57,7 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
     result = {
         "run_id": run.name,
         "config": {"scenario": scn.to_dict(), "planner": planner, "net_path": str(scene.net_path),
+                   "guidance": Path(guidance).read_text() if guidance else None,
                    "route_edges": scene.route_edges, "step_length": session.config.step_length,
                    "ego": {"edge": scene.ego_edge, "lane": scene.ego_lane, "pos": scene.ego_pos,
                            "speed": scene.ego_speed}},

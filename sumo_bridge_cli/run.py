@@ -1,6 +1,8 @@
 """`sumo-bridge run`: one headless closed-loop run of a planner in a nominal scene."""
 from __future__ import annotations
 
+from pathlib import Path
+
 from networks.errors import UserError
 
 
@@ -14,7 +16,8 @@ def add_parser(sub) -> None:
     p.add_argument("--network", default=DEFAULT_NETWORK,
                    help=f"preset ({', '.join(PRESETS)}), a .net.xml path, or a nuPlan map as MAP.gpkg@X,Y,R "
                         f"(default {DEFAULT_NETWORK})")
-    p.add_argument("--planner", default="idm", help="idm, keep-lane or package.module:Class (default idm)")
+    p.add_argument("--planner", default="idm",
+                   help="idm, keep-lane, diffusion-dit, diffusion-ssds or package.module:Class (default idm)")
     p.add_argument("--traffic-model", default=DEFAULT_TRAFFIC_MODEL,
                    help=f"background car-following model: {', '.join(PROFILES)} (default {DEFAULT_TRAFFIC_MODEL})")
     p.add_argument("--lane-change", default="lc2013", help=f"{' or '.join(LANE_CHANGE_MODELS)} (default lc2013)")
@@ -23,6 +26,8 @@ def add_parser(sub) -> None:
     p.add_argument("--density", type=float, default=18.0, help="background vehicles per km per lane (default 18)")
     p.add_argument("--flow", type=float, default=None,
                    help="background vehicles per hour per lane; overrides --density (k = q / v)")
+    p.add_argument("--guidance", default=None, metavar="FILE",
+                   help="TOML file with a [guidance] table (sampler, energies) for the diffusion planners")
     p.add_argument("-o", "--out", default="runs", help="output directory (default ./runs)")
     p.add_argument("--gui", action="store_true", help="run live in sumo-gui through TraCI (needs a display)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, only the score table")
@@ -42,7 +47,10 @@ def execute(args) -> int:
         raise UserError(f"--flow must be >= 0, got {args.flow}")
     scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
                           duration=args.duration, seed=args.seed, density=args.density, flow=args.flow)
-    outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui)
+    if args.guidance is not None and not Path(args.guidance).is_file():
+        raise UserError(f"guidance file {args.guidance} does not exist")
+    outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui,
+                          guidance=args.guidance)
     print(score_table(outcome.result))
     print(f"run directory: {outcome.run_dir}")
     return 0

@@ -76,3 +76,10 @@ def test_run_prints_score_table(tmp_path):
     assert "score (x100)" in proc.stdout and "run directory" in proc.stdout
     runs = list(tmp_path.iterdir())
     assert len(runs) == 1 and {p.name for p in runs[0].iterdir()} >= {"result.json", "runlog.npz", "fcd.xml"}
+
+
+def test_guidance_file_checks(tmp_path):
+    _assert_user_error(_cli("run", "--guidance", str(tmp_path / "none.toml"), "-o", str(tmp_path)), "none.toml")
+    toml = tmp_path / "g.toml"
+    toml.write_text("[guidance]\nsampler = 'dps'\n")
+    _assert_user_error(_cli("run", "--planner", "idm", "--guidance", str(toml), "-o", str(tmp_path)), "diffusion")
