@@ -26,7 +26,8 @@ def _one(job: tuple[str, int, float, str]) -> dict:
     m = res["metrics"]
     return {"planner": planner, "seed": seed, "score": m["score"], "at_fault": len(m["at_fault_collisions"]) > 0,
             "collision": len(m["collisions"]) > 0, "progress": m["weighted"]["progress"],
-            "faults": res["planner_faults"], "plan_ms": res["timings_ms_per_step"]["planner_per_call"]}
+            "faults": res["planner_faults"], "plan_ms": res["timings_ms_per_step"]["planner_per_call"],
+            "failed": [k for k, v in {**m["multipliers"], **m["weighted"]}.items() if v < 1.0 and k != "progress"]}
 
 
 def main() -> None:
@@ -35,6 +36,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--duration", type=float, default=15.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--temperature", type=float, default=None, help="initial-noise temperature of diffusion planners")
     args = ap.parse_args()
     planners = args.planners.split(",")
     with tempfile.TemporaryDirectory() as out:
@@ -50,6 +52,12 @@ def main() -> None:
         print(f"{p:<16} {s.mean():7.2f} +-{ci:5.2f} {100 * np.mean([x['at_fault'] for x in r]):8.1f}% "
               f"{100 * np.mean([x['collision'] for x in r]):8.1f}% {np.mean([x['progress'] for x in r]):9.3f} "
               f"{sum(x['faults'] for x in r):7d} {np.mean([x['plan_ms'] for x in r]):8.1f}")
+        fails = {}
+        for x in r:
+            for k in x["failed"]:
+                fails[k] = fails.get(k, 0) + 1
+        print(f"{'':<16} runs failing a metric: " + (", ".join(f"{k} {100 * n / len(r):.0f} %" for k, n in
+                                                               sorted(fails.items())) or "none"))
 
 
 if __name__ == "__main__":
