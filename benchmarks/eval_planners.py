@@ -16,13 +16,13 @@ import numpy as np
 NETWORKS = ("highway-3lane", "highway-curved", "highway-onramp", "highway-2lane", "highway-lanedrop")
 
 
-def _one(job: tuple[str, int, float, str]) -> dict:
-    planner, seed, duration, out = job
+def _one(job: tuple[str, int, float, str, str | None]) -> dict:
+    planner, seed, duration, out, guidance = job
     from scenarios.nominal import NominalScenario
     from scenarios.runner import run_nominal
 
     scn = NominalScenario(network=NETWORKS[seed % len(NETWORKS)], seed=seed, duration=duration)
-    res = run_nominal(scn, planner=planner, out=out, progress=False).result
+    res = run_nominal(scn, planner=planner, out=out, progress=False, guidance=guidance).result
     m = res["metrics"]
     return {"planner": planner, "seed": seed, "score": m["score"], "at_fault": len(m["at_fault_collisions"]) > 0,
             "collision": len(m["collisions"]) > 0, "progress": m["weighted"]["progress"],
@@ -36,14 +36,15 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--duration", type=float, default=15.0)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--temperature", type=float, default=None, help="initial-noise temperature of diffusion planners")
+    ap.add_argument("--guidance", default=None, help="a [guidance] TOML for the diffusion planners")
     args = ap.parse_args()
     planners = args.planners.split(",")
     with tempfile.TemporaryDirectory() as out:
-        jobs = [(p, s, args.duration, out) for p in planners for s in range(args.runs)]
+        jobs = [(p, s, args.duration, out, args.guidance) for p in planners for s in range(args.runs)]
         with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=4) as pool:
             rows = list(pool.imap_unordered(_one, jobs))
-    print(f"{args.runs} seeded {args.duration:.0f} s runs per planner on {', '.join(NETWORKS)}")
+    print(f"{args.runs} seeded {args.duration:.0f} s runs per planner on {', '.join(NETWORKS)}"
+          + (f", guidance {args.guidance}" if args.guidance else ""))
     print(f"{'planner':<16} {'score':>14} {'at-fault':>9} {'any coll.':>9} {'progress':>9} {'faults':>7} {'plan ms':>8}")
     for p in planners:
         r = [x for x in rows if x["planner"] == p]
