@@ -30,3 +30,26 @@ def test_shipped_planner_drives_10s_on_highway_3lane(tmp_path, decoder):
     log = RunLog.load(res.run_dir / "runlog.npz")
     pred = log.extras["neighbor_pred"]  # neighbour predictions of the joint sample are kept
     assert pred.shape[0] == log.num_steps and pred.shape[2:] == (80, 2) and np.isfinite(pred).any()
+
+
+def test_keep_lane_guidance_holds_the_ego_on_its_lane(tmp_path):
+    """The shipped model drifts right (SUMO's keep-right habit); DPS lane keeping on the ego row corrects it."""
+    from pathlib import Path
+
+    import planners.guidance
+    from networks.lanemap import LaneMap
+
+    preset = Path(planners.guidance.__file__).parent / "presets" / "keep-lane.toml"
+    res = run_nominal(NominalScenario(duration=10.0, seed=7), planner="diffusion-dit", out=tmp_path, progress=False,
+                      guidance=str(preset))
+    r = res.result
+    assert r["planner_faults"] == 0 and r["metrics"]["collisions"] == []
+    assert r["metrics"]["multipliers"]["drivable_area"] == 1.0
+    log = RunLog.load(res.run_dir / "runlog.npz")
+    e = log.ego_index
+    lm = LaneMap.from_net(r["config"]["net_path"])
+    xy = np.stack([log.x[:, e], log.y[:, e]], 1)
+    lanes = lm.match(xy, log.heading[:, e])
+    _, d = lm.frenet(xy, lanes)
+    assert len(set(lm.lane_index[lanes].tolist())) == 1  # never left its lane
+    assert np.abs(d).max() < 0.6
