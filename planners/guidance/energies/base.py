@@ -77,6 +77,37 @@ class Stateless:
         return True
 
 
+@dataclass
+class OneShot:
+    """Latches once its condition is met; stays active until reset (the paper's one-shot triggers)."""
+
+    fired: bool = False
+
+    def check(self, condition: bool) -> bool:
+        self.fired = self.fired or bool(condition)
+        return self.fired
+
+
+def longitudinal_gap(scene: Scene, agent: int) -> float:
+    """Adversary minus ego position along the ego heading (ego-anchor frame x; the ego sits at 0)."""
+    return float(scene.current[agent, 0] - scene.current[0, 0])
+
+
+class Triggered:
+    """Mixin for one-agent energies that act once their one-shot `trigger` has fired."""
+
+    agent: int
+    trigger: OneShot
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        return (self.agent,)
+
+    @property
+    def active(self) -> bool:
+        return self.trigger.fired
+
+
 def with_current(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
     """Positions [B, R, T+1, 2] of the selected rows with the current position prepended (k = 0)."""
     rows = list(rows)

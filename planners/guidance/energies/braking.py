@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from ..geometry import Polylines, project
-from .base import Scene, with_current
-from .lane_change import OneShot, longitudinal_gap
+from .base import OneShot, Scene, Triggered, longitudinal_gap, with_current
 
 
 def braking_profile(v0: float, decel: float, v_min: float, steps: int, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -36,7 +35,7 @@ def keep_in_lane_energy(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
 
 
 @dataclass
-class Braking:
+class Braking(Triggered):
     agent: int
     decel: float = 3.0
     v_min: float = 2.0
@@ -52,14 +51,6 @@ class Braking:
         self.trigger = OneShot(self.always)
         self.v_star: float | None = None
         self.lane: Polylines | None = None
-
-    @property
-    def rows(self) -> tuple[int, ...]:
-        return (self.agent,)
-
-    @property
-    def active(self) -> bool:
-        return self.trigger.fired
 
     def update(self, scene: Scene) -> None:
         gap = longitudinal_gap(scene, self.agent)

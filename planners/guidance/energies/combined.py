@@ -9,9 +9,9 @@ from __future__ import annotations
 import torch
 
 from ..composition import Sequence
-from .base import Scene
+from .base import Scene, longitudinal_gap
 from .braking import Braking
-from .lane_change import LaneChange, lateral_deviation, longitudinal_gap
+from .lane_change import LaneChange, lateral_deviation
 
 ORDERS = ("brake_then_cut_in", "cut_in_then_brake")
 

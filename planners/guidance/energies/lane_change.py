@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from ..geometry import Polylines, project
-from .base import Scene
+from .base import OneShot, Scene, Triggered, longitudinal_gap
 
 
 def lateral_deviation(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
@@ -26,37 +26,13 @@ def lane_change_energy(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
 
 
 @dataclass
-class OneShot:
-    """Latches once its condition is met; stays active until reset (the paper's one-shot triggers)."""
-
-    fired: bool = False
-
-    def check(self, condition: bool) -> bool:
-        self.fired = self.fired or bool(condition)
-        return self.fired
-
-
-def longitudinal_gap(scene: Scene, agent: int) -> float:
-    """Adversary minus ego position along the ego heading (ego-anchor frame x; the ego sits at 0)."""
-    return float(scene.current[agent, 0] - scene.current[0, 0])
-
-
-@dataclass
-class LaneChange:
+class LaneChange(Triggered):
     agent: int
     trigger_distance: float = 30.0
     always: bool = False
 
     def __post_init__(self) -> None:
         self.trigger = OneShot(self.always)
-
-    @property
-    def rows(self) -> tuple[int, ...]:
-        return (self.agent,)
-
-    @property
-    def active(self) -> bool:
-        return self.trigger.fired
 
     def update(self, scene: Scene) -> None:
         self.trigger.check(abs(longitudinal_gap(scene, self.agent)) <= self.trigger_distance)
