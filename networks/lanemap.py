@@ -387,12 +387,12 @@ class LaneMap:
             options = self.successors[cur]
             if options.size == 0:
                 break
-            cur = int(options[np.argmin([self._continuation_cost(cur, int(c)) for c in options])])
+            cur = int(options[np.argmin([self.continuation_cost(cur, int(c)) for c in options])])
             path.append(cur)
             total += float(self.length[cur])
         return path
 
-    def _continuation_cost(self, cur: int, nxt: int) -> float:
+    def continuation_cost(self, cur: int, nxt: int) -> float:
         """Turn angle from cur into nxt plus a small cost per lane-index change on the next normal lane."""
         turn = abs((self.heading_end[nxt] - self.heading_end[cur] + np.pi) % (2 * np.pi) - np.pi)
         exit_lane, hops = nxt, 0

@@ -93,3 +93,76 @@ def edge_sizes(lm: LaneMap, edges: list[str]) -> tuple[list[float], list[int]]:
     """Length (of the longest lane) and lane count of each edge."""
     lanes = [lm.lanes_of(e) for e in edges]
     return [float(lm.length[ln].max()) for ln in lanes], [len(ln) for ln in lanes]
+
+
+def lane_sequence(lm: LaneMap, lane: int, allowed: set[int], ahead_m: float = 200.0) -> list[int]:
+    """The lanes a vehicle keeping `lane` drives through next, staying on `allowed` lanes.
+
+    Follows successors (straightest first, as LaneMap.route_path); where a lane ends without an
+    allowed successor (lane drop, acceleration lane) it moves to the neighbour lane that goes on,
+    the way a driver must.
+    """
+    seq, total, cur = [int(lane)], 0.0, int(lane)
+    while total < ahead_m and len(seq) < 200:
+        nxt = [int(j) for j in lm.successors[cur] if int(j) in allowed]
+        if not nxt:
+            side = [int(j) for j in (lm.left[cur], lm.right[cur]) if j >= 0 and int(j) in allowed
+                    and int(j) not in seq and any(int(k) in allowed for k in lm.successors[int(j)])]
+            if not side:
+                break
+            nxt = side
+        else:
+            nxt = [min(nxt, key=lambda j: lm.continuation_cost(cur, j))]
+        cur = nxt[0]
+        seq.append(cur)
+        total += float(lm.length[cur])
+    return seq
+
+
+def intended_lanes(lm: LaneMap, visited: np.ndarray, allowed: np.ndarray, ahead_m: float = 200.0) -> np.ndarray:
+    """A lane-level route: the lanes visited (in order, -1 ignored) and the sequence kept after the last.
+
+    Recorded data names the lanes the vehicle will pass through; the closed loop names the ego's
+    current lane (keep lane) or a target lane (lane change), so the route input carries the intention.
+    """
+    allowed_set = set(int(i) for i in allowed)
+    lanes: list[int] = []
+    for ln in (int(v) for v in visited):
+        if ln >= 0 and (not lanes or lanes[-1] != ln):
+            lanes.append(ln)
+    if not lanes:
+        return np.asarray(allowed, dtype=int)
+    allowed_set.update(lanes)
+    out = dict.fromkeys(lanes + lane_sequence(lm, lanes[-1], allowed_set, ahead_m))
+    return np.array(list(out), dtype=int)
+
+
+def _reachable(graph: dict[int, set[int]], src: int) -> set[int]:
+    seen, stack = {src}, [src]
+    while stack:
+        for f in graph.get(stack.pop(), ()):
+            if f not in seen:
+                seen.add(f)
+                stack.append(f)
+    return seen
+
+
+def side_flows(lm: LaneMap, main: list[str], vph: float, rng: np.random.Generator) -> list[tuple[list[str], float]]:
+    """Flows (edges, vehicles/hour) from every other source edge and towards every other sink edge
+    (ramps, grid fringes), so merging and crossing traffic exists beside the main route."""
+    graph = edge_graph(lm)
+    has_in = {e for outs in graph.values() for e in outs}
+    sources = [e for e in graph if e not in has_in]
+    sinks = [e for e in graph if not graph[e]]
+    first, last = lm.edge_ids.index(main[0]), lm.edge_ids.index(main[-1])
+    flows = []
+    for src in sources:
+        reach = _reachable(graph, src)
+        targets = [s for s in sinks if s in reach and s != src]
+        if src == first:
+            targets = [s for s in targets if s != last]
+        elif last in reach:
+            targets = [last] + [s for s in targets if s != last][:2]
+        for dst in targets[:3]:
+            flows.append(([lm.edge_ids[src], lm.edge_ids[dst]], vph * rng.uniform(0.3, 1.0)))
+    return flows

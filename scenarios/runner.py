@@ -3,26 +3,34 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from planners.registry import load_planner
 from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.observation import ObservationBuilder, ObservationConfig
 from sumo_bridge.planner import PlannerContext
+from sumo_bridge.runlog import RunLog
+from sumo_bridge.session import SumoSession
 
 from .expert import expert_path
 from .metrics import score_run
 from .nominal import NominalScenario
 from .replay import write_replay
 from .rundir import make_run_dir, versions, write_result
-from .scene import insert_ego, prepare_scene, start_session, write_demand
+from .scene import Scene, insert_ego, prepare_scene, start_session, write_demand
 
 
 @dataclass
 class RunOutcome:
     run_dir: Path
     result: dict
+    log: RunLog | None = field(default=None, repr=False)
+
+
+# (session, scene, the ego planner's context) -> other external agents for the loop (the adversary)
+AgentFactory = Callable[[SumoSession, Scene, PlannerContext], tuple]
 
 
 def _slug(text: str) -> str:
@@ -30,23 +38,31 @@ def _slug(text: str) -> str:
 
 
 def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "runs", progress: bool = True,
-                gui: bool = False, guidance: str | None = None) -> RunOutcome:
-    """Closed-loop run of `planner` in the nominal scene; writes OUT/<run-id>/ and returns its result."""
+                gui: bool = False, guidance: str | None = None, agents: AgentFactory | None = None,
+                name: str | None = None, extra: dict | None = None) -> RunOutcome:
+    """Closed-loop run of `planner` in the nominal scene; writes OUT/<run-id>/ and returns its result.
+
+    `agents` adds externally driven vehicles beside the ego (the stress bench's adversary); `extra`
+    is merged into result.json.
+    """
     wall = time.perf_counter()
     agent = load_planner(planner, guidance)
     scene = prepare_scene(scn)
-    run = make_run_dir(out, f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}")
+    run = make_run_dir(out, name or f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}")
     route_file = write_demand(scene, run / "routes.rou.xml")
     session = start_session(scene, route_file, fcd_path=run / "fcd.xml", gui=gui)
     try:
         ego = insert_ego(session, scene, external=True)
-        agent.reset(PlannerContext(net_path=scene.net_path, lanemap=scene.lanemap, route_edges=scene.route_edges,
-                                   route_lanes=scene.route_lanes, dt=session.config.step_length,
-                                   vehicle=scene.params, seed=scn.seed))
+        context = PlannerContext(net_path=scene.net_path, lanemap=scene.lanemap, route_edges=scene.route_edges,
+                                 route_lanes=scene.route_lanes, dt=session.config.step_length,
+                                 vehicle=scene.params, seed=scn.seed)
+        agent.reset(context)
+        others = agents(session, scene, context) if agents is not None else ()
         obs_config = getattr(agent, "observation_config", ObservationConfig())  # a model's own sizes
         builder = ObservationBuilder(scene.lanemap, obs_config, ego_params=scene.params)
         loop = ClosedLoop(session, scene.lanemap, ego, agent, builder,
-                          scene.route_lanes, scene.route_edges, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"))
+                          scene.route_lanes, scene.route_edges, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"),
+                          agents=others)
         outcome = loop.run()
     finally:
         session.close()  # also flushes fcd.xml
@@ -70,7 +86,8 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
         "events": outcome.events,
         "timings_ms_per_step": outcome.timings.per_step_ms(),
         "wall_time_s": time.perf_counter() - wall,
+        **(extra or {}),
     }
     write_result(run, result)
     write_replay(run)  # every run can be watched again: sumo-gui -c RUN/replay.sumocfg
-    return RunOutcome(run, result)
+    return RunOutcome(run, result, outcome.log)

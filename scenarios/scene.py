@@ -8,7 +8,7 @@ import numpy as np
 
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import edge_sizes, main_route, route_lanes
+from networks.routes import edge_sizes, main_route, route_lanes, side_flows
 from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -64,6 +64,8 @@ def write_demand(scene: Scene, path: Path) -> Path:
     demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
                     speed=speed, density=density,
                     keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
+                    extra_sources=side_flows(lm, scene.route_edges, scn.side_traffic * density * speed * 3.6,
+                                             np.random.default_rng(scn.seed)) if scn.side_traffic > 0 else [],
                     ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
                                  scene.ego_speed))
     return write_route_file(path, demand, scn.traffic_model, scn.seed, scene.params, scn.model_overrides)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from tqdm import tqdm
@@ -19,10 +20,12 @@ from .external import ExternalVehicle, Pose
 from .geometry import box_corners, boxes_overlap
 from .history import AgentHistory
 from .kinematics import BicycleState, bicycle_step, yaw_rate
-from .observation import ObservationBuilder
+from .observation import ObservationBuilder, observed_route
 from .planner import PLAN_HORIZON_S, Planner, braking_fallback
-from .runlog import ROLE_BACKGROUND, ROLE_EGO, RunLog
+from .runlog import ROLE_ADVERSARY, ROLE_BACKGROUND, ROLE_EGO, RunLog
 from .session import SumoSession
+from .states import VehicleStates
+from .tracked import shift_plan
 from .tracker import LQRTracker
 from .trajectory import Trajectory
 from .vehicle import VehicleParams, center_to_rear_axle, rear_axle_to_center
@@ -48,15 +51,32 @@ class StepTimings:
     observation: float = 0.0
     planner: float = 0.0
     bridge: float = 0.0  # history, tracking, push, ghost, collision check, bookkeeping
+    agents: float = 0.0  # other external agents (the adversary): their observation, model and tracking
     steps: int = 0
     plans: int = 0
 
     def per_step_ms(self) -> dict[str, float]:
         n = max(self.steps, 1)
-        out = {k: 1e3 * getattr(self, k) / n for k in ("sumo_step", "read", "observation", "planner", "bridge")}
+        out = {k: 1e3 * getattr(self, k) / n for k in ("sumo_step", "read", "observation", "planner", "bridge", "agents")}
         out["planner_per_call"] = 1e3 * self.planner / max(self.plans, 1)
         out["observation_per_call"] = 1e3 * self.observation / max(self.plans, 1)
         return out
+
+
+class ExternalAgent(Protocol):
+    """Another vehicle driven from Python beside the ego (the adversary); the engine calls it each step."""
+
+    vehicle_id: str | None  # its SUMO id once it drives (recorded with ROLE_ADVERSARY)
+    events: list[dict]
+
+    def overwrite(self, states: VehicleStates) -> None:
+        """Replace SUMO's echo of its pose in `states` by its own state (before the history records it)."""
+
+    def act(self, k: int, states: VehicleStates, history: AgentHistory) -> None:
+        """Plan / track / push for step k, after the ego moved and before SUMO steps."""
+
+    def extras(self, steps: int) -> dict[str, np.ndarray]:
+        """Recordings for RunLog.extras (e.g. adv_plan [T, H, 3])."""
 
 
 @dataclass
@@ -72,8 +92,9 @@ class ClosedLoop:
 
     def __init__(self, session: SumoSession, lanemap: LaneMap, ego: ExternalVehicle, planner: Planner | None,
                  builder: ObservationBuilder | None, route_lanes: np.ndarray, route_edges: list[str],
-                 config: LoopConfig = LoopConfig()):
+                 config: LoopConfig = LoopConfig(), agents: tuple = ()):
         self.session, self.lanemap, self.ego, self.planner = session, lanemap, ego, planner
+        self.agents = tuple(agents)  # other externally driven vehicles (ExternalAgent), e.g. the adversary
         self.builder, self.route_lanes, self.config = builder, np.asarray(route_lanes), config
         self.params: VehicleParams = ego.params
         self.dt = session.config.step_length
@@ -120,6 +141,8 @@ class ClosedLoop:
             if self.planner is not None:  # our state is the truth for the ego, SUMO only echoes it
                 states.x[r], states.y[r] = rear_axle_to_center(state.x, state.y, state.heading, self.params)
                 states.heading[r], states.speed[r], states.accel[r] = state.heading, state.speed, accel
+            for agent in self.agents:
+                agent.overwrite(states)
             self.history.append(self.session.time - t0, states)
             hit = self._check_collisions(states, k * dt)
             if hit and cfg.stop_on_collision:
@@ -145,6 +168,10 @@ class ClosedLoop:
                 self.ego.push(Pose(float(cx), float(cy), state.heading, state.speed, accel))
                 self.timings.bridge += time.perf_counter() - tic3
             self.timings.bridge += (tic2 - toc)
+            tic5 = time.perf_counter()
+            for agent in self.agents:
+                agent.act(k, states, self.history)
+            self.timings.agents += time.perf_counter() - tic5
             tic4 = time.perf_counter()
             self.session.step()
             self.timings.sumo_step += time.perf_counter() - tic4
@@ -160,7 +187,10 @@ class ClosedLoop:
     def _plan(self, ego_state: np.ndarray, state: BicycleState, t: float, k: int) -> Trajectory:
         """Ask the planner; any exception, NaN or malformed answer becomes a braking fallback and an event."""
         tic = time.perf_counter()
-        obs = self.builder.build(self.history, self.ego.id, self.route_lanes, ego_state=ego_state)
+        cx, cy = rear_axle_to_center(state.x, state.y, state.heading, self.params)
+        route = observed_route(self.builder.config, self.lanemap, np.array([cx, cy]), np.array([state.heading]),
+                               self.route_lanes)
+        obs = self.builder.build(self.history, self.ego.id, route, ego_state=ego_state)
         tic2 = time.perf_counter()
         self.timings.observation += tic2 - tic
         try:
@@ -215,6 +245,13 @@ class ClosedLoop:
         role[self.history.column[self.ego.id]] = ROLE_EGO
         T = len(h["t"])
         extras = {}
+        events = list(self.events)
+        for agent in self.agents:
+            if agent.vehicle_id in self.history.column:
+                role[self.history.column[agent.vehicle_id]] = ROLE_ADVERSARY
+            extras.update(agent.extras(T))
+            events += agent.events
+        events.sort(key=lambda e: e["t"])
         if self._predictions:
             M, H = max(p.shape[0] for p in self._predictions.values()), max(p.shape[1] for p in self._predictions.values())
             pred = np.full((T, M, H, 2), np.nan)
@@ -224,7 +261,7 @@ class ClosedLoop:
             extras["neighbor_pred"] = pred
         return RunLog(dt=self.dt, t=h["t"], agent_ids=ids, role=role, length=h["length"], width=h["width"],
                       x=h["x"], y=h["y"], heading=h["heading"], speed=h["speed"], accel=h["accel"],
-                      ego_plan=plans[:T], ego_steer=steer[:T], ego_params=self.params, events=list(self.events),
+                      ego_plan=plans[:T], ego_steer=steer[:T], ego_params=self.params, events=events,
                       extras=extras)
 
 
@@ -241,11 +278,4 @@ def _resample(traj: Trajectory, dt: float) -> np.ndarray:
 
 def _shift(traj: Trajectory, k: int, every: int, dt: float) -> Trajectory:
     """The part of a plan made `k % every` steps ago that lies ahead of now."""
-    age = (k % every) * dt
-    if age == 0:
-        return traj
-    keep = traj.t >= age - 1e-9
-    if keep.sum() < 2:
-        keep[-2:] = True
-    return Trajectory(traj.t[keep] - age, traj.x[keep], traj.y[keep], traj.heading[keep], "world",
-                      None if traj.speed is None else traj.speed[keep])
+    return shift_plan(traj, (k % every) * dt)

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from networks.lanemap import LaneMap
+from networks.routes import intended_lanes
 
 from .history import AgentHistory
 from .vehicle import VehicleParams, center_to_rear_axle
@@ -19,6 +20,7 @@ from .vehicle import VehicleParams, center_to_rear_axle
 AGENT_FEATURES = 11  # x, y, cos, sin, vx, vy, width, length, one-hot vehicle / pedestrian / bicycle
 LANE_FEATURES = 12  # x, y, dx, dy, left dx, dy, right dx, dy, traffic light green / yellow / red / unknown
 STATIC_FEATURES = 10
+ROUTE_MODES = ("all", "lane")
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,11 @@ class ObservationConfig:
     num_static: int = 5
     radius: float = 100.0  # lanes and agents farther than this are left out
     segment_length: float = 20.0
+    route_mode: str = "all"  # "all": every lane of the route; "lane": the intended lane sequence (observed_route)
+
+    def __post_init__(self) -> None:
+        if self.route_mode not in ROUTE_MODES:
+            raise ValueError(f"route_mode must be one of {', '.join(ROUTE_MODES)}, not {self.route_mode!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -93,6 +100,19 @@ def _rotate(xy: np.ndarray, c: float, s: float) -> np.ndarray:
     return np.stack([c * xy[..., 0] + s * xy[..., 1], -s * xy[..., 0] + c * xy[..., 1]], axis=-1)
 
 
+def observed_route(config: ObservationConfig, lanemap: LaneMap, xy: np.ndarray, heading: np.ndarray,
+                   route_lanes: np.ndarray) -> np.ndarray:
+    """The route lanes the observation shows, given the positions the vehicle passes through (now first).
+
+    Recorded data passes the ego's future positions (the lanes it will drive); the closed loop passes
+    the current position only, which names the lane it keeps (or a target lane to change into).
+    """
+    if config.route_mode == "all" or not len(route_lanes):
+        return route_lanes
+    visited = lanemap.match(np.asarray(xy, float).reshape(-1, 2), np.asarray(heading, float).reshape(-1))
+    return intended_lanes(lanemap, visited, route_lanes)
+
+
 class ObservationBuilder:
     def __init__(self, lanemap: LaneMap, config: ObservationConfig = ObservationConfig(),
                  ego_params: VehicleParams = VehicleParams()):
@@ -100,8 +120,13 @@ class ObservationBuilder:
         self.segments = LaneSegments.from_lanemap(lanemap, config.segment_length, config.lane_points)
 
     def build(self, history: AgentHistory, ego_id: str, route_lanes: np.ndarray, step: int = -1,
-              ego_state: np.ndarray | None = None, exclude: tuple[str, ...] = ()) -> Observation:
-        """The observation of `ego_id` at `step` of the history (default: the latest)."""
+              ego_state: np.ndarray | None = None, exclude: tuple[str, ...] = (),
+              first: tuple[str, ...] = ()) -> Observation:
+        """The observation of `ego_id` at `step` of the history (default: the latest).
+
+        `first`: vehicles listed ahead of the distance order (within the radius), so a model row can
+        name them - the adversary is always row 1 of its joint sample.
+        """
         cfg = self.config
         step = step % history.num_steps
         ego_col = history.column[ego_id]
@@ -111,7 +136,7 @@ class ObservationBuilder:
         origin = np.array([ox, oy, hh])
         c, s = np.cos(hh), np.sin(hh)
 
-        agents, agent_mask, agent_ids = self._neighbors(history, step, ego_col, origin, c, s, exclude)
+        agents, agent_mask, agent_ids = self._neighbors(history, step, ego_col, origin, c, s, exclude, first)
         lanes, lane_mask, limits = self._lanes(np.arange(len(self.segments.lane)), cfg.num_lanes, origin, c, s)
         route_seg = np.flatnonzero(np.isin(self.segments.lane, route_lanes))
         route, route_mask, _ = self._lanes(route_seg, cfg.num_route_lanes, origin, c, s)
@@ -124,7 +149,7 @@ class ObservationBuilder:
             static_objects=np.zeros((cfg.num_static, STATIC_FEATURES)), static_mask=np.zeros(cfg.num_static, bool),
             ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg)
 
-    def _neighbors(self, history, step, ego_col, origin, c, s, exclude):
+    def _neighbors(self, history, step, ego_col, origin, c, s, exclude, first=()):
         cfg = self.config
         d = history.data
         cols = history.present(step)
@@ -133,7 +158,8 @@ class ObservationBuilder:
             cols = np.array([k for k in cols if history.ids[k] not in exclude], dtype=int)
         dist = np.hypot(d["x"][step, cols] - origin[0], d["y"][step, cols] - origin[1])
         keep = dist <= cfg.radius
-        cols = cols[keep][np.argsort(dist[keep])][: cfg.num_neighbors]
+        rank = dist[keep] - np.isin([history.ids[k] for k in cols[keep]], first) * 1e6
+        cols = cols[keep][np.argsort(rank, kind="stable")][: cfg.num_neighbors]
         out = np.zeros((cfg.num_neighbors, cfg.past_frames, AGENT_FEATURES))
         n = len(cols)
         if n:

@@ -18,6 +18,9 @@ def add_parser(sub) -> None:
     p.add_argument("--eval-every", type=int, default=1000, help="steps between validation + checkpoint")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--init", default="", help="start from this checkpoint (training or shipped .pt, same "
+                                              "architecture): fine-tune after a data change")
+    p.add_argument("--warmup", type=int, default=500, help="learning-rate warm-up steps (default 500)")
     p.add_argument("--card", default=None, help="also export the EMA weights and a model card to this .pt path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=execute)
@@ -30,7 +33,8 @@ def execute(args) -> int:
     if args.steps < 1 or args.batch < 1 or args.eval_every < 1:
         raise UserError("--steps, --batch and --eval-every must be >= 1")
     cfg = TrainConfig(decoder=args.decoder, steps=args.steps, batch=args.batch, lr=args.lr, dim=args.dim,
-                      eval_every=min(args.eval_every, args.steps), threads=args.threads, seed=args.seed)
+                      eval_every=min(args.eval_every, args.steps), threads=args.threads, seed=args.seed,
+                      init=args.init, warmup=args.warmup)
     meta = train(args.data, args.out, cfg, progress=not args.quiet)
     v = meta.get("validation", {})
     print(f"{args.decoder}: step {meta['step']}, val loss {v.get('val_loss', float('nan')):.4f}, "

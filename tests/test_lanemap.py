@@ -11,6 +11,7 @@ import shapely
 import sumolib
 
 from networks import PRESETS, LaneMap, main_route, resolve_network
+from networks.highway import HighwayParams
 
 pytestmark = pytest.mark.filterwarnings("ignore:Module 'rtree' not available")
 
@@ -119,7 +120,7 @@ def test_match_prefers_heading_and_returns_minus_one_far_away(grid):
 
 def test_neighbours_rightmost_is_lane_zero(net_path):
     for name, params in PRESETS.items():
-        if name == "urban-grid":
+        if not isinstance(params, HighwayParams):
             continue
         lm = LaneMap.from_net(net_path(name))
         lanes = lm.lanes_of("main.0")
@@ -133,8 +134,8 @@ def test_neighbours_rightmost_is_lane_zero(net_path):
 
 
 def test_route_path_reaches_last_main_edge(net_path):
-    for name in PRESETS:
-        if name == "urban-grid":
+    for name, params in PRESETS.items():
+        if not isinstance(params, HighwayParams):
             continue
         path = net_path(name)
         lm = LaneMap.from_net(path)

@@ -12,7 +12,8 @@ from sumo_bridge.observation import ObservationConfig
 
 # a compact observation for highways on a CPU budget; the bridge's defaults are larger
 COMPACT_OBSERVATION = ObservationConfig(num_neighbors=16, past_frames=21, num_lanes=24, lane_points=20,
-                                        num_route_lanes=6, num_static=5, radius=80.0, segment_length=20.0)
+                                        num_route_lanes=6, num_static=5, radius=80.0, segment_length=20.0,
+                                        route_mode="lane")
 
 
 @dataclass(frozen=True)

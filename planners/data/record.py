@@ -10,7 +10,7 @@ import numpy as np
 from networks.highway import HighwayParams
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import edge_graph, edge_sizes, main_route, route_lanes
+from networks.routes import edge_sizes, main_route, route_lanes, side_flows
 from sumo_bridge.demand import Demand, write_route_file
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -32,36 +32,6 @@ def network_of(spec: SimSpec) -> Path:
     return HighwayParams(**spec.network).build()
 
 
-def _reachable(graph: dict[int, set[int]], src: int) -> set[int]:
-    seen, stack = {src}, [src]
-    while stack:
-        for f in graph.get(stack.pop(), ()):
-            if f not in seen:
-                seen.add(f)
-                stack.append(f)
-    return seen
-
-
-def _extra_flows(lm: LaneMap, main: list[str], vph: float, rng: np.random.Generator) -> list[tuple[list[str], float]]:
-    """Flows from every other source edge and towards every other sink edge (ramps, grid fringes)."""
-    graph = edge_graph(lm)
-    has_in = {e for outs in graph.values() for e in outs}
-    sources = [e for e in graph if e not in has_in]
-    sinks = [e for e in graph if not graph[e]]
-    first, last = lm.edge_ids.index(main[0]), lm.edge_ids.index(main[-1])
-    flows = []
-    for src in sources:
-        reach = _reachable(graph, src)
-        targets = [s for s in sinks if s in reach and s != src]
-        if src == first:
-            targets = [s for s in targets if s != last]
-        elif last in reach:
-            targets = [last] + [s for s in targets if s != last][:2]
-        for dst in targets[:3]:
-            flows.append(([lm.edge_ids[src], lm.edge_ids[dst]], vph * rng.uniform(0.3, 1.0)))
-    return flows
-
-
 def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> Recording:
     net = network_of(spec)
     lm = LaneMap.from_net(net)
@@ -70,7 +40,7 @@ def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> 
     lengths, counts = edge_sizes(lm, main)
     speed = 0.8 * float(lm.speed_limit[lm.lanes_of(main[0])[0]])
     demand = Demand(route_edges=main, edge_lengths=lengths, edge_lanes=counts, speed=speed, density=spec.density,
-                    extra_sources=_extra_flows(lm, main, spec.density * speed * 3.6 * 0.5, rng))
+                    extra_sources=side_flows(lm, main, spec.density * speed * 3.6 * 0.5, rng))
     history = AgentHistory(dt)
     routes: dict[str, np.ndarray] = {}
     by_route: dict[tuple[str, ...], np.ndarray] = {}

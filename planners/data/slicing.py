@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from sumo_bridge.history import AgentHistory
-from sumo_bridge.observation import Observation, ObservationBuilder
+from sumo_bridge.observation import Observation, ObservationBuilder, observed_route
 from sumo_bridge.vehicle import VehicleParams, center_to_rear_axle
 
 OBS_KEYS = ("neighbor_agents_past", "neighbor_mask", "lanes", "lanes_speed_limit", "lanes_has_speed_limit",
@@ -65,7 +65,11 @@ def slice_recording(history: AgentHistory, routes: dict[str, np.ndarray], builde
             continue
         for col in rng.choice(cand, size=min(egos_per_time, len(cand)), replace=False):
             ego_id = history.ids[col]
-            obs = builder.build(history, ego_id, routes.get(ego_id, np.empty(0, int)), step=step)
+            ahead = np.arange(step, step + future + 1, 10)
+            route = observed_route(builder.config, builder.lanemap,
+                                   np.stack([d["x"][ahead, col], d["y"][ahead, col]], -1), d["heading"][ahead, col],
+                                   routes.get(ego_id, np.empty(0, int)))
+            obs = builder.build(history, ego_id, route, step=step)
             joint = joint_state(history, obs, ego_id, step, future, n_pred, params)
             if not joint["future_mask"][0].all():
                 continue

@@ -18,6 +18,14 @@ def export(ckpt: str | Path, out: str | Path) -> Path:
     return out
 
 
+def _init_lines(meta: dict) -> list[str]:
+    init = meta.get("init")
+    if not init:
+        return []
+    return [f"- initialised from `{Path(init['path']).name}`: {init['steps']:,} earlier steps "
+            f"({init['wall_s'] / 3600:.2f} h) on data `{init['recipe_key']}`, then fine-tuned for the steps above"]
+
+
 def card(model_cfg: dict, obs_cfg: dict, meta: dict, params: int) -> str:
     v = meta.get("validation", {})
     data = meta["data"]
@@ -32,7 +40,7 @@ def card(model_cfg: dict, obs_cfg: dict, meta: dict, params: int) -> str:
         f"{data['val_samples']:,}", f"- recipe: `{json.dumps(data['recipe'])}`", "",
         "## Training", f"- steps: {meta['step']:,} at batch {meta['train']['batch']} "
         f"({meta['step'] * meta['train']['batch']:,} sample-views)", f"- wall time: {meta['wall_s'] / 3600:.2f} h on "
-        f"{meta['train']['threads']} CPU thread(s)", "",
+        f"{meta['train']['threads']} CPU thread(s)", *_init_lines(meta), "",
         "## Validation (EMA weights, 10 DPM-Solver++ steps, temperature 0.5)",
         f"- x0 loss: {v.get('val_loss', float('nan')):.4f}",
         f"- ego ADE: {v.get('ade_model', float('nan')):.2f} m (constant velocity {v.get('ade_cv', float('nan')):.2f} m, "

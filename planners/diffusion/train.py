@@ -43,6 +43,7 @@ class TrainConfig:
     threads: int = 2
     dim: int = 96
     decoder_depth: int = 3
+    init: str = ""  # a checkpoint (training or shipped) to start from: fine-tuning, e.g. after a data change
 
 
 def split_shards(manifest: dict, fraction: float) -> tuple[list[str], list[str]]:
@@ -60,6 +61,16 @@ def _lr(step: int, cfg: TrainConfig) -> float:
         return cfg.lr * (step + 1) / cfg.warmup
     frac = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
     return float(cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0)))))
+
+
+def _initial_weights(cfg: TrainConfig, mcfg: ModelConfig) -> tuple[DiffusionModel, dict, dict]:
+    """Weights and normalisation of cfg.init (its EMA where it has one); the architecture must match."""
+    model, stats, _, meta, _ = checkpoint.load(cfg.init, expect_decoder=cfg.decoder, use_ema=True)
+    if model.config_dict() != DiffusionModel(mcfg).config_dict():
+        raise UserError(f"--init {cfg.init}: its model configuration differs from this run's (dim, depth, sizes)")
+    prior = {"path": str(cfg.init), "steps": meta.get("step", 0), "wall_s": meta.get("wall_s", 0.0),
+             "recipe_key": meta.get("data", {}).get("recipe_key", "")}
+    return model, stats, prior
 
 
 def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: bool = True) -> dict:
@@ -92,6 +103,11 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
         if meta.get("ema_version") != EMA_VERSION:  # an average from before the warm-up fix: start it afresh
             ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
         meta["train"]["steps"] = cfg.steps
+    elif cfg.init:
+        model, stats, meta["init"] = _initial_weights(cfg, mcfg)
+        model.train()
+        opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     else:
         stats = compute_stats(to_tensors(arrays, np.arange(min(len(arrays["future"]), 5000))))
     rng = np.random.default_rng(cfg.seed + meta["step"])

@@ -41,12 +41,12 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     # name -> (constructor, {key: converter}); keys not listed are rejected
     "target_speed": (TargetSpeed, {"v_low": float, "v_high": float, "rows": _rows, "settle_s": float}),
     "ttc": (TTC, {"agent": int, "lead": int, "lt": float, "ld": float, "v_min": float, "form": str}),
-    "lane_change": (LaneChange, {"agent": int, "trigger_distance": float, "always": bool}),
+    "lane_change": (LaneChange, {"agent": int, "trigger_distance": float, "always": bool, "ramp_s": float}),
     "braking": (Braking, {"agent": int, "decel": float, "v_min": float, "trigger_distance": float,
                           "keep_in_lane": float, "plan_dt": float, "always": bool}),
     "drivable_area": (DrivableArea, {"rows": _rows, "circles": int}),
     "combined": (combined, {"agent": int, "order": str, "d_comb": float, "decel": float, "v_min": float,
-                            "keep_in_lane": float}),
+                            "keep_in_lane": float, "ramp_s": float, "plan_dt": float}),
     "collision": (CollisionAvoidance, {"margin": float}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),

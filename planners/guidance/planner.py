@@ -39,26 +39,43 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
         if self.guidance is not None and self.guidance.energy is not None:
             self.guidance.energy.reset()
 
-    def plan(self, obs: Observation) -> Trajectory:
-        spec = self.guidance
-        if spec is None or spec.sampler == "none" or spec.energy is None:
-            return super().plan(obs)
+    def sample(self, obs: Observation) -> np.ndarray:
+        """The guided joint sample [A, T, 4] (x, y, cos, sin; ego frame, metres); rows as in obs.
+
+        The ego planner keeps row 0; the adversary controller keeps row 1 (its vehicle listed first).
+        """
         agents = self.model.cfg.agents
         raw = observation_tensors(obs, agents)
+        spec = self.guidance
+        if spec is None or spec.energy is None:
+            spec = GuidanceSpec()
         if self.lanemap is not None:
             smap = scene_from_lanemap(self.lanemap, np.asarray(obs.origin, float))
         else:
             smap = scene_from_observation(np.asarray(obs.lanes), np.asarray(obs.lane_mask))
         scene = scene_from_raw(raw, 0, smap, self.vehicle, self.dt)
-        spec.energy.update(scene)
+        if spec.energy is not None:
+            spec.energy.update(scene)
         with torch.no_grad():
             b = model_batch(raw, self.stats, agents)
         x_T = None if getattr(self, "noise", None) is None else self.temperature * self.noise
         x = guided_sample(spec, self.model, b, scene, self.generator, self.temperature, self.steps, x_T=x_T)[0].numpy()
-        valid = raw["agent_mask"][0, 1:].numpy()
-        self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
-        ego = x[0]
-        t = STEP_S * np.arange(0, ego.shape[0] + 1)
-        heading = np.unwrap(np.concatenate([[0.0], np.arctan2(ego[:, 3], ego[:, 2])]))
-        return Trajectory(t=t, x=np.concatenate([[0.0], ego[:, 0]]), y=np.concatenate([[0.0], ego[:, 1]]),
-                          heading=heading, frame="ego")
+        valid = raw["agent_mask"][0].numpy()
+        return np.where(valid[:, None, None], x, np.nan)
+
+    def plan(self, obs: Observation) -> Trajectory:
+        spec = self.guidance
+        if spec is None or spec.sampler == "none" or spec.energy is None:
+            return super().plan(obs)
+        x = self.sample(obs)
+        self.neighbor_predictions = x[1:, :, :2]
+        return row_trajectory(x[0])
+
+
+def row_trajectory(row: np.ndarray, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
+    """One agent's sampled row [T, 4] (ego frame) as a Trajectory from its current pose `start`
+    (x, y, heading in the same frame; the ego's is the origin)."""
+    t = STEP_S * np.arange(0, row.shape[0] + 1)
+    heading = np.unwrap(np.concatenate([[start[2]], np.arctan2(row[:, 3], row[:, 2])]))
+    return Trajectory(t=t, x=np.concatenate([[start[0]], row[:, 0]]), y=np.concatenate([[start[1]], row[:, 1]]),
+                      heading=heading, frame="ego")

@@ -1,0 +1,1 @@
+"""The stress suite: safety-critical scenarios with a guided diffusion adversary."""

@@ -1,0 +1,143 @@
+"""The adversary: a chosen SUMO vehicle taken over and driven by guided samples of the diffusion model.
+
+Each replan it asks for a joint (ego + neighbours) sample built around the ego, with the adversary
+listed first among the neighbours so it is always model row 1 (the row the scenario's energies
+name); it keeps that row, tracks it with LQR on a bicycle model and pushes the pose into SUMO, so
+SUMO's followers react to it. A sample that fails or is not finite becomes a braking fallback and
+an event, as for the ego.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from networks.lanemap import LaneMap
+from planners.guidance.planner import GuidedDiffusionPlanner, row_trajectory
+from sumo_bridge.external import ExternalVehicle
+from sumo_bridge.history import AgentHistory
+from sumo_bridge.observation import ObservationBuilder, observed_route
+from sumo_bridge.planner import PLAN_HORIZON_S, PlannerContext, braking_fallback
+from sumo_bridge.states import VehicleStates
+from sumo_bridge.tracked import TrackedVehicle, centers_to_rear_axle, params_for_size
+from sumo_bridge.trajectory import Trajectory
+
+PLAN_POINTS = int(round(PLAN_HORIZON_S / 0.1)) + 1
+
+
+STITCH_S = 3.0  # the start offset of a sampled row fades out over this horizon
+
+
+def stitch(row: np.ndarray, current: np.ndarray, dt: float, fade_s: float = STITCH_S) -> np.ndarray:
+    """Shift a sampled row [T, 4] so it starts where the vehicle is and goes, fading the shift out.
+
+    The model's neighbour rows are accurate over seconds but can be metres off at the first waypoint
+    (the x0 loss weighs every step alike); a tracked vehicle must not be asked to jump there.
+    `current`: the vehicle's observed features (x, y, cos, sin, vx, vy, ...) in the same frame.
+    """
+    first = current[:2] + dt * current[4:6]
+    w = np.clip(1.0 - np.arange(len(row)) * dt / fade_s, 0.0, 1.0)[:, None]
+    out = row.copy()
+    out[:, :2] += w * (first - row[0, :2])
+    d = np.diff(np.vstack([current[None, :2], out[:, :2]]), axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    slow = np.hypot(d[:, 0], d[:, 1]) < 0.05  # standing still: keep the sampled heading
+    h = np.where(slow, np.arctan2(row[:, 3], row[:, 2]), h)
+    out[:, 2], out[:, 3] = np.cos(h), np.sin(h)
+    return out
+
+
+class Adversary:
+    """An ExternalAgent for sumo_bridge.engine.ClosedLoop."""
+
+    def __init__(self, session, lanemap: LaneMap, vehicle_id: str, ego_id: str, model: GuidedDiffusionPlanner,
+                 context: PlannerContext, replan_every: int = 2):
+        self.session, self.lanemap, self.ego_id, self.model = session, lanemap, ego_id, model
+        self.target = vehicle_id
+        self.vehicle_id: str | None = None  # set once it drives
+        self.route_lanes = np.asarray(context.route_lanes)
+        self.dt, self.replan_every = context.dt, max(1, int(replan_every))
+        self.builder = ObservationBuilder(lanemap, model.observation_config, ego_params=context.vehicle)
+        model.reset(context)
+        self.events: list[dict] = []
+        self.plans: dict[int, np.ndarray] = {}  # step -> [H, 3] world box-centre plan
+        self.plan_s = 0.0
+        self.num_plans = 0
+        self._tracked: TrackedVehicle | None = None
+        self._ref: Trajectory | None = None
+        self._ref_step = 0
+
+    # ---- ExternalAgent -------------------------------------------------------------------
+    def overwrite(self, states: VehicleStates) -> None:
+        if self._tracked is not None and self.vehicle_id in states.ids:
+            self._tracked.write_into(states, states.row(self.vehicle_id))
+
+    def act(self, k: int, states: VehicleStates, history: AgentHistory) -> None:
+        if self._tracked is None:
+            if self.target not in states.ids:
+                if k == 0:
+                    self.events.append({"t": 0.0, "kind": "adversary_missing", "vehicle": self.target})
+                return
+            self._take_over(states, k)
+        if self.vehicle_id not in states.ids:
+            return
+        if self._ref is None or k - self._ref_step >= self.replan_every:
+            self._ref, self._ref_step = self._plan(k, history), k
+        self._tracked.follow(self._ref, (k - self._ref_step) * self.dt)
+
+    def extras(self, steps: int) -> dict[str, np.ndarray]:
+        if not self.plans:
+            return {}
+        out = np.full((steps, PLAN_POINTS, 3), np.nan)
+        last = None
+        for k in range(steps):  # the plan in force at every step (it is re-made every replan_every steps)
+            last = self.plans.get(k, last)
+            if last is not None:
+                n = min(len(last), PLAN_POINTS)
+                out[k, :n] = last[:n]
+        return {"adv_plan": out}
+
+    # ---- internals -----------------------------------------------------------------------
+    def _take_over(self, states: VehicleStates, k: int) -> None:
+        api, vid = self.session.api, self.target
+        r = states.row(vid)
+        params = params_for_size(float(states.length[r]), float(states.width[r]))
+        ext = ExternalVehicle(api, vid, api.vehicle.getRouteID(vid), api.vehicle.getTypeID(vid), params, self.lanemap)
+        ext.detach(vid)
+        api.vehicle.setColor(vid, (220, 30, 30, 255))
+        self._tracked = TrackedVehicle.from_center(ext, float(states.x[r]), float(states.y[r]),
+                                                   float(states.heading[r]), float(states.speed[r]), self.dt)
+        self.vehicle_id = vid
+        self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_takeover", "vehicle": vid,
+                            "speed": float(states.speed[r])})
+
+    def _plan(self, k: int, history: AgentHistory) -> Trajectory:
+        """A rear-axle world-frame plan from row 1 of a guided joint sample around the ego."""
+        tic = time.perf_counter()
+        tracked = self._tracked
+        try:
+            ego_col = history.column[self.ego_id]
+            now = history.num_steps - 1
+            xy = np.array([history.data["x"][now, ego_col], history.data["y"][now, ego_col]])
+            route = observed_route(self.builder.config, self.lanemap, xy, np.array([history.data["heading"][now, ego_col]]),
+                                   self.route_lanes)
+            obs = self.builder.build(history, self.ego_id, route, first=(self.vehicle_id,))
+            if not obs.neighbor_ids or obs.neighbor_ids[0] != self.vehicle_id:
+                raise RuntimeError("the adversary is outside the model's view of the ego")
+            x = self.model.sample(obs)
+            row = x[1]
+            if not np.isfinite(row).all():
+                raise FloatingPointError("the sample is not finite")
+            cur = obs.neighbor_agents_past[0, -1]
+            start = (float(cur[0]), float(cur[1]), float(np.arctan2(cur[3], cur[2])))
+            centres = row_trajectory(stitch(row, cur, self.dt), start).to_world(*obs.origin)
+            self.plans[k] = np.stack([centres.x, centres.y, centres.heading], -1)[1:]
+            plan = centers_to_rear_axle(centres, tracked.params)
+        except Exception as err:  # never stop the run: brake in lane and record why
+            self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_fault",
+                                "error": f"{type(err).__name__}: {err}"})
+            st = tracked.state
+            plan = braking_fallback(st.speed, dt=self.dt).to_world(st.x, st.y, st.heading)
+        self.plan_s += time.perf_counter() - tic
+        self.num_plans += 1
+        return plan

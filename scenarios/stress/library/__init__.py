@@ -1,0 +1,1 @@
+"""Shipped stress scenario files (package data): `<name>.toml`, loaded by scenarios.stress.spec."""
