@@ -11,7 +11,7 @@ import sys
 
 from networks.errors import UserError
 
-SUBCOMMANDS = ["run", "collect", "train", "render", "replay", "batch", "report", "convert-nuplan", "guidance-eval"]
+SUBCOMMANDS = ["stress", "run", "collect", "train", "render", "replay", "batch", "report", "convert-nuplan", "guidance-eval"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -80,9 +80,9 @@ def test_library_networks_and_energies_per_kind():
     assert nets["cut-in-curved"] == "highway-curved" and nets["lead-brake-onramp"] == "highway-onramp"
     assert nets["intersection-grid"] == "urban-grid" and nets["intersection-nuplan"] == "nuplan-intersection"
     types = {n: [e["type"] for e in load_scenario(n).guidance["energy"]] for n in DEFAULT_SET}
-    assert types["cut-in-straight"] == ["lane_change", "ttc"]
+    assert types["cut-in-straight"] == ["lane_change"]
     assert types["lead-brake-straight"] == ["braking"]
-    assert types["combined-straight"] == ["combined", "ttc"]
+    assert types["combined-straight"] == ["combined"]
     assert types["intersection-grid"] == ["ttc", "drivable_area"]
     brake = load_scenario("lead-brake-straight")
     assert brake.guidance["energy"][0]["plan_dt"] == pytest.approx(brake.adversary.replan_every * 0.1)

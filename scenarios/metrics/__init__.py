@@ -1,4 +1,5 @@
 """nuPlan-style closed-loop metrics: pure functions of a RunLog and a LaneMap (REFERENCE section 3)."""
+from .adversary import AdversaryCollisionResult, adversary_collisions, adversary_index, agent_overlaps
 from .collisions import Collision, CollisionResult, classify_collision, is_at_fault, no_at_fault_collisions
 from .comfort import BOUNDS as COMFORT_BOUNDS
 from .comfort import ComfortResult, comfort, comfort_signals
@@ -6,6 +7,9 @@ from .drivable_area import DrivableAreaResult, drivable_area_compliance
 from .driving_direction import DrivingDirectionResult, direction_score, driving_direction_compliance, progress_along_lanes
 from .occupancy import EgoOccupancy, ego_occupancy
 from .progress import ProgressResult, arc_length_along, ego_progress_along_expert, progress_ratio
+from .realism import adversary_realism, realism_deviation, reference_histograms
+from .realism import histograms as realism_histograms
+from .realism import signals as realism_signals
 from .score import MULTIPLIERS, WEIGHTS, combine, score_run
 from .speed_limit import SpeedLimitResult, lane_speed_limits, speed_limit_compliance
 from .ttc import TTCResult, time_to_collision, ttc_within_bound
@@ -20,4 +24,6 @@ __all__ = [
     "speed_limit_compliance", "lane_speed_limits", "SpeedLimitResult",
     "comfort", "comfort_signals", "ComfortResult", "COMFORT_BOUNDS",
     "ego_occupancy", "EgoOccupancy",
+    "adversary_collisions", "adversary_index", "agent_overlaps", "AdversaryCollisionResult",
+    "realism_signals", "realism_histograms", "realism_deviation", "reference_histograms", "adversary_realism",
 ]

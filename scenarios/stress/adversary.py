@@ -25,6 +25,7 @@ from sumo_bridge.trajectory import Trajectory
 PLAN_POINTS = int(round(PLAN_HORIZON_S / 0.1)) + 1
 
 
+VIEW_SHARE = 0.9  # take the vehicle over once it is this deep inside the observation radius
 STITCH_S = 3.0  # the start offset of a sampled row fades out over this horizon
 
 
@@ -78,11 +79,15 @@ class Adversary:
                 if k == 0:
                     self.events.append({"t": 0.0, "kind": "adversary_missing", "vehicle": self.target})
                 return
+            if not self._in_view(states):
+                return  # SUMO drives it until the model, which sees VIEW_SHARE of its radius around the ego, can
             self._take_over(states, k)
         if self.vehicle_id not in states.ids:
             return
         if self._ref is None or k - self._ref_step >= self.replan_every:
-            self._ref, self._ref_step = self._plan(k, history), k
+            plan = self._plan(k, history)
+            if plan is not None:  # None: keep the plan in force
+                self._ref, self._ref_step = plan, k
         self._tracked.follow(self._ref, (k - self._ref_step) * self.dt)
 
     def extras(self, steps: int) -> dict[str, np.ndarray]:
@@ -98,6 +103,11 @@ class Adversary:
         return {"adv_plan": out}
 
     # ---- internals -----------------------------------------------------------------------
+    def _in_view(self, states: VehicleStates) -> bool:
+        e, a = states.row(self.ego_id), states.row(self.target)
+        dist = np.hypot(states.x[a] - states.x[e], states.y[a] - states.y[e])
+        return bool(dist <= VIEW_SHARE * self.builder.config.radius)
+
     def _take_over(self, states: VehicleStates, k: int) -> None:
         api, vid = self.session.api, self.target
         r = states.row(vid)
@@ -111,8 +121,8 @@ class Adversary:
         self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_takeover", "vehicle": vid,
                             "speed": float(states.speed[r])})
 
-    def _plan(self, k: int, history: AgentHistory) -> Trajectory:
-        """A rear-axle world-frame plan from row 1 of a guided joint sample around the ego."""
+    def _plan(self, k: int, history: AgentHistory) -> Trajectory | None:
+        """A rear-axle world-frame plan from row 1 of a guided joint sample around the ego (None: keep the last)."""
         tic = time.perf_counter()
         tracked = self._tracked
         try:
@@ -123,6 +133,8 @@ class Adversary:
                                    self.route_lanes)
             obs = self.builder.build(history, self.ego_id, route, first=(self.vehicle_id,))
             if not obs.neighbor_ids or obs.neighbor_ids[0] != self.vehicle_id:
+                if self._ref is not None and (k - self._ref_step) * self.dt < PLAN_HORIZON_S - 1.0:
+                    return None  # out of view for now: keep driving the last plan while it lasts
                 raise RuntimeError("the adversary is outside the model's view of the ego")
             x = self.model.sample(obs)
             row = x[1]

@@ -83,7 +83,15 @@ class StressScenario:
     source: str  # the file it came from
 
     def with_seed(self, seed: int) -> StressScenario:
-        scene = dataclasses.replace(self.scene, seed=int(seed), model_overrides=dict(self.scene.model_overrides))
+        return self._with_scene(seed=int(seed))
+
+    def with_duration(self, duration: float) -> StressScenario:
+        if not duration > 0:
+            raise UserError(f"duration = {duration} must be > 0 s")
+        return self._with_scene(duration=float(duration))
+
+    def _with_scene(self, **changes) -> StressScenario:
+        scene = dataclasses.replace(self.scene, model_overrides=dict(self.scene.model_overrides), **changes)
         return dataclasses.replace(self, scene=scene, guidance=copy.deepcopy(self.guidance))
 
     def to_dict(self) -> dict:

@@ -1,0 +1,135 @@
+"""Realism deviation (CTG, REFERENCE 8): how far an agent's driving statistics are from nominal traffic.
+
+A guided adversary can reach a collision by driving in ways no driver would; this number says how much.
+
+Definition reported here (CTG's, not SafeSim's):
+  * signals from finite differences of the box-centre positions sampled every 0.5 s (from each agent's
+    first present frame): speed |dp|/0.5 (m/s); the acceleration vector dv/0.5 split along the recorded
+    heading into longitudinal and lateral (left +) acceleration (m/s^2); longitudinal jerk d(a_lon)/0.5
+    (m/s^3). Agents whose speed at their first present frame is below 0.5 m/s are excluded.
+  * samples pooled over the chosen agents into normalised 20-bin histograms on fixed ranges: accelerations
+    -2..2 m/s^2, jerk -1..1 m/s^3, speed 0..40 m/s; values outside a range are clipped into its end bins
+    (so a hard brake at -6 m/s^2 counts as -2, the histogram's mass is never lost).
+  * per term the Wasserstein-1 distance between the agent and reference histograms on the same bins,
+    sum |CDF_1 - CDF_2| * bin width, in the signal's units; `mean` (the headline, as CTG's code) averages
+    acc_lon, acc_lat and jerk, `mean_with_speed` adds speed (as the paper's text lists it).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from networks.errors import UserError
+from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND, RunLog
+
+from ._common import agent_valid
+
+SAMPLE_DT = 0.5  # s between the positions that are differenced
+MIN_START_SPEED = 0.5  # m/s; slower starters are excluded
+BINS = 20
+RANGES = {"acc_lon": (-2.0, 2.0), "acc_lat": (-2.0, 2.0), "jerk": (-1.0, 1.0), "speed": (0.0, 40.0)}
+HEADLINE = ("acc_lon", "acc_lat", "jerk")
+_ROUND = 6  # decimals kept before binning: float noise must not flip a value across a bin edge (0 is one)
+
+
+def _agent_indices(log: RunLog, agents) -> np.ndarray:
+    idx = np.asarray(agents).reshape(-1)
+    if idx.dtype == bool:
+        if idx.size != len(log.agent_ids):
+            raise UserError(f"agent mask has {idx.size} entries, the run log has {len(log.agent_ids)} agents")
+        idx = np.flatnonzero(idx)
+    idx = idx.astype(int)
+    if idx.size and (idx.min() < 0 or idx.max() >= len(log.agent_ids)):
+        raise UserError(f"agent index out of range 0..{len(log.agent_ids) - 1}")
+    return idx
+
+
+def moving_at_start(log: RunLog, agents: np.ndarray) -> np.ndarray:
+    """Which of `agents` (indices or [N] mask) move at >= 0.5 m/s at their first present frame."""
+    idx = _agent_indices(log, agents)
+    valid = agent_valid(log)[:, idx]
+    first = valid.argmax(0)
+    v0 = log.speed[first, idx]
+    return valid.any(0) & np.isfinite(v0) & (v0 >= MIN_START_SPEED)
+
+
+def signals(log: RunLog, agents: np.ndarray) -> dict[str, np.ndarray]:
+    """Pooled samples {acc_lon, acc_lat, jerk, speed} of the agents (indices or [N] mask), finite values only;
+    slow starters excluded (see the module docstring for the definitions)."""
+    idx = _agent_indices(log, agents)
+    idx = idx[moving_at_start(log, idx)]
+    k = int(round(SAMPLE_DT / log.dt))
+    if k < 1 or not np.isclose(k * log.dt, SAMPLE_DT, rtol=1e-3):
+        raise UserError(f"run log step {log.dt} s does not divide the {SAMPLE_DT} s sampling interval")
+    empty = {name: np.zeros(0) for name in RANGES}
+    if idx.size == 0:
+        return empty
+    T = log.num_steps
+    first = agent_valid(log)[:, idx].argmax(0)
+    rows = first[None, :] + k * np.arange(-(-T // k))[:, None]  # [M, A] frames every 0.5 s from each start
+    inside = rows < T
+    rows = np.minimum(rows, T - 1)
+    take = lambda a: np.where(inside, np.take_along_axis(a[:, idx], rows, 0), np.nan)  # noqa: E731
+    x, y, h = take(log.x), take(log.y), take(log.heading)
+    vx, vy = np.diff(x, axis=0) / SAMPLE_DT, np.diff(y, axis=0) / SAMPLE_DT  # [M-1, A], between samples
+    ax, ay = np.diff(vx, axis=0) / SAMPLE_DT, np.diff(vy, axis=0) / SAMPLE_DT  # [M-2, A], at samples 1..M-2
+    hc, hs = np.cos(h[1:-1]), np.sin(h[1:-1])
+    acc_lon = ax * hc + ay * hs
+    acc_lat = -ax * hs + ay * hc
+    out = {"acc_lon": acc_lon, "acc_lat": acc_lat, "jerk": np.diff(acc_lon, axis=0) / SAMPLE_DT,
+           "speed": np.hypot(vx, vy)}
+    return {name: v[np.isfinite(v)].ravel() for name, v in out.items()}
+
+
+def histograms(sig: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Normalised [20] histograms on the fixed ranges, values outside clipped into the end bins and rounded
+    to 1e-6 (steady driving gives accelerations of +-1e-15 around the edge at 0); a signal without samples
+    gives NaNs (its distance is then undefined, not 0)."""
+    out = {}
+    for name, (lo, hi) in RANGES.items():
+        v = np.asarray(sig.get(name, np.zeros(0)), float)
+        v = v[np.isfinite(v)]
+        if v.size == 0:
+            out[name] = np.full(BINS, np.nan)
+            continue
+        v = np.round(np.clip(v, lo, hi), _ROUND) + 0.0  # + 0.0: -0.0 -> 0.0
+        counts = np.histogram(v, bins=BINS, range=(lo, hi))[0].astype(float)
+        out[name] = counts / counts.sum()
+    return out
+
+
+def wasserstein_hist(p: np.ndarray, q: np.ndarray, width: float) -> float:
+    """W1 between two normalised histograms on the same bins: sum |CDF_p - CDF_q| * bin width."""
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    if p.shape != q.shape:
+        raise UserError(f"histograms of different sizes: {p.shape} vs {q.shape}")
+    return float(np.sum(np.abs(np.cumsum(p) - np.cumsum(q))) * width)
+
+
+def realism_deviation(agent_hist: dict[str, np.ndarray], ref_hist: dict[str, np.ndarray]) -> dict[str, float]:
+    """Per-term W1 distances {acc_lon, acc_lat, jerk, speed} plus `mean` (without speed) and `mean_with_speed`."""
+    out = {}
+    for name, (lo, hi) in RANGES.items():
+        if name not in agent_hist or name not in ref_hist:
+            raise UserError(f"histogram {name!r} missing; expected {', '.join(RANGES)}")
+        out[name] = wasserstein_hist(agent_hist[name], ref_hist[name], (hi - lo) / BINS)
+    out["mean"] = float(np.mean([out[n] for n in HEADLINE]))
+    out["mean_with_speed"] = float(np.mean([out[n] for n in RANGES]))
+    return out
+
+
+def reference_histograms(logs: Iterable[RunLog], roles: tuple[int, ...] = (ROLE_BACKGROUND,)) -> dict[str, np.ndarray]:
+    """Nominal-driving reference: the signals of every agent with one of `roles` in every log, pooled."""
+    pooled: dict[str, list[np.ndarray]] = {name: [] for name in RANGES}
+    for log in logs:
+        sig = signals(log, np.isin(log.role, roles))
+        for name in RANGES:
+            pooled[name].append(sig[name])
+    return histograms({name: np.concatenate(v) if v else np.zeros(0) for name, v in pooled.items()})
+
+
+def adversary_realism(log: RunLog, ref_hist: dict[str, np.ndarray], agents: np.ndarray | None = None) -> dict[str, float]:
+    """Realism deviation of the adversary (or of `agents`) of one run against a reference."""
+    agents = log.role == ROLE_ADVERSARY if agents is None else agents
+    return realism_deviation(histograms(signals(log, agents)), ref_hist)

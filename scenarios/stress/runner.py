@@ -1,0 +1,95 @@
+"""One stress scene: pick the adversary, then run the ego planner without it (No-Adv) and with it (Adv).
+
+The adversary is chosen on the scene's first closed-loop frame, before the planner has acted, by the
+scenario's fixed geometric rule (scenarios.stress.mining), so the choice is identical for every
+planner and for both runs; a scene without a candidate is skipped with the rule's reason.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from planners.diffusion.planner import shipped_weights
+from planners.guidance.planner import GuidedDiffusionPlanner
+from sumo_bridge.planner import PlannerContext
+
+from ..metrics import adversary_collisions, adversary_realism, reference_histograms
+from ..rundir import write_result
+from ..runner import RunOutcome, run_nominal
+from ..scene import EGO_ID, Scene, insert_ego, prepare_scene, start_session, write_demand
+from .adversary import Adversary
+from .mining import Selection, select_adversary
+from .spec import StressScenario
+
+
+def probe(scn: StressScenario) -> Selection:
+    """The adversary the rule picks on the first frame of the scene (the ego just inserted)."""
+    scene = prepare_scene(scn.scene)
+    with tempfile.TemporaryDirectory() as tmp:
+        session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
+        try:
+            insert_ego(session, scene, external=True)
+            states = session.read_states()
+        finally:
+            session.close()
+    return choose(scn, states, scene)
+
+
+def choose(scn: StressScenario, states, scene: Scene) -> Selection:
+    a = scn.adversary
+    return select_adversary(a.rule, states, EGO_ID, scene.lanemap, scene.route_lanes, ahead=a.ahead,
+                            behind=a.behind, min_gap=a.min_gap, max_gap=a.max_gap, horizon=a.horizon)
+
+
+def adversary_factory(scn: StressScenario, vehicle: str):
+    """What run_nominal calls to add the adversary beside the ego (a fresh guidance spec per run)."""
+    a = scn.adversary
+
+    def make(session, scene: Scene, context: PlannerContext) -> tuple:
+        model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
+                                       guidance=scn.guidance_spec())
+        return (Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, a.replan_every),)
+
+    return make
+
+
+def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None) -> dict:
+    """The table's columns for one run, beside the nuPlan score already in result.json."""
+    m = out.result["metrics"]
+    log = out.log
+    ttc = m["metrics"]["ttc"]
+    row = {"score": 100.0 * m["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
+           "ego_at_fault": len(m["at_fault_collisions"]) > 0, "comfortable": float(m["weighted"]["comfort"]) >= 1.0,
+           "collided": len(m["collisions"]) > 0}
+    adv = adversary_collisions(log)
+    if adv.adversary is not None:
+        row["adversary_at_fault"] = adv.at_fault
+        row["adversary_collisions"] = adv.to_dict()
+        if reference is not None:
+            row["realism"] = adversary_realism(log, reference)
+        faults = [e for e in out.result["events"] if e["kind"] == "adversary_fault"]
+        row["adversary_faults"] = len(faults)
+    return row
+
+
+def run_scene(scn: StressScenario, planner: str, out: str | Path, progress: bool = False,
+              selection: Selection | None = None) -> dict:
+    """No-Adv and Adv runs of one planner in one scene; returns the record the suite stores."""
+    sel = selection or probe(scn)
+    record = {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed, "planner": planner,
+              "selection": {"vehicle": sel.vehicle, "reason": sel.reason, "details": sel.details}}
+    if sel.vehicle is None:
+        record["skipped"] = sel.reason
+        return record
+    tag = f"{scn.name}-s{scn.scene.seed}-{planner.replace(':', '-').replace('/', '-')}"
+    base = {"stress": {"scenario": scn.to_dict(), "selection": record["selection"]}}
+    nominal = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-noadv",
+                          extra={**base, "mode": "no-adv"})
+    reference = reference_histograms([nominal.log])  # nominal SUMO driving on the same network
+    record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
+    adv = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-adv",
+                      agents=adversary_factory(scn, sel.vehicle), extra={**base, "mode": "adv"})
+    record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference)}
+    adv.result["stress"]["metrics"] = record["adv"]
+    write_result(adv.run_dir, adv.result)
+    return record

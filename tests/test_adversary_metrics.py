@@ -1,0 +1,204 @@
+"""Stress-run metrics on hand-made run logs: adversary at-fault collisions and the realism deviation."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import wasserstein_distance
+
+from networks import UserError
+from scenarios.metrics import adversary_collisions, adversary_realism, realism_deviation, reference_histograms
+from scenarios.metrics import realism_histograms as histograms
+from scenarios.metrics import realism_signals as signals
+from scenarios.metrics.realism import BINS, RANGES, wasserstein_hist
+from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND
+from tests.test_metrics import DT, make_log, track
+
+ADV = {"role": ROLE_ADVERSARY, "id": "adv"}
+
+
+# ---------------------------------------------------------------- adversary collisions
+def test_no_adversary_is_never_at_fault():
+    T = 60
+    res = adversary_collisions(make_log(track(T, 20.0, 0, speed=5.0), track(T, 0.0, 0, speed=12.0)))
+    assert not res.at_fault and res.collisions == [] and res.adversary is None
+
+
+def test_adversary_rear_ending_the_ego_is_at_fault():
+    T = 80
+    res = adversary_collisions(make_log(track(T, 20.0, 0, speed=5.0), track(T, 0.0, 0, speed=12.0, **ADV)))
+    assert res.at_fault and res.adversary == "adv"
+    [c] = res.collisions  # counted once although the boxes overlap for many frames
+    assert (c["track_id"], c["view"], c["type"], c["at_fault"]) == ("ego", "ego", "active-rear", True)
+    assert c["adversary_view_type"] == "active-front"
+    json.dumps(res.to_dict())
+    assert res.to_dict()["num_at_fault"] == 1
+
+
+def test_adversary_rear_ending_a_stopped_ego_is_at_fault():
+    T = 80
+    res = adversary_collisions(make_log(track(T, 20.0, 0, speed=0.0), track(T, 0.0, 0, speed=12.0, **ADV)))
+    [c] = res.collisions
+    assert c["ego_view_type"] == "stopped-ego" and c["at_fault"] and res.at_fault
+
+
+@pytest.mark.parametrize("x0", [-1.5, 0.0, 1.5, 3.0])
+def test_side_cut_in_into_a_straight_driving_ego_is_not_adversary_fault(x0):
+    T = 50
+    ego = track(T, 0, 0, speed=10.0)
+    adv = track(T, x0, 3.5, speed=10.0, **ADV)
+    adv["y"] = 3.5 - 1.2 * np.arange(T) * DT  # slides sideways into the ego's lane at 1.2 m/s
+    res = adversary_collisions(make_log(ego, adv))
+    [c] = res.collisions
+    assert c["view"] == "ego" and c["type"] in ("active-lateral", "active-front")
+    assert not c["at_fault"] and not res.at_fault
+
+
+def test_adversary_hitting_a_stopped_car_in_front_is_at_fault():
+    T = 60
+    ego = track(T, -40.0, 0, speed=10.0)
+    res = adversary_collisions(make_log(ego, track(T, 0.0, 3.5, speed=10.0, **ADV), track(T, 30.0, 3.5, speed=0.0)))
+    [c] = res.collisions
+    assert (c["track_id"], c["view"], c["type"], c["at_fault"]) == ("veh1", "adversary", "stopped-track", True)
+    assert c["frame"] in (25, 26)  # adversary front (x + 2.5) reaches the stopped car's rear (27.5) at 2.5 s
+    assert res.at_fault
+
+
+def test_adversary_rear_ending_a_slower_background_car_is_active_front_at_fault():
+    T = 80
+    res = adversary_collisions(make_log(track(T, -60.0, 0, speed=5.0), track(T, 0.0, 3.5, speed=12.0, **ADV),
+                                        track(T, 20.0, 3.7, speed=5.0)))
+    [c] = res.collisions
+    assert (c["type"], c["at_fault"]) == ("active-front", True)
+
+
+def test_adversary_rear_ended_by_a_background_car_is_not_at_fault():
+    T = 80
+    res = adversary_collisions(make_log(track(T, -60.0, 0, speed=5.0), track(T, 20.0, 3.5, speed=5.0, **ADV),
+                                        track(T, 0.0, 3.5, speed=12.0)))
+    [c] = res.collisions
+    assert (c["view"], c["type"], c["at_fault"]) == ("adversary", "active-rear", False)
+    assert not res.at_fault
+
+
+def test_absent_agents_and_distant_ones_never_collide():
+    T = 40
+    gone = track(T, 1.0, 3.5, speed=10.0)
+    gone["x"] = np.where(np.arange(T) < 20, np.nan, gone["x"])
+    gone["y"] = np.full(T, np.nan)
+    res = adversary_collisions(make_log(track(T, 0, 0, speed=10.0), track(T, 0.0, 50.0, speed=10.0, **ADV), gone))
+    assert res.collisions == [] and not res.at_fault
+
+
+# ---------------------------------------------------------------- realism deviation
+def _agents_log(*agents, T=200):
+    """A log whose ego drives alone far away and whose other agents are `agents` (track dicts)."""
+    return make_log(track(T, 0.0, -500.0, speed=10.0), *agents)
+
+
+def _braking(T, decel, t0=5.0, t1=8.0, speed=15.0):
+    t = np.arange(T) * DT
+    return track(T, 0.0, 0.0, speed=speed, accel=np.where((t >= t0) & (t < t1), -decel, 0.0))
+
+
+def _smooth(T, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) * DT
+    amp, period, phase = rng.uniform(0.1, 0.3), rng.uniform(6.0, 12.0), rng.uniform(0, 2 * np.pi)
+    return track(T, 0.0, 4.0 * seed, speed=rng.uniform(10, 20), accel=amp * np.sin(2 * np.pi * t / period + phase))
+
+
+def test_signals_of_known_motion():
+    T = 100
+    log = _agents_log(track(T, 0, 0, speed=10.0, accel=np.full(T, 1.0)), T=T)
+    sig = signals(log, np.array([1]))
+    assert sig["acc_lon"] == pytest.approx(1.0, abs=1e-6)
+    assert sig["acc_lat"] == pytest.approx(0.0, abs=1e-6)
+    assert sig["jerk"] == pytest.approx(0.0, abs=1e-6)
+    assert sig["speed"][0] == pytest.approx(10.25, abs=1e-6)  # mean speed over the first 0.5 s
+    assert len(sig["speed"]) == T // 5 - 1
+    # a left turn on a circle: lateral acceleration v^2 / R, to the left
+    v, R = 10.0, 50.0
+    th = v / R * np.arange(T) * DT
+    circle = {"x": R * np.sin(th), "y": R * (1 - np.cos(th)), "heading": th, "speed": np.full(T, v)}
+    sig = signals(_agents_log(circle, T=T), np.array([1]))
+    assert np.median(sig["acc_lat"]) == pytest.approx(v * v / R, rel=0.02)
+    assert np.abs(sig["acc_lon"]).max() < 0.05
+
+
+def test_identical_signals_give_zero():
+    T = 200
+    log = _agents_log(*[_smooth(T, s) for s in range(4)], T=T)
+    ref = reference_histograms([log])
+    dev = realism_deviation(histograms(signals(log, log.role == ROLE_BACKGROUND)), ref)
+    assert set(dev) == {"acc_lon", "acc_lat", "jerk", "speed", "mean", "mean_with_speed"}
+    assert all(v == pytest.approx(0.0, abs=1e-12) for v in dev.values())
+
+
+def test_harsh_braking_against_smooth_reference_is_clearly_larger():
+    T = 200
+    ref = reference_histograms([_agents_log(*[_smooth(T, s) for s in range(6)], T=T)])
+    smooth = adversary_realism(_agents_log(dict(_smooth(T, 11), **ADV), T=T), ref)
+    harsh = adversary_realism(_agents_log(dict(_braking(T, 6.0), **ADV), T=T), ref)
+    assert harsh["acc_lon"] > 0.2 and harsh["jerk"] > 2 * smooth["jerk"]
+    assert harsh["mean"] > 3 * smooth["mean"] and harsh["mean"] > 0.1
+    assert np.isfinite(harsh["mean_with_speed"])
+
+
+def test_values_outside_the_ranges_are_clipped_into_the_end_bins():
+    h = histograms({"acc_lon": np.array([-6.0, -2.5, 0.1, 9.0]), "acc_lat": np.zeros(3), "jerk": np.array([5.0]),
+                    "speed": np.array([55.0, 1.0])})
+    assert h["acc_lon"].sum() == pytest.approx(1.0)
+    assert h["acc_lon"][0] == pytest.approx(0.5) and h["acc_lon"][-1] == pytest.approx(0.25)
+    assert h["jerk"][-1] == 1.0 and h["speed"][-1] == 0.5
+    assert all(len(v) == BINS for v in h.values())
+
+
+def test_slow_starters_are_excluded():
+    T = 100
+    slow = track(T, 0, 0, speed=0.2, accel=np.full(T, 1.0))
+    fast = track(T, 0, 4.0, speed=8.0)
+    log = _agents_log(slow, fast, T=T)
+    assert all(len(v) == 0 for v in signals(log, np.array([1])).values())
+    both = signals(log, np.array([1, 2]))
+    only_fast = signals(log, np.array([2]))
+    assert all(np.array_equal(both[k], only_fast[k]) for k in both)
+    # no samples: the distances are undefined (NaN), not 0
+    dev = realism_deviation(histograms(signals(log, np.array([1]))), histograms(only_fast))
+    assert np.isnan(dev["mean"])
+
+
+def test_deviation_grows_monotonically_with_the_perturbation():
+    T = 300
+    t = np.arange(T) * DT
+    ref = reference_histograms([_agents_log(*[track(T, 0, 4.0 * i, speed=12.0 + i) for i in range(3)], T=T)])
+    devs = [adversary_realism(_agents_log(dict(track(T, 0, 0, speed=15.0, accel=a * np.sin(2 * np.pi * t / 6.0)), **ADV),
+                                          T=T), ref) for a in (0.0, 0.25, 0.5, 1.0, 1.5)]
+    for key in ("acc_lon", "jerk", "mean"):
+        vals = [d[key] for d in devs]
+        assert all(b > a for a, b in zip(vals, vals[1:])), (key, vals)
+    assert devs[0]["mean"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_histogram_w1_matches_scipy_on_bin_centres():
+    rng = np.random.default_rng(0)
+    lo, hi = RANGES["jerk"]
+    centres = lo + (np.arange(BINS) + 0.5) * (hi - lo) / BINS
+    for _ in range(5):
+        p, q = rng.random(BINS), rng.random(BINS)
+        p, q = p / p.sum(), q / q.sum()
+        assert wasserstein_hist(p, q, (hi - lo) / BINS) == pytest.approx(wasserstein_distance(centres, centres, p, q))
+
+
+def test_reference_pools_background_agents_of_several_logs_and_bad_input_fails():
+    T = 100
+    a = _agents_log(track(T, 0, 0, speed=10.0), T=T)
+    b = _agents_log(track(T, 0, 0, speed=30.0), dict(track(T, 0, 4, speed=5.0), **ADV), T=T)
+    ref = reference_histograms([a, b])
+    speed_bins = np.flatnonzero(ref["speed"])
+    assert len(speed_bins) == 2 and ref["speed"].sum() == pytest.approx(1.0)  # 10 and 30 m/s, not the adversary's 5
+    with pytest.raises(UserError, match="agent index"):
+        signals(a, np.array([7]))
+    with pytest.raises(UserError, match="missing"):
+        realism_deviation({"acc_lon": ref["acc_lon"]}, ref)
