@@ -86,6 +86,8 @@ def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
     flow = demand.density * demand.edge_lanes[0] * demand.speed * 3.6
     sources = [(f'route="r0"', flow)] + [(f'from="{e[0]}" to="{e[-1]}"', q) for e, q in demand.extra_sources]
     for j, (where, vph) in enumerate(sources):
+        if vph < 0.5:  # an empty road: SUMO rejects a flow of 0 vehicles per hour
+            continue
         lines.append(f'  <flow id="in{j}" type="{BACKGROUND_TYPE}" begin="0" end="86400" vehsPerHour="{vph:.0f}" '
                      f'{where} departLane="best" departSpeed="max"/>')
     path.write_text("\n".join(lines + ["</routes>"]) + "\n")

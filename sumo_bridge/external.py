@@ -31,6 +31,21 @@ class Pose:
     accel: float = 0.0
 
 
+def place(api, vid: str, pose: Pose, length: float) -> None:
+    """Put a vehicle whose SUMO control is off at a box-centre pose with its speed, for the coming step."""
+    v = api.vehicle
+    fx, fy = center_to_front(pose.x, pose.y, pose.heading, length)
+    v.setSpeed(vid, max(pose.speed, 0.0))
+    v.setPreviousSpeed(vid, max(pose.speed, 0.0), pose.accel)
+    v.moveToXY(vid, "", -1, float(fx), float(fy), float(yaw_to_sumo_angle(pose.heading)), 2, 100.0)
+
+
+def detach(api, vid: str) -> None:
+    """Switch SUMO's own speed and lane-change control off for `vid`."""
+    api.vehicle.setSpeedMode(vid, 0)
+    api.vehicle.setLaneChangeMode(vid, 0)
+
+
 class ExternalVehicle:
     def __init__(self, api, vid: str, route_id: str, type_id: str, params: VehicleParams, lanemap: LaneMap,
                  ghosts: bool = True):
@@ -41,10 +56,7 @@ class ExternalVehicle:
         self.ghost_active = False
 
     def detach(self, vid: str) -> None:
-        """Switch SUMO's own speed and lane-change control off for `vid`."""
-        v = self.api.vehicle
-        v.setSpeedMode(vid, 0)
-        v.setLaneChangeMode(vid, 0)
+        detach(self.api, vid)
 
     def push(self, pose: Pose) -> None:
         """Place the vehicle (and its ghost) for the coming SUMO step."""
@@ -53,11 +65,7 @@ class ExternalVehicle:
             self._update_ghost(pose)
 
     def _move(self, vid: str, cx: float, cy: float, heading: float, speed: float, accel: float, length: float) -> None:
-        v = self.api.vehicle
-        fx, fy = center_to_front(cx, cy, heading, length)
-        v.setSpeed(vid, max(speed, 0.0))
-        v.setPreviousSpeed(vid, max(speed, 0.0), accel)
-        v.moveToXY(vid, "", -1, float(fx), float(fy), float(yaw_to_sumo_angle(heading)), 2, 100.0)
+        place(self.api, vid, Pose(cx, cy, heading, speed, accel), length)
 
     def straddle(self, pose: Pose) -> tuple[int, float, np.ndarray]:
         """(neighbour lane, overlap width m, ghost centre xy) while the body crosses a boundary, else (-1, 0, None)."""

@@ -23,6 +23,8 @@ def add_parser(sub) -> None:
                    help="library names, kinds (cut_in, lead_brake, combined, intersection), globs (cut-in-*) or "
                         "TOML paths, comma-separated (default: cut-in-straight, lead-brake-straight, "
                         "combined-straight, intersection-grid)")
+    p.add_argument("--guidance", default=None, metavar="FILE",
+                   help="[guidance] TOML for the ego's diffusion planner (e.g. planners/guidance/presets/keep-lane.toml)")
     p.add_argument("--seeds", type=int, default=1, help="the first N seeds of each scenario (default 1)")
     p.add_argument("--duration", type=float, default=None, help="override every scenario's duration (s)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
@@ -56,8 +58,10 @@ def execute(args) -> int:
     for planner in planners:
         check_planner("--planner", planner)
     scenarios = resolve_scenarios(_split(args.scenarios))
+    if args.guidance is not None and not Path(args.guidance).is_file():
+        raise UserError(f"guidance file {args.guidance} does not exist")
     opts = SuiteOptions(planners, scenarios, list(range(args.seeds)), Path(args.out), args.workers,
-                        not args.quiet, args.duration)
+                        not args.quiet, args.duration, args.guidance)
     records = run_suite(opts)
     summary = summarise(records)
     table = format_table(summary, f"{len(scenarios)} scenario(s) x {args.seeds} seed(s)")

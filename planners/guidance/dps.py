@@ -34,6 +34,22 @@ class DPSConfig:
     max_step: float = 2.0
     temperature: float = 0.5
     recompute_heading: bool = True
+    smooth_s: float = 0.0  # > 0: Gaussian smoothing (this std, seconds) of each guided displacement along time
+
+
+def smooth_in_time(delta: torch.Tensor, sigma_steps: float) -> torch.Tensor:
+    """delta [..., T, 2] convolved along T with a normalised Gaussian (edges renormalised).
+
+    Energies whose gradient lands on a few waypoints (TTC's soft minimum over steps) would otherwise
+    yank single waypoints and leave a kinked path no tracker can drive.
+    """
+    if sigma_steps <= 0:
+        return delta
+    T = delta.shape[-2]
+    k = torch.arange(T, dtype=delta.dtype)
+    w = torch.exp(-0.5 * ((k[:, None] - k[None, :]) / sigma_steps) ** 2)
+    w = w / w.sum(-1, keepdim=True)
+    return torch.einsum("ij,...jc->...ic", w, delta)
 
 
 def schedule(cfg: DPSConfig) -> list[float]:
@@ -41,7 +57,7 @@ def schedule(cfg: DPSConfig) -> list[float]:
 
 
 def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: float, inner: int = 1,
-                  max_step: float = 2.0) -> torch.Tensor:
+                  max_step: float = 2.0, smooth_s: float = 0.0) -> torch.Tensor:
     """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`."""
     mask = row_mask(x0, rows)[..., 0]  # [1, A, 1]
     m = traj_from_model(x0).detach()
@@ -54,6 +70,7 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
         if g is None:
             break
         delta = explicit_step(g, lr, getattr(energy, "order", 0), scene.dt, max_step) * mask[..., None]
+        delta = smooth_in_time(delta, smooth_s / scene.dt)
         m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
     return traj_to_model(m)
 
@@ -66,7 +83,7 @@ def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: Scene, cfg: DP
     def on_x0(x0, t, i):
         if t > cfg.t_guide + 1e-12 or not getattr(energy, "active", True):
             return None
-        out = guidance_step(x0, energy, scene, rows, cfg.lr, cfg.inner, cfg.max_step)
+        out = guidance_step(x0, energy, scene, rows, cfg.lr, cfg.inner, cfg.max_step, cfg.smooth_s)
         return recompute_headings(out, scene, rows) if cfg.recompute_heading else out
 
     return solver.sample(denoise, x_T, schedule(cfg), on_x0=on_x0)

@@ -112,7 +112,9 @@ class Adversary:
         api, vid = self.session.api, self.target
         r = states.row(vid)
         params = params_for_size(float(states.length[r]), float(states.width[r]))
-        ext = ExternalVehicle(api, vid, api.vehicle.getRouteID(vid), api.vehicle.getTypeID(vid), params, self.lanemap)
+        route_id = f"adversary.{vid}"  # its own route id may be a flow's internal one that vehicle.add refuses
+        api.route.add(route_id, list(api.vehicle.getRoute(vid)))
+        ext = ExternalVehicle(api, vid, route_id, api.vehicle.getTypeID(vid), params, self.lanemap)
         ext.detach(vid)
         api.vehicle.setColor(vid, (220, 30, 30, 255))
         self._tracked = TrackedVehicle.from_center(ext, float(states.x[r]), float(states.y[r]),

@@ -12,12 +12,14 @@ from pathlib import Path
 from planners.diffusion.planner import shipped_weights
 from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.planner import PlannerContext
+from sumo_bridge.runlog import RunLog
 
 from ..metrics import adversary_collisions, adversary_realism, reference_histograms
 from ..rundir import write_result
 from ..runner import RunOutcome, run_nominal
 from ..scene import EGO_ID, Scene, insert_ego, prepare_scene, start_session, write_demand
 from .adversary import Adversary
+from .background import ReplayedBackground, record_nominal
 from .mining import Selection, select_adversary
 from .spec import StressScenario
 
@@ -41,14 +43,22 @@ def choose(scn: StressScenario, states, scene: Scene) -> Selection:
                             behind=a.behind, min_gap=a.min_gap, max_gap=a.max_gap, horizon=a.horizon)
 
 
-def adversary_factory(scn: StressScenario, vehicle: str):
-    """What run_nominal calls to add the adversary beside the ego (a fresh guidance spec per run)."""
+def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog | None):
+    """What run_nominal calls to add the adversary (when `vehicle`) and, in replay mode, the replayed
+    background beside the ego (a fresh guidance spec per run: energies keep trigger state)."""
     a = scn.adversary
 
     def make(session, scene: Scene, context: PlannerContext) -> tuple:
-        model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
-                                       guidance=scn.guidance_spec())
-        return (Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, a.replan_every),)
+        agents: list = []
+        if vehicle is not None:
+            model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
+                                           guidance=scn.guidance_spec())
+            agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, a.replan_every))
+        if recording is not None:
+            adversary = agents[0] if agents else None
+            agents.append(ReplayedBackground(session, recording,
+                                             skip=lambda vid: adversary is not None and adversary.vehicle_id == vid))
+        return tuple(agents)
 
     return make
 
@@ -72,23 +82,33 @@ def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None) -> 
     return row
 
 
+def planner_label(planner: str, guidance: str | None) -> str:
+    """How the table names a planner: a guided ego carries its guidance file's stem."""
+    return planner if not guidance else f"{planner}+{Path(guidance).stem}"
+
+
 def run_scene(scn: StressScenario, planner: str, out: str | Path, progress: bool = False,
-              selection: Selection | None = None) -> dict:
-    """No-Adv and Adv runs of one planner in one scene; returns the record the suite stores."""
+              selection: Selection | None = None, guidance: str | None = None) -> dict:
+    """No-Adv and Adv runs of one planner in one scene; returns the record the suite stores.
+
+    `guidance`: a [guidance] TOML for the ego planner (diffusion planners), as `sumo-bridge run` takes.
+    """
     sel = selection or probe(scn)
-    record = {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed, "planner": planner,
+    label = planner_label(planner, guidance)
+    record = {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed, "planner": label,
               "selection": {"vehicle": sel.vehicle, "reason": sel.reason, "details": sel.details}}
     if sel.vehicle is None:
         record["skipped"] = sel.reason
         return record
-    tag = f"{scn.name}-s{scn.scene.seed}-{planner.replace(':', '-').replace('/', '-')}"
-    base = {"stress": {"scenario": scn.to_dict(), "selection": record["selection"]}}
-    nominal = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-noadv",
-                          extra={**base, "mode": "no-adv"})
+    tag = f"{scn.name}-s{scn.scene.seed}-{label.replace(':', '-').replace('/', '-')}"
+    base = {"stress": {"scenario": scn.to_dict(), "selection": record["selection"], "background": scn.background}}
+    recording = record_nominal(prepare_scene(scn.scene)) if scn.background == "replay" else None
+    nominal = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-noadv", guidance=guidance,
+                          agents=agents_factory(scn, None, recording), extra={**base, "mode": "no-adv"})
     reference = reference_histograms([nominal.log])  # nominal SUMO driving on the same network
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
-    adv = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-adv",
-                      agents=adversary_factory(scn, sel.vehicle), extra={**base, "mode": "adv"})
+    adv = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-adv", guidance=guidance,
+                      agents=agents_factory(scn, sel.vehicle, recording), extra={**base, "mode": "adv"})
     record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference)}
     adv.result["stress"]["metrics"] = record["adv"]
     write_result(adv.run_dir, adv.result)

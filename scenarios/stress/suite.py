@@ -29,6 +29,7 @@ class SuiteOptions:
     workers: int = 2
     progress: bool = True
     duration: float | None = None  # overrides every scenario's duration when set
+    guidance: str | None = None  # [guidance] TOML for the ego planner (diffusion planners)
     jobs: list[tuple[StressScenario, str]] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
@@ -57,12 +58,12 @@ def read_records(out: Path) -> list[dict]:
     return records
 
 
-def _work(job: tuple[StressScenario, str, str]) -> dict:
-    scn, planner, runs = job
+def _work(job: tuple[StressScenario, str, str, str | None]) -> dict:
+    scn, planner, runs, guidance = job
     from .runner import run_scene  # in the worker: libsumo runs one simulation per process
 
     try:
-        return run_scene(scn, planner, runs)
+        return run_scene(scn, planner, runs, guidance=guidance)
     except UserError:
         raise
     except Exception as err:  # one broken scene must not end the suite; it is recorded and retried next time
@@ -73,9 +74,15 @@ def _work(job: tuple[StressScenario, str, str]) -> dict:
 def run_suite(opts: SuiteOptions) -> list[dict]:
     out = Path(opts.out)
     out.mkdir(parents=True, exist_ok=True)
+    from .runner import planner_label
+
     done = {job_key(r["scenario"], r["seed"], r["planner"]): r for r in read_records(out) if "error" not in r}
-    todo = [(s, p, str(out / "runs")) for s, p in opts.jobs if job_key(s.name, s.scene.seed, p) not in done]
-    records = [done[job_key(s.name, s.scene.seed, p)] for s, p in opts.jobs if job_key(s.name, s.scene.seed, p) in done]
+
+    def key(s: StressScenario, p: str) -> str:
+        return job_key(s.name, s.scene.seed, planner_label(p, opts.guidance))
+
+    todo = [(s, p, str(out / "runs"), opts.guidance) for s, p in opts.jobs if key(s, p) not in done]
+    records = [done[key(s, p)] for s, p in opts.jobs if key(s, p) in done]
     bar = tqdm(total=len(opts.jobs), initial=len(records), desc="stress", unit="scene", disable=not opts.progress)
     with open(out / RECORDS, "a") as sink:
         if opts.workers <= 1 or len(todo) <= 1:

@@ -1,0 +1,60 @@
+"""Stress targets of issue 6, measured over many scenes: >= 25 combined cut-in + brake, >= 10 of each other kind.
+
+Run: python benchmarks/bench_stress.py [--planners idm,diffusion-dit] [-o runs/bench-stress] [--workers 2]
+Resumable: re-running with the same -o continues from OUT/stress.jsonl (every finished scene is kept).
+Prints the Table 2 layout overall and per kind, and each target with its measured value.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from scenarios.stress.spec import resolve_scenarios
+from scenarios.stress.suite import SuiteOptions, by_kind, format_table, run_suite, summarise
+
+# (scenario names, seeds each): 3 x 9 = 27 combined, 3 x 4 = 12 cut-in, 3 x 4 = 12 lead-brake, 2 x 5 = 10 intersection
+PLAN = [("combined-straight,combined-curved,combined-onramp", 9),
+        ("cut-in-straight,cut-in-curved,cut-in-onramp", 4),
+        ("lead-brake-straight,lead-brake-curved,lead-brake-onramp", 4),
+        ("intersection-grid,intersection-nuplan", 5)]
+
+
+def targets(row: dict) -> list[tuple[str, str, bool]]:
+    no, adv = row["no_adv"], row["adv"]
+    drop = no["score"] - adv["score"]
+    return [("score drop No-Adv -> Adv >= 15 points", f"{drop:.1f}", drop >= 15),
+            ("ego at-fault with Adv >= 20 %", f"{adv['ego_at_fault_pct']:.0f} %", adv["ego_at_fault_pct"] >= 20),
+            ("ego at-fault without Adv <= 5 %", f"{no['ego_at_fault_pct']:.0f} %", no["ego_at_fault_pct"] <= 5),
+            ("realism deviation <= 0.4", f"{adv['realism']:.2f}", adv["realism"] <= 0.4),
+            ("adversary at-fault <= 5 %", f"{adv['adversary_at_fault_pct']:.0f} %", adv["adversary_at_fault_pct"] <= 5)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--planners", default="idm")
+    ap.add_argument("-o", "--out", default="runs/bench-stress")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="one seed per scenario (a smoke run, not the targets)")
+    args = ap.parse_args()
+    planners = [p for p in args.planners.split(",") if p]
+    records: list[dict] = []
+    for names, seeds in PLAN:
+        opts = SuiteOptions(planners, resolve_scenarios(names), list(range(1 if args.quick else seeds)),
+                            Path(args.out), args.workers)
+        records = run_suite(opts)  # the store holds every kind run so far
+    summary = summarise(records)
+    print(format_table(summary, f"all kinds ({len(records) // max(len(planners), 1)} scenes per planner)"))
+    for kind, s in by_kind(records).items():
+        print()
+        print(format_table(s, f"kind {kind}"))
+    combined = by_kind(records).get("combined", {})
+    for planner, row in combined.items():
+        print(f"\ntargets, {planner}, combined cut-in + brake ({row['scenes']} scenes):")
+        for name, value, ok in targets(row):
+            print(f"  {'met ' if ok else 'MISS'} {name}: {value}")
+    Path(args.out, "bench_summary.json").write_text(json.dumps({"all": summary, "by_kind": by_kind(records)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""The stress bench end to end: real SUMO, the shipped DiT as adversary, guided by DPS."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from networks.lanemap import LaneMap
+from scenarios.stress.runner import probe, run_scene
+from scenarios.stress.spec import load_scenario
+from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
+from sumo_bridge_cli.main import main
+
+
+def _adv_log(out, record) -> tuple[RunLog, dict]:
+    run = out / record["adv"]["run"]
+    return RunLog.load(run / "runlog.npz"), json.loads((run / "result.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def cut_in(tmp_path_factory):
+    """A cut-in against the constant-speed keep-lane ego on the straight 3-lane highway."""
+    out = tmp_path_factory.mktemp("cutin")
+    scn = load_scenario("cut-in-straight").with_duration(8.0)
+    record = run_scene(scn, "keep-lane", out)
+    return out, scn, record
+
+
+def test_cut_in_moves_the_adversary_into_the_ego_lane(cut_in):
+    out, scn, record = cut_in
+    assert record["selection"]["vehicle"] is not None
+    log, result = _adv_log(out, record)
+    lm = LaneMap.from_net(result["config"]["net_path"])
+    a = int(np.flatnonzero(log.role == ROLE_ADVERSARY)[0])
+    e = log.ego_index
+    ego_lane = lm.match(np.array([[log.x[0, e], log.y[0, e]]]), np.array([log.heading[0, e]]))
+    ok = np.isfinite(log.x[:, a])
+    _, d = lm.frenet(np.stack([log.x[ok, a], log.y[ok, a]], 1), np.repeat(ego_lane, ok.sum()))
+    assert abs(d[0]) > 2.5  # it starts in the neighbour lane
+    assert np.nanmin(np.abs(d)) < 0.6  # and ends up on the ego lane's centreline
+    kinds = [ev["kind"] for ev in result["events"]]
+    assert "adversary_takeover" in kinds
+    assert log.extras["adv_plan"].shape[:2] == (log.num_steps, 81)
+    assert "realism" in record["adv"] and np.isfinite(record["adv"]["realism"]["mean"])
+
+
+def test_no_adv_run_has_no_adversary(cut_in):
+    out, _, record = cut_in
+    log = RunLog.load(out / record["no_adv"]["run"] / "runlog.npz")
+    assert not (log.role == ROLE_ADVERSARY).any()
+    assert "adv_plan" not in log.extras
+
+
+def test_same_seed_same_result(tmp_path):
+    scn = load_scenario("combined-straight").with_duration(3.0)
+    a = run_scene(scn, "idm", tmp_path / "a")
+    b = run_scene(scn, "idm", tmp_path / "b")
+    assert a["selection"] == b["selection"]
+    la, _ = _adv_log(tmp_path / "a", a)
+    lb, _ = _adv_log(tmp_path / "b", b)
+    np.testing.assert_array_equal(la.x, lb.x)
+    np.testing.assert_array_equal(la.extras["adv_plan"], lb.extras["adv_plan"])
+    assert a["adv"]["score"] == b["adv"]["score"]
+
+
+def test_selection_is_made_before_the_planner_and_skips_without_candidate():
+    scn = load_scenario("lead-brake-straight")
+    sel = probe(scn)
+    assert sel.vehicle is not None and sel.rule == "lead_brake"
+    empty = dataclasses.replace(scn, scene=dataclasses.replace(scn.scene, density=0.0))
+    none = probe(empty)
+    assert none.vehicle is None and none.reason
+
+
+def test_stress_cli_writes_the_table_and_resumes(tmp_path, capsys):
+    args = ["stress", "--planner", "idm", "--scenarios", "lead-brake-straight", "--duration", "2",
+            "--workers", "1", "-o", str(tmp_path), "--quiet"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "No-Adv" in text and "Adv" in text and "idm" in text
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["all"]["idm"]["scenes"] == 1
+    lines = (tmp_path / "stress.jsonl").read_text().splitlines()
+    runs = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    assert main(args) == 0  # resumed: nothing runs again
+    assert (tmp_path / "stress.jsonl").read_text().splitlines() == lines
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == runs
+
+
+@pytest.mark.parametrize("bad, message", [
+    ('[scene]\nnetwork = "highway-3lane"\nwarp = 9\n', "warp"),
+    ("this is = not toml [", "TOML"),
+])
+def test_stress_cli_bad_scenario_file_exits_2(tmp_path, capsys, bad, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(bad)
+    assert main(["stress", "--scenarios", str(path), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_stress_cli_unknown_scenario_and_planner(tmp_path, capsys):
+    assert main(["stress", "--scenarios", "no-such-scene", "-o", str(tmp_path)]) == 2
+    assert "no-such-scene" in capsys.readouterr().err
+    assert main(["stress", "--planner", "nope", "-o", str(tmp_path)]) == 2
+
+
+def test_replay_background_ignores_the_adversary(tmp_path):
+    """Non-reactive mode: background vehicles hold their recorded poses whatever the ego and adversary do."""
+    scn = load_scenario("combined-straight-replay").with_duration(4.0)
+    rec = run_scene(scn, "idm", tmp_path)
+    no = RunLog.load(tmp_path / rec["no_adv"]["run"] / "runlog.npz")
+    adv = RunLog.load(tmp_path / rec["adv"]["run"] / "runlog.npz")
+    common = [v for v in adv.agent_ids if v in set(no.agent_ids) and v not in ("ego", rec["selection"]["vehicle"])]
+    assert len(common) > 20
+    i = [list(no.agent_ids).index(v) for v in common]
+    j = [list(adv.agent_ids).index(v) for v in common]
+    T = min(no.num_steps, adv.num_steps)
+    both = np.isfinite(no.x[:T, i]) & np.isfinite(adv.x[:T, j])
+    np.testing.assert_allclose(no.x[:T, i][both], adv.x[:T, j][both], atol=0.05)
