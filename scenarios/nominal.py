@@ -22,6 +22,7 @@ class NominalScenario:
     ego_lane: int = 1  # SUMO lane index (0 = rightmost), clipped to the edge's lanes
     ego_speed: float | None = None  # m/s at insertion; None: 80 % of the lane speed limit
     model_overrides: dict[str, str] = field(default_factory=dict)
+    warmup: float = 0.0  # s of background traffic before the ego departs (lets side traffic arrive)
     side_traffic: float = 0.0  # flow from every other source (ramps, side streets), as a share of the main flow
 
     def to_dict(self) -> dict:

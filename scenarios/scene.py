@@ -54,6 +54,14 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     return Scene(scn, net, lm, edges, lanes, edges[k], lane, s, speed, params)
 
 
+def _side_sources(scene: Scene, vph: float) -> list[tuple[list[str], float]]:
+    """Crossing and merging flows from the other source edges (none from the ego's own: it would queue there)."""
+    if vph <= 0:
+        return []
+    flows = side_flows(scene.lanemap, scene.route_edges, vph, np.random.default_rng(scene.scenario.seed))
+    return [(edges, q) for edges, q in flows if edges[0] != scene.route_edges[0]]
+
+
 def write_demand(scene: Scene, path: Path) -> Path:
     lm, scn = scene.lanemap, scene.scenario
     lengths, counts = edge_sizes(lm, scene.route_edges)
@@ -64,10 +72,9 @@ def write_demand(scene: Scene, path: Path) -> Path:
     demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
                     speed=speed, density=density,
                     keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
-                    extra_sources=side_flows(lm, scene.route_edges, scn.side_traffic * density * speed * 3.6,
-                                             np.random.default_rng(scn.seed)) if scn.side_traffic > 0 else [],
+                    extra_sources=_side_sources(scene, scn.side_traffic * density * speed * 3.6),
                     ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
-                                 scene.ego_speed))
+                                 scene.ego_speed, depart=scn.warmup))
     return write_route_file(path, demand, scn.traffic_model, scn.seed, scene.params, scn.model_overrides)
 
 
@@ -85,7 +92,11 @@ def insert_ego(session: SumoSession, scene: Scene, external: bool) -> ExternalVe
     route_id = f"r{scene.route_edges.index(scene.ego_edge)}"
     ego = ExternalVehicle(session.api, EGO_ID, route_id, EGO_TYPE, scene.params, scene.lanemap)
     v = session.api.vehicle
-    for _ in range(20):  # insertion can wait a step or two for a gap
+    steps = int(round(scene.scenario.warmup / session.config.step_length))
+    for _ in range(steps):
+        session.step()
+    tries = 20 if steps == 0 else 200  # a warmed-up road may need a while to open a gap at the start
+    for _ in range(tries):  # insertion can wait a step or two for a gap
         session.step()
         if EGO_ID in v.getIDList():
             if external:

@@ -26,6 +26,7 @@ class EgoStart:
     lane: int
     pos: float
     speed: float
+    depart: float = 0.0  # s; later than 0 lets side traffic (ramps, crossing streets) arrive first
 
 
 @dataclass
@@ -76,10 +77,14 @@ def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
 ]
     lines += [f'  <route id="r{k}" edges={quoteattr(" ".join(demand.route_edges[k:]))}/>'
               for k in range(len(demand.route_edges))]
+    ego_line = []
     if demand.ego is not None:
         e = demand.ego
-        lines.append(f'  <vehicle id={quoteattr(e.vid)} type="{EGO_TYPE}" route="r{e.route_index}" depart="0" '
-                     f'departLane="{e.lane}" departPos="{e.pos:.2f}" departSpeed="{e.speed:.2f}"/>')
+        ego_line = [f'  <vehicle id={quoteattr(e.vid)} type="{EGO_TYPE}" route="r{e.route_index}" '
+                    f'depart="{e.depart:.1f}" departLane="{e.lane}" departPos="{e.pos:.2f}" departSpeed="{e.speed:.2f}"/>']
+    if demand.ego is not None and demand.ego.depart <= 0:
+        lines += ego_line  # first of all that depart at 0, so SUMO inserts it before the background
+        ego_line = []
     for n, (edge_k, lane, pos) in enumerate(_prefill(demand, rng)):
         lines.append(f'  <vehicle id="bg{n}" type="{BACKGROUND_TYPE}" route="r{edge_k}" depart="0" '
                      f'departLane="{lane}" departPos="{pos:.1f}" departSpeed="max"/>')
@@ -90,5 +95,6 @@ def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
             continue
         lines.append(f'  <flow id="in{j}" type="{BACKGROUND_TYPE}" begin="0" end="86400" vehsPerHour="{vph:.0f}" '
                      f'{where} departLane="best" departSpeed="max"/>')
-    path.write_text("\n".join(lines + ["</routes>"]) + "\n")
+    # SUMO ignores entries out of departure order: a later ego goes after everything departing at 0
+    path.write_text("\n".join(lines + ego_line + ["</routes>"]) + "\n")
     return path

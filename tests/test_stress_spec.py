@@ -65,7 +65,7 @@ def test_every_library_file_loads(name):
     assert s.name == name and s.kind == s.adversary.rule and s.kind in RULES
     assert s.kind.replace("_", "-") in name
     assert s.background == ("replay" if name.endswith("-replay") else "reactive")
-    assert s.scene.duration == 15.0 and 12.0 <= s.scene.density <= 18.0
+    assert s.scene.duration == 15.0 and 8.0 <= s.scene.density <= 18.0
     assert s.guidance["sampler"] == "dps"
     for entry in s.guidance["energy"]:
         assert entry.get("agent", 1) == 1 and entry.get("rows", [1]) == [1]

@@ -32,6 +32,8 @@ def probe(scn: StressScenario) -> Selection:
         try:
             insert_ego(session, scene, external=True)
             states = session.read_states()
+        except RuntimeError as err:  # no gap for the ego in this seed's traffic: the scene is skipped
+            return Selection(scn.adversary.rule, None, str(err), {})
         finally:
             session.close()
     return choose(scn, states, scene)

@@ -50,7 +50,7 @@ LIBRARY_PACKAGE = "scenarios.stress.library"
 SCENE_KEYS: dict[str, str] = {
     "network": "str", "traffic_model": "str", "lane_change": "str", "duration": "float", "seed": "int",
     "density": "float", "flow": "float", "ego_start": "float", "ego_lane": "int", "ego_speed": "float",
-    "model_overrides": "table", "side_traffic": "float",
+    "model_overrides": "table", "side_traffic": "float", "warmup": "float",
 }
 
 
@@ -181,6 +181,7 @@ def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
     _require(scene.density >= 0, where, f"density = {scene.density} must be >= 0 vehicles/km/lane")
     _require(scene.flow is None or scene.flow > 0, where, f"flow = {scene.flow} must be > 0 vehicles/h/lane")
     _require(scene.ego_start >= 0, where, f"ego_start = {scene.ego_start} must be >= 0 m")
+    _require(scene.warmup >= 0, where, f"warmup = {scene.warmup} must be >= 0 s")
     _require(scene.side_traffic >= 0, where, f"side_traffic = {scene.side_traffic} must be >= 0")
     _require(scene.ego_lane >= 0, where, f"ego_lane = {scene.ego_lane} must be >= 0")
     _require(scene.ego_speed is None or scene.ego_speed >= 0, where, f"ego_speed = {scene.ego_speed} must be >= 0")
