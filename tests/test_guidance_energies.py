@@ -115,6 +115,18 @@ def test_collision_value_and_gradient():
     fd_check(lambda t: CollisionAvoidance(margin=1.0, heading_grad=True)(t, close), traj)
 
 
+def test_collision_for_the_adversary_spares_the_ego():
+    """agent=1 keeps the adversary clear of bystanders (row 2) but not of the ego it targets (row 0)."""
+    at_ego = scene([(0, 0), (6.3, 0.7), (60, 0)], [12.0, 10.0, 10.0])
+    e = CollisionAvoidance(margin=1.0, agent=1)
+    assert e.rows == (1,)
+    assert float(e(constant_velocity(at_ego), at_ego)) == 0.0
+    at_bystander = scene([(0, 0), (40, 0), (46.3, 0.7)], [12.0, 12.0, 10.0])
+    traj = constant_velocity(at_bystander, lateral=[0.0, 0.37, -0.61])
+    assert float(e(traj, at_bystander)) > 0.0
+    fd_check(lambda t: CollisionAvoidance(margin=1.0, agent=1, heading_grad=True)(t, at_bystander), traj)
+
+
 def test_combined_switches_by_d_comb_in_either_order():
     far = scene([(0, 0), (40, 0)], [25.0, 20.0])
     near = scene([(0, 0), (10, 0)], [25.0, 20.0])

@@ -47,7 +47,7 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     "drivable_area": (DrivableArea, {"rows": _rows, "circles": int}),
     "combined": (combined, {"agent": int, "order": str, "d_comb": float, "decel": float, "v_min": float,
                             "keep_in_lane": float, "ramp_s": float, "plan_dt": float}),
-    "collision": (CollisionAvoidance, {"margin": float}),
+    "collision": (CollisionAvoidance, {"margin": float, "agent": int}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),
             "braking": ("agent",), "combined": ("agent",)}

@@ -256,8 +256,6 @@ def normalise_guidance(table: Any, adv: AdversaryRule, where: str) -> dict:
              "each [[guidance.energy]] must be a table")
     for entry in entries:
         kind = entry.get("type")
-        _require(kind != "collision", where,
-                 "energy collision keeps the ego (row 0) clear; scenario guidance steers the adversary")
         keys = ENERGIES.get(kind, (None, {}))[1]
         if "agent" in keys:
             _adversary_row(entry, "agent", where)

@@ -1,7 +1,9 @@
-"""Collision avoidance for the ego (the paper's future work): keep coverage circles apart.
+"""Collision avoidance (the paper's future work for the ego): keep coverage circles apart.
 
-Per step k and neighbour j: relu(margin + R_ego + R_j - min over circle pairs |c_ego - c_j|)^2, summed over
+Per step k and neighbour j: relu(margin + R_a + R_j - min over circle pairs |c_a - c_j|)^2, summed over
 neighbours, averaged over k. Squared hinge: zero when clear, a growing push as the bodies close in.
+`agent` 0 guards the ego against everyone; another row (the adversary) is kept clear of everyone but the
+ego, which it is meant to challenge - an adversary that rams a bystander is no test of the planner.
 """
 from __future__ import annotations
 
@@ -22,14 +24,18 @@ def circle_clearance(ego_c: torch.Tensor, ego_r: torch.Tensor, oth_c: torch.Tens
 @dataclass
 class CollisionAvoidance(Stateless):
     margin: float = 1.0
-    rows: tuple[int, ...] = (0,)
+    agent: int = 0
     heading_grad: bool = False  # as DrivableArea: bodies translate with their waypoints by default
 
+    @property
+    def rows(self) -> tuple[int, ...]:
+        return (self.agent,)
+
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
-        others = [int(i) for i in torch.nonzero(scene.agent_mask).flatten() if int(i) != 0]
+        others = [int(i) for i in torch.nonzero(scene.agent_mask).flatten() if int(i) not in (0, self.agent)]
         if not others:
             return traj.new_zeros(traj.shape[0])
-        ec, er = coverage_circles(traj, scene, [0], heading_grad=self.heading_grad)
+        ec, er = coverage_circles(traj, scene, [self.agent], heading_grad=self.heading_grad)
         oc, orad = coverage_circles(traj, scene, others, heading_grad=self.heading_grad)
         clear = circle_clearance(ec[:, 0], er[0], oc, orad)
         return (torch.relu(self.margin - clear) ** 2).sum(1).mean(-1)
