@@ -78,8 +78,6 @@ def test_dps_lowers_each_energy(tiny, name):
             from planners.guidance.geometry import Polylines, SceneMap
             lanes = scene.map.lanes
             scene.map = SceneMap(Polylines(lanes.points, lanes.seg_valid, 0.6 * lanes.half_width), scene.map.ego_lane)
-        if name == "collision":
-            e.rows = (0,)
         e0, e1, base, x = _pair(tiny[1], b, scene, e)
         before.append(e0)
         after.append(e1)

@@ -88,20 +88,50 @@ def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[t
     return torch.sqrt(d2 + EPS), lat
 
 
+NEAR_M = 25.0  # segments farther than this from every query point cannot be the nearest road edge or strip
+
+
+def _segments(lines: Polylines) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The valid segments of all polylines as one flat table: starts [N, 2], vectors [N, 2], owner [N]."""
+    valid = lines.seg_valid
+    owner = torch.arange(len(valid))[:, None].expand_as(valid)[valid]
+    return lines.points[:, :-1][valid], (lines.points[:, 1:] - lines.points[:, :-1])[valid], owner
+
+
+def _near_points(a: torch.Tensor, u: torch.Tensor, xy: torch.Tensor, margin: float) -> torch.Tensor:
+    """Mask [N] of segments whose bounding box comes within `margin` of the points' bounding box
+    (all of them when none does): a trajectory covers a small part of a 260 m scene window."""
+    p = xy.detach().reshape(-1, 2)
+    lo, hi = p.min(0).values - margin, p.max(0).values + margin
+    keep = ((torch.maximum(a, a + u) >= lo) & (torch.minimum(a, a + u) <= hi)).all(-1)
+    return keep if keep.any() else torch.ones_like(keep)
+
+
+def _segment_distance(a: torch.Tensor, u: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+    """Distance [..., N] of points [..., 2] to N segments (round caps)."""
+    rel = xy[..., None, :] - a
+    t = ((rel * u).sum(-1) / (u ** 2).sum(-1).clamp(min=EPS)).clamp(0.0, 1.0)
+    return torch.sqrt(((rel - t[..., None] * u) ** 2).sum(-1) + EPS)
+
+
 def signed_distance(lines: Polylines, xy: torch.Tensor, edges: Polylines | None = None) -> torch.Tensor:
     """Signed distance to the road, > 0 on it.
 
     With `edges` (the drivable area's boundary near the scene): sign from the lane strips, magnitude the
     distance to the nearest edge segment - exact, and a vehicle straddling two lanes is not "off-road".
     Without: max over lanes of (half width - distance to the centreline), exact within a single strip and
-    a lower bound between adjacent lanes.
+    a lower bound between adjacent lanes. Both work on flat segment tables, not on polylines padded to
+    the longest one (a junction's boundary ring is hundreds of points long: padding cost 100x).
     """
-    dist, _ = project(lines, xy)
-    strip = (lines.half_width - dist).max(-1).values
+    a, u, owner = _segments(lines)
+    near = _near_points(a, u, xy, NEAR_M)
+    a, u, owner = a[near], u[near], owner[near]
+    strip = (lines.half_width[owner] - _segment_distance(a, u, xy)).max(-1).values
     if edges is None:
         return strip
-    d_edge, _ = project(edges, xy)
-    d_edge = d_edge.min(-1).values
+    ea, eu, _ = _segments(edges)
+    near = _near_points(ea, eu, xy, NEAR_M)
+    d_edge = _segment_distance(ea[near], eu[near], xy).min(-1).values
     return torch.where(strip >= -1e-3, d_edge, -d_edge)  # on a shared lane boundary is inside
 
 
