@@ -41,3 +41,12 @@ class Crawl(IDMPlanner):
     def reset(self, context):
         super().reset(context)
         self.p = type(self.p)(target_speed=5.0, decel=3.0, accel=2.0)
+
+
+class KillsItsProcess(IDMPlanner):
+    """Ends the whole worker process, as a crash inside native code would."""
+
+    def plan(self, obs):
+        import os
+
+        os._exit(3)

@@ -120,3 +120,14 @@ def test_replay_background_ignores_the_adversary(tmp_path):
     T = min(no.num_steps, adv.num_steps)
     both = np.isfinite(no.x[:T, i]) & np.isfinite(adv.x[:T, j])
     np.testing.assert_allclose(no.x[:T, i][both], adv.x[:T, j][both], atol=0.05)
+
+
+def test_a_dying_worker_is_recorded_and_the_suite_goes_on(tmp_path):
+    from scenarios.stress.suite import SuiteOptions, run_suite
+
+    scn = load_scenario("lead-brake-straight")
+    opts = SuiteOptions(["tests.faulty_planners:KillsItsProcess", "idm"], [scn], [0], tmp_path, workers=2,
+                        progress=False, duration=1.0)
+    records = {r["planner"]: r for r in run_suite(opts)}
+    assert records["tests.faulty_planners:KillsItsProcess"]["error"] == "the worker process died"
+    assert "adv" in records["idm"]

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +17,7 @@ from tqdm import tqdm
 
 from networks.errors import UserError
 
+from .runner import planner_label
 from .spec import StressScenario
 
 RECORDS = "stress.jsonl"
@@ -74,8 +77,6 @@ def _work(job: tuple[StressScenario, str, str, str | None]) -> dict:
 def run_suite(opts: SuiteOptions) -> list[dict]:
     out = Path(opts.out)
     out.mkdir(parents=True, exist_ok=True)
-    from .runner import planner_label
-
     done = {job_key(r["scenario"], r["seed"], r["planner"]): r for r in read_records(out) if "error" not in r}
 
     def key(s: StressScenario, p: str) -> str:
@@ -85,24 +86,45 @@ def run_suite(opts: SuiteOptions) -> list[dict]:
     records = [done[key(s, p)] for s, p in opts.jobs if key(s, p) in done]
     bar = tqdm(total=len(opts.jobs), initial=len(records), desc="stress", unit="scene", disable=not opts.progress)
     with open(out / RECORDS, "a") as sink:
-        if opts.workers <= 1 or len(todo) <= 1:
-            results = map(_work, todo)
-            pool = None
-        else:
-            pool = mp.get_context("spawn").Pool(min(opts.workers, len(todo)), maxtasksperchild=1)
-            results = pool.imap_unordered(_work, todo)
         try:
-            for rec in results:
+            for rec in _results(todo, opts.workers):
                 sink.write(json.dumps(rec) + "\n")
                 sink.flush()
                 records.append(rec)
                 bar.update(1)
                 bar.set_postfix_str(f"{rec['scenario']} s{rec['seed']} {rec['planner']}")
         finally:
-            if pool is not None:
-                pool.terminate()
             bar.close()
     return records
+
+
+def _results(todo: list, workers: int):
+    """Records as jobs finish, each in a fresh process (libsumo: one simulation per process).
+
+    A worker that dies (a crash inside SUMO) breaks the pool and every job in flight with it: those run
+    again one by one, each alone in its own pool, where a job that still kills its process is recorded as
+    failed (it runs again on the next resume) instead of hanging the suite.
+    """
+    if workers <= 1 or len(todo) <= 1:
+        yield from map(_work, todo)
+        return
+    ctx = mp.get_context("spawn")
+    broken = []
+    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, max_tasks_per_child=1) as pool:
+        futures = {pool.submit(_work, job): job for job in todo}
+        for fut in as_completed(futures):
+            try:
+                yield fut.result()
+            except BrokenProcessPool:
+                broken.append(futures[fut])
+    for job in broken:
+        with ProcessPoolExecutor(1, mp_context=ctx, max_tasks_per_child=1) as alone:
+            try:
+                yield alone.submit(_work, job).result()
+            except BrokenProcessPool:
+                scn, planner, _, guidance = job
+                yield {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed,
+                       "planner": planner_label(planner, guidance), "error": "the worker process died"}
 
 
 def _mean(values: list[float]) -> float:
