@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from scenarios.stress.spec import resolve_scenarios
-from scenarios.stress.suite import SuiteOptions, by_kind, format_table, run_suite, summarise
+from scenarios.stress.suite import SuiteOptions, by_kind, format_table, latest_records, run_suite, summarise
 
 # (scenario names, seeds each): 3 x 9 = 27 combined, 3 x 4 = 12 cut-in, 3 x 4 = 12 lead-brake, 2 x 5 = 10 intersection
 PLAN = [("combined-straight,combined-curved,combined-onramp", 9),
@@ -38,11 +38,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one seed per scenario (a smoke run, not the targets)")
     args = ap.parse_args()
     planners = [p for p in args.planners.split(",") if p]
-    records: list[dict] = []
     for names, seeds in PLAN:
         opts = SuiteOptions(planners, resolve_scenarios(names), list(range(1 if args.quick else seeds)),
                             Path(args.out), args.workers)
-        records = run_suite(opts)  # the store holds every kind run so far
+        run_suite(opts)
+    records = [r for r in latest_records(Path(args.out)) if r["planner"] in planners]
     summary = summarise(records)
     print(format_table(summary, f"all kinds ({len(records) // max(len(planners), 1)} scenes per planner)"))
     for kind, s in by_kind(records).items():

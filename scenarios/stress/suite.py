@@ -61,6 +61,14 @@ def read_records(out: Path) -> list[dict]:
     return records
 
 
+def latest_records(out: Path) -> list[dict]:
+    """Every job's newest record in the store (a failed job that ran again later keeps only its rerun)."""
+    latest: dict[str, dict] = {}
+    for r in read_records(out):
+        latest[job_key(r["scenario"], r["seed"], r["planner"])] = r
+    return list(latest.values())
+
+
 def _work(job: tuple[StressScenario, str, str, str | None]) -> dict:
     scn, planner, runs, guidance = job
     from .runner import run_scene  # in the worker: libsumo runs one simulation per process
@@ -103,28 +111,31 @@ def _results(todo: list, workers: int):
 
     A worker that dies (a crash inside SUMO) breaks the pool and every job in flight with it: those run
     again one by one, each alone in its own pool, where a job that still kills its process is recorded as
-    failed (it runs again on the next resume) instead of hanging the suite.
+    failed (it runs again on the next resume) instead of hanging the suite or taking the records with it.
     """
-    if workers <= 1 or len(todo) <= 1:
-        yield from map(_work, todo)
-        return
     ctx = mp.get_context("spawn")
-    broken = []
-    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, max_tasks_per_child=1) as pool:
-        futures = {pool.submit(_work, job): job for job in todo}
-        for fut in as_completed(futures):
-            try:
-                yield fut.result()
-            except BrokenProcessPool:
-                broken.append(futures[fut])
+    broken = list(todo)
+    if workers > 1 and len(todo) > 1:
+        broken = []
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, max_tasks_per_child=1) as pool:
+            futures = {pool.submit(_work, job): job for job in todo}
+            for fut in as_completed(futures):
+                try:
+                    yield fut.result()
+                except BrokenProcessPool:
+                    broken.append(futures[fut])
     for job in broken:
-        with ProcessPoolExecutor(1, mp_context=ctx, max_tasks_per_child=1) as alone:
-            try:
-                yield alone.submit(_work, job).result()
-            except BrokenProcessPool:
-                scn, planner, _, guidance = job
-                yield {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed,
-                       "planner": planner_label(planner, guidance), "error": "the worker process died"}
+        yield _alone(job, ctx)
+
+
+def _alone(job: tuple, ctx) -> dict:
+    with ProcessPoolExecutor(1, mp_context=ctx, max_tasks_per_child=1) as pool:
+        try:
+            return pool.submit(_work, job).result()
+        except BrokenProcessPool:
+            scn, planner, _, guidance = job
+            return {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed,
+                    "planner": planner_label(planner, guidance), "error": "the worker process died"}
 
 
 def _mean(values: list[float]) -> float:
