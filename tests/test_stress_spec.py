@@ -225,13 +225,13 @@ def test_with_seed_changes_only_the_seed():
     assert t.guidance_spec().energy is not s.guidance_spec().energy
 
 
-def test_nuplan_intersection_preset_has_junction_lanes(private_cache):
+def test_nuplan_intersection_preset_has_junction_lanes():
     from networks.lanemap import LaneMap
     from networks.presets import PRESETS, resolve_network
 
     assert "nuplan-intersection" in PRESETS
     net = resolve_network("nuplan-intersection")
-    assert net.name.endswith(".net.xml") and str(net).startswith(str(private_cache))
+    assert net.name.endswith(".net.xml") and net.is_file()  # in the cache (other test modules may move it)
     lm = LaneMap.from_net(net)
     assert lm.is_internal.any() and (~lm.is_internal).sum() >= 8
     assert resolve_network("nuplan-intersection") == net  # cached
