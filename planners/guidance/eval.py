@@ -3,7 +3,7 @@
 Held-out scenes are the validation shards of a data directory (whole simulations the model never saw).
 Per scene one initial noise is drawn and shared by every sampler, so "deviation from unguided" measures
 the guidance, not the sampling noise. Tasks and goals (issue 5):
-- target_speed (ego; none / DPS / DAPSE): band [f v0 - h, f v0 + h]; met if every step speed after
+- target_speed (ego; none / DPS / DAPSE): band [f v0 - h, f v0 + h]; met if every speed over 0.5 s after
   settle_s lies inside the band;
 - lane_change (adversary = nearest neighbour 2-6 m beside the ego lane within 30 m; DPS): met if it comes
   within 0.5 m of the ego lane centreline within the horizon;
@@ -43,7 +43,6 @@ from .energies.base import Scene, with_current
 from .energies.collision import circle_clearance
 from .energies.base import coverage_circles
 from .energies.lane_change import lateral_deviation
-from .energies.speed import step_speeds
 from .geometry import scene_from_observation
 from .sampling import guided_sample, scene_from_raw
 
@@ -173,8 +172,11 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
             start = int(round(cfg.settle_s / DT))
 
             def speed_goal(x, lo=lo, hi=hi):
-                v = step_speeds(with_current(x, scene, [0])[:, 0], DT)[0, start:].numpy()
-                return bool(((v >= lo) & (v <= hi)).all())
+                # speeds over 0.5 s (as the braking goal and the realism metric): 0.1 s differences of a
+                # sample's waypoints carry centimetre jitter worth +-0.5 m/s, which no band of +-1 m/s survives
+                p = with_current(x, scene, [0])[0, 0].numpy()
+                v = np.linalg.norm(np.diff(p[::5], axis=0), axis=-1) / (5 * DT)
+                return bool(((v[start // 5:] >= lo) & (v[start // 5:] <= hi)).all())
 
             mk = lambda: TargetSpeed(lo, hi, (0,), cfg.settle_s)
             for sampler in ("dps", "dapse"):
