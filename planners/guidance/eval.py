@@ -56,6 +56,7 @@ class EvalConfig:
     speed_factor: float = 0.8
     band_half: float = 1.0
     settle_s: float = 2.0
+    aim_margin: float = 0.4  # m/s: the speed energy's band sits this far inside the goal's
     min_speed: float = 5.0
     dps_lr: float = 0.3
     brake_decel: float = 3.0
@@ -178,7 +179,10 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
                 v = np.linalg.norm(np.diff(p[::5], axis=0), axis=-1) / (5 * DT)
                 return bool(((v[start // 5:] >= lo) & (v[start // 5:] <= hi)).all())
 
-            mk = lambda: TargetSpeed(lo, hi, (0,), cfg.settle_s)
+            # the energy aims inside the band by `aim_margin`: DPS lands speeds on the band edge it steps
+            # towards, where half of them fall a hair outside the goal's band
+            m = min(cfg.aim_margin, 0.5 * (hi - lo))
+            mk = lambda: TargetSpeed(lo + m, hi - m, (0,), cfg.settle_s)
             for sampler in ("dps", "dapse"):
                 trace = DAPSETrace() if sampler == "dapse" and not fig_done else None
                 run("target_speed", sampler, mk(), speed_goal, trace=trace)
