@@ -61,7 +61,6 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
     """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`."""
     mask = row_mask(x0, rows)[..., 0]  # [1, A, 1]
     m = traj_from_model(x0).detach()
-    T = m.shape[2]
     for _ in range(inner):
         pos = m[..., :2].clone().requires_grad_(True)
         with torch.enable_grad():

@@ -14,6 +14,7 @@ import numpy as np
 
 from networks.lanemap import LaneMap
 from planners.guidance.planner import GuidedDiffusionPlanner, row_trajectory
+from sumo_bridge.engine import PLAN_POINTS
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder, observed_route
@@ -22,7 +23,6 @@ from sumo_bridge.states import VehicleStates
 from sumo_bridge.tracked import TrackedVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.trajectory import Trajectory
 
-PLAN_POINTS = int(round(PLAN_HORIZON_S / 0.1)) + 1
 
 
 VIEW_SHARE = 0.9  # take the vehicle over once it is this deep inside the observation radius

@@ -234,11 +234,6 @@ def _plan_dt(entry: dict, adv: AdversaryRule, where: str) -> None:
     """Braking lowers its latched target speed by decel * plan_dt per plan: plan_dt must be the replan period."""
     period = round(adv.replan_every * STEP_S, 6)
     kind = entry.get("type")
-    if "plan_dt" not in ENERGIES[kind][1]:
-        _require(adv.replan_every == 1, where,
-                 f"energy {kind} brakes at decel per 0.1 s plan, so it needs [adversary] replan_every = 1 "
-                 f"(got {adv.replan_every})")
-        return
     value = entry.setdefault("plan_dt", period)
     _require(isinstance(value, (int, float)) and abs(float(value) - period) < 1e-9, where,
              f"energy {kind} plan_dt = {value!r} disagrees with [adversary] replan_every = {adv.replan_every} "
