@@ -11,6 +11,7 @@ from networks.presets import resolve_network
 from planners.diffusion.normalise import traj_to_model
 from planners.guidance.config import load_guidance, parse_guidance
 from planners.guidance.dps import guidance_step
+from planners.guidance.dapse import PRESETS
 from planners.guidance.energies import DrivableArea, LaneChange
 from planners.guidance.energies.base import Scene
 from planners.guidance.geometry import scene_from_lanemap, world_to_ego
@@ -90,7 +91,7 @@ def test_guidance_toml(tmp_path):
     assert spec.energy.terms[1][0] == 0.5
     dap = parse_guidance({"guidance": {"sampler": "dapse", "dapse": {"preset": "fast", "J": 3},
                                        "energy": [{"type": "target_speed", "v_low": 1.0, "v_high": 2.0}]}})
-    assert dap.dapse.J == 3 and dap.dapse.levels == 3
+    assert dap.dapse.J == 3 and dap.dapse.levels == PRESETS["fast"]["levels"]
 
 
 @pytest.mark.parametrize("doc, msg", [

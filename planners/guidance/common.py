@@ -1,6 +1,7 @@
 """Glue shared by the samplers: energies on normalised x0, row masks, headings from guided waypoints."""
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import torch
@@ -57,3 +58,22 @@ def explicit_step(g: torch.Tensor, lr: float, order: int = 0, dt: float = 0.1, m
         n = d.norm(dim=-1, keepdim=True)
         d = d * torch.clamp(max_step / n.clamp(min=1e-12), max=1.0)
     return d if order == 0 else dt * torch.cumsum(d, -2)
+
+
+def smooth_in_time(delta: torch.Tensor, sigma_steps: float) -> torch.Tensor:
+    """delta [..., T, 2] convolved along T with a normalised Gaussian; before k = 0 the displacement is 0.
+
+    Energies whose gradient lands on a few waypoints (TTC's soft minimum over steps, a collision or a
+    road edge touched at a few steps) would otherwise yank single waypoints and leave a kinked path no
+    tracker can drive. The current pose is pinned, so the kernel sees zeros before the first waypoint
+    (no jump at the start); at the far end the kernel is renormalised (the horizon's end is free).
+    """
+    if sigma_steps <= 0:
+        return delta
+    T = delta.shape[-2]
+    pad = int(math.ceil(3 * sigma_steps))
+    k = torch.arange(-pad, T, dtype=delta.dtype)
+    w = torch.exp(-0.5 * ((k[pad:, None] - k[None, :]) / sigma_steps) ** 2)
+    w = w / w.sum(-1, keepdim=True)
+    zeros = delta.new_zeros(*delta.shape[:-2], pad, delta.shape[-1])
+    return torch.einsum("ij,...jc->...ic", w, torch.cat([zeros, delta], -2))

@@ -28,6 +28,8 @@ import torch
 
 from planners.diffusion import sde, solver
 
+from .common import explicit_step, smooth_in_time
+
 EnergyFn = Callable[[torch.Tensor], torch.Tensor]
 
 
@@ -46,6 +48,7 @@ class DAPSEConfig:
     energy_clip: float = 1.0  # metres per waypoint per Langevin step for the energy term (explicit step size)
     energy_lr: float | None = None  # explicit energy step lr * T * dE/dp (metres, as DPS) in place of eta * beta
     noise_scale: float = 1.0  # Langevin noise factor: 1 = the paper's sampler; < 1 trades diversity for smoothness
+    smooth_s: float = 0.0  # > 0 (with energy_lr): Gaussian smoothing of each energy step along time, as DPS
     final: str = "denoise"
     final_t: float = 0.01
     final_steps: int = 2
@@ -63,12 +66,14 @@ class DAPSEConfig:
 
 
 PRESETS = {
-    # 10 Hz replanning: 2 levels x 2 ODE steps + a 2-step final, about 10 model calls (the unguided plan is 11)
-    # measured on the DiT checkpoint: with noise_scale = 1 the Langevin jitter (r_t ~ metres per waypoint)
-    # dominates a stiff speed energy (speed = position difference / 0.1 s), so the planner preset damps the
-    # noise and takes explicit energy steps; "default" is the paper's update as written
-    "fast": dict(levels=3, t_max=1.0, t_min=0.02, ode_steps=2, J=10, eta=0.15, r_scale=0.5, final_t=0.02,
-                 final_steps=2, noise_scale=0.0, energy_lr=0.1, energy_clip=2.0),
+    # 10 Hz replanning: 2 levels x 2 ODE steps, 4 model calls after the encoder (the unguided plan is 10).
+    # Measured on the shipped DiT / SSDS (guidance-eval target speed): with noise_scale = 1 the Langevin jitter
+    # (r_t ~ metres per waypoint) dominates a stiff speed energy, so the planner preset damps the noise and takes
+    # explicit energy steps; it ends on the Langevin sample, because the re-noise + reverse ODE of "denoise"
+    # undoes the guidance: at t = 0.003-0.02 the small model's x0 prediction pulls the waypoints back to the
+    # prior's speed (band energy 0.00 -> 1.9, band met 100 % -> 0 %). "default" is the paper's update as written.
+    "fast": dict(levels=2, t_max=1.0, t_min=0.02, ode_steps=2, J=10, eta=0.15, r_scale=0.5, final="langevin",
+                 noise_scale=0.0, energy_lr=0.5, energy_clip=2.0, smooth_s=0.3),
     "default": dict(),
     "accurate": dict(levels=8, ode_steps=4, J=30),
 }
@@ -96,7 +101,7 @@ def ode_x0(denoise, x: torch.Tensor, t: float, steps: int, t_end: float = 1e-3) 
 def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r: float, eta: float, beta: float,
              J: int, mask: torch.Tensor | float = 1.0, generator: torch.Generator | None = None,
              clip: float | None = None, noise_scale: float = 1.0, energy_lr: float | None = None,
-             pos_scale: float = 20.0, order: int = 0, dt: float = 0.1) -> torch.Tensor:
+             pos_scale: float = 20.0, order: int = 0, dt: float = 0.1, smooth_s: float = 0.0) -> torch.Tensor:
     """J steps of the DAPSE update (Eq. dapse) on the rows where mask = 1.
 
     clip bounds the energy term's displacement per point (norm over the last axis, in x's units): stiff
@@ -115,9 +120,9 @@ def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r:
         else:
             g = torch.zeros_like(x)
         if energy_lr is not None:  # explicit step in metres on the positions (x: [..., T, 4] trajectories)
-            from .common import explicit_step
-
             d = explicit_step(g[..., :2] / pos_scale, energy_lr, order, dt, None if clip is None else clip * pos_scale)
+            if order == 0:  # order-1 steps are integrated velocities, smooth already
+                d = smooth_in_time(d, smooth_s / dt)
             step_e = torch.zeros_like(x)
             step_e[..., :2] = -d / pos_scale
         else:
@@ -162,7 +167,7 @@ def dapse_sample(denoise, x_T: torch.Tensor, energy: EnergyFn | None, cfg: DAPSE
         eta = cfg.eta * r ** 2 * decay
         clip = None if cfg.energy_clip is None else cfg.energy_clip / clip_scale
         x0 = langevin(x0_hat, x0_hat, energy, r, eta, cfg.beta, cfg.J, mask, generator, clip, cfg.noise_scale,
-                      cfg.energy_lr, clip_scale, order)
+                      cfg.energy_lr, clip_scale, order, smooth_s=cfg.smooth_s)
         x0 = mask * x0 + (1 - mask) * x0_hat if torch.is_tensor(mask) else x0
         if trace is not None and i == 0:
             trace.unguided, trace.langevin = x0_hat.detach().clone(), x0.detach().clone()

@@ -20,7 +20,7 @@ import torch
 from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
-from .common import explicit_step, recompute_headings, row_mask
+from .common import explicit_step, recompute_headings, row_mask, smooth_in_time
 from .energies.base import Energy, Scene
 
 
@@ -29,27 +29,18 @@ class DPSConfig:
     steps: int = 20
     t_guide: float = 0.1
     t_end: float = 8e-4
-    lr: float = 0.3
-    inner: int = 1
+    # two steps of lr 0.5 (each cancels a squared residual, clipped to max_step m per waypoint): measured
+    # in guidance-eval, the reverse ODE between guided steps pulls waypoints back to the prior, and a single
+    # 0.3 step left cut-ins ~1 m short of the ego lane (22 % met); 0.5 x 2 centres them (100 %)
+    lr: float = 0.5
+    inner: int = 2
     max_step: float = 2.0
     temperature: float = 0.5
     recompute_heading: bool = True
-    smooth_s: float = 0.0  # > 0: Gaussian smoothing (this std, seconds) of each guided displacement along time
-
-
-def smooth_in_time(delta: torch.Tensor, sigma_steps: float) -> torch.Tensor:
-    """delta [..., T, 2] convolved along T with a normalised Gaussian (edges renormalised).
-
-    Energies whose gradient lands on a few waypoints (TTC's soft minimum over steps) would otherwise
-    yank single waypoints and leave a kinked path no tracker can drive.
-    """
-    if sigma_steps <= 0:
-        return delta
-    T = delta.shape[-2]
-    k = torch.arange(T, dtype=delta.dtype)
-    w = torch.exp(-0.5 * ((k[:, None] - k[None, :]) / sigma_steps) ** 2)
-    w = w / w.sum(-1, keepdim=True)
-    return torch.einsum("ij,...jc->...ic", w, delta)
+    # Gaussian smoothing (this std, seconds) of each position-energy step along time: with lr 0.5 x 2 the
+    # sparse gradients of TTC, collision and drivable area yanked single waypoints (guidance-eval jerk 468
+    # m/s^3 for TTC); 0.3 s brings it to 26 and centres as many cut-ins
+    smooth_s: float = 0.3
 
 
 def schedule(cfg: DPSConfig) -> list[float]:
@@ -68,8 +59,10 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
             (g,) = torch.autograd.grad(e, pos, allow_unused=True)
         if g is None:
             break
-        delta = explicit_step(g, lr, getattr(energy, "order", 0), scene.dt, max_step) * mask[..., None]
-        delta = smooth_in_time(delta, smooth_s / scene.dt)
+        order = getattr(energy, "order", 0)
+        delta = explicit_step(g, lr, order, scene.dt, max_step) * mask[..., None]
+        if order == 0:  # order-1 steps are integrated velocities, smooth already
+            delta = smooth_in_time(delta, smooth_s / scene.dt)
         m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
     return traj_to_model(m)
 

@@ -5,8 +5,8 @@ Per scene one initial noise is drawn and shared by every sampler, so "deviation 
 the guidance, not the sampling noise. Tasks and goals (issue 5):
 - target_speed (ego; none / DPS / DAPSE): band [f v0 - h, f v0 + h]; met if every speed over 0.5 s after
   settle_s lies inside the band;
-- lane_change (adversary = nearest neighbour 2-6 m beside the ego lane within 30 m; DPS): met if it comes
-  within 0.5 m of the ego lane centreline within the horizon;
+- lane_change (adversary = nearest neighbour 2-6 m beside the ego lane within 30 m; DPS, ramp_s 3 as the
+  scenario library): met if it comes within 0.5 m of the ego lane centreline within the horizon;
 - braking (lead in the ego lane within 60 m; DPS): met if its acceleration (0.5 s differences) follows the
   profile within 0.5 m/s^2 RMS;
 - drivable_area (ego and neighbours within 40 m; DPS): met if no coverage circle within 70 m of the ego
@@ -58,7 +58,8 @@ class EvalConfig:
     settle_s: float = 2.0
     aim_margin: float = 0.4  # m/s: the speed energy's band sits this far inside the goal's
     min_speed: float = 5.0
-    dps_lr: float = 0.3
+    dps_lr: float = DPSConfig.lr
+    lane_change_ramp_s: float = 3.0  # as the scenario library: a cut-in over ~3 s, not a jump at 0.1 s
     brake_decel: float = 3.0
     brake_v_min: float = 2.0
 
@@ -195,7 +196,7 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
             def lc_goal(x, a=a):
                 d = lateral_deviation(x[0, a, :, :2], smap.ego_lane).abs()
                 return bool(d.min() <= 0.5)
-            run("lane_change", "dps", LaneChange(a, always=True), lc_goal)
+            run("lane_change", "dps", LaneChange(a, always=True, ramp_s=cfg.lane_change_ramp_s), lc_goal)
         a = cand["braking"]
         if a is not None and float(scene.speed[a]) > cfg.brake_v_min + 1.0:
             e = Braking(a, decel=cfg.brake_decel, v_min=cfg.brake_v_min, always=True)
