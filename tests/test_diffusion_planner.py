@@ -53,3 +53,30 @@ def test_keep_lane_guidance_holds_the_ego_on_its_lane(tmp_path):
     _, d = lm.frenet(xy, lanes)
     assert len(set(lm.lane_index[lanes].tolist())) == 1  # never left its lane
     assert np.abs(d).max() < 0.6
+
+
+def test_stitch_starts_a_row_where_the_vehicle_goes_and_keeps_its_far_part():
+    from planners.diffusion.stitch import stitch
+
+    T, dt, v = 80, 0.1, 20.0
+    t = dt * np.arange(1, T + 1)
+    row = np.stack([v * t + 1.2, np.full(T, -0.6), np.ones(T), np.zeros(T)], 1)  # 1.2 m ahead, 0.6 m right
+    current = np.array([0.0, 0.0, 1.0, 0.0, v, 0.0])
+    out = stitch(row, current, dt, fade_s=1.0)
+    assert np.allclose(out[0, :2], [v * dt, 0.0])
+    assert np.allclose(out[10:, :2], row[10:, :2])  # untouched from fade_s on
+    assert np.all(np.diff(out[:, 0]) > 0) and np.allclose(out[:, 2] ** 2 + out[:, 3] ** 2, 1.0)
+
+
+def test_diffusion_ego_plan_starts_at_the_current_speed():
+    """The raw ego row's first waypoint is often a metre off (see stitch.py); the plan the tracker gets is not."""
+    planner = load_planner("diffusion-dit")
+    raw_row = np.stack([np.linspace(3.0, 160.0, 80), np.linspace(0.8, 0.0, 80), np.ones(80), np.zeros(80)], 1)
+
+    class Obs:
+        ego_state = np.array([12.0, 0.0, 0.0, 0.0])
+
+    plan = planner.ego_trajectory(raw_row, Obs())
+    assert abs(plan.x[1] - 1.2) < 1e-9 and abs(plan.y[1]) < 1e-9 and plan.x[0] == 0.0
+    planner.stitch_s = 0.0
+    assert abs(planner.ego_trajectory(raw_row, Obs()).x[1] - 3.0) < 1e-9  # stitch_s = 0 keeps the sample

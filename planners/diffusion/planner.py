@@ -17,6 +17,10 @@ from sumo_bridge.trajectory import Trajectory
 from . import checkpoint
 from .batch import INPUT_KEYS, model_batch
 from .evaluate import STEP_S, plan_samples
+from .stitch import stitch
+
+# the ego row's start offset fades out over this horizon (planners/diffusion/stitch.py); 0 = the raw row
+EGO_STITCH_S = 2.0
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 
@@ -42,7 +46,8 @@ def observation_tensors(obs: Observation, agents: int) -> dict[str, torch.Tensor
 
 class DiffusionPlanner:
     def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
-                 temperature: float = 0.5, threads: int = 1, fixed_noise: bool = True):
+                 temperature: float = 0.5, threads: int = 1, fixed_noise: bool = True,
+                 stitch_s: float = EGO_STITCH_S):
         path = Path(weights) if weights is not None else shipped_weights(decoder)
         self.model, self.stats, obs_cfg, self.meta, _ = checkpoint.load(path, expect_decoder=decoder)
         self.observation_config = ObservationConfig(**obs_cfg)
@@ -50,6 +55,7 @@ class DiffusionPlanner:
         # the same initial noise every replan: the ODE sampler is deterministic, so plans change only as
         # the scene does, instead of jumping between modes every 0.1 s
         self.fixed_noise = fixed_noise
+        self.stitch_s = stitch_s
         self.neighbor_predictions: np.ndarray | None = None
 
     def reset(self, context: PlannerContext) -> None:
@@ -67,9 +73,20 @@ class DiffusionPlanner:
             x = plan_samples(self.model, b, self.steps, self.temperature, self.generator, self.noise)[0].numpy()
         valid = raw["agent_mask"][0, 1:].numpy()
         self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
-        ego = x[0]
-        t = STEP_S * np.arange(0, ego.shape[0] + 1)
-        xs = np.concatenate([[0.0], ego[:, 0]])
-        ys = np.concatenate([[0.0], ego[:, 1]])
-        heading = np.unwrap(np.concatenate([[0.0], np.arctan2(ego[:, 3], ego[:, 2])]))
-        return Trajectory(t=t, x=xs, y=ys, heading=heading, frame="ego")
+        return self.ego_trajectory(x[0], obs)
+
+    def ego_trajectory(self, ego: np.ndarray, obs: Observation) -> Trajectory:
+        """The ego row [T, 4] (ego frame) as the plan, started where the ego is and goes (see stitch)."""
+        if self.stitch_s > 0:
+            current = np.array([0.0, 0.0, 1.0, 0.0, float(obs.ego_state[0]), 0.0])
+            ego = stitch(ego, current, STEP_S, self.stitch_s)
+        return row_trajectory(ego)
+
+
+def row_trajectory(row: np.ndarray, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
+    """One agent's sampled row [T, 4] (ego frame) as a Trajectory from its current pose `start`
+    (x, y, heading in the same frame; the ego's is the origin)."""
+    t = STEP_S * np.arange(0, row.shape[0] + 1)
+    heading = np.unwrap(np.concatenate([[start[2]], np.arctan2(row[:, 3], row[:, 2])]))
+    return Trajectory(t=t, x=np.concatenate([[start[0]], row[:, 0]]), y=np.concatenate([[start[1]], row[:, 1]]),
+                      heading=heading, frame="ego")

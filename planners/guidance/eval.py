@@ -246,7 +246,7 @@ def _figure(path: Path, trace: DAPSETrace, scene: Scene, band) -> None:
 
     fig, axes = plt.subplots(3, 1, figsize=(12, 8), sharex=True, sharey=True)
     lanes = scene.map.lanes.points.numpy()
-    titles = ("unguided sample (reverse ODE)", "after the Langevin energy update", "final (re-noised + reverse ODE)")
+    titles = ("unguided sample (reverse ODE)", "after the first Langevin energy update", "final sample (last level)")
     for ax, x, title in zip(axes, (trace.unguided, trace.langevin, trace.final), titles):
         m = traj_from_model(x)[0].numpy()
         for l in lanes:

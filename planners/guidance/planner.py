@@ -12,7 +12,6 @@ import numpy as np
 import torch
 
 from planners.diffusion.batch import model_batch
-from planners.diffusion.evaluate import STEP_S
 from planners.diffusion.planner import DiffusionPlanner, observation_tensors
 from sumo_bridge.observation import Observation
 from sumo_bridge.planner import PlannerContext
@@ -26,8 +25,9 @@ from .sampling import guided_sample, scene_from_raw
 class GuidedDiffusionPlanner(DiffusionPlanner):
     def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
                  temperature: float = 0.5, threads: int = 1, fixed_noise: bool = True,
-                 guidance: GuidanceSpec | str | Path | None = None):
-        super().__init__(weights, decoder, steps, temperature, threads, fixed_noise)
+                 guidance: GuidanceSpec | str | Path | None = None, stitch_s: float | None = None):
+        super().__init__(weights, decoder, steps, temperature, threads, fixed_noise,
+                         **({} if stitch_s is None else {"stitch_s": stitch_s}))
         self.guidance = load_guidance(guidance) if isinstance(guidance, (str, Path)) else guidance
         self.lanemap = None
         self.last_plan_s = 0.0
@@ -69,13 +69,4 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
             return super().plan(obs)
         x = self.sample(obs)
         self.neighbor_predictions = x[1:, :, :2]
-        return row_trajectory(x[0])
-
-
-def row_trajectory(row: np.ndarray, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
-    """One agent's sampled row [T, 4] (ego frame) as a Trajectory from its current pose `start`
-    (x, y, heading in the same frame; the ego's is the origin)."""
-    t = STEP_S * np.arange(0, row.shape[0] + 1)
-    heading = np.unwrap(np.concatenate([[start[2]], np.arctan2(row[:, 3], row[:, 2])]))
-    return Trajectory(t=t, x=np.concatenate([[start[0]], row[:, 0]]), y=np.concatenate([[start[1]], row[:, 1]]),
-                      heading=heading, frame="ego")
+        return self.ego_trajectory(x[0], obs)

@@ -13,7 +13,9 @@ import time
 import numpy as np
 
 from networks.lanemap import LaneMap
-from planners.guidance.planner import GuidedDiffusionPlanner, row_trajectory
+from planners.diffusion.stitch import stitch
+from planners.diffusion.planner import row_trajectory
+from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.engine import PLAN_POINTS
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.history import AgentHistory
@@ -23,29 +25,7 @@ from sumo_bridge.states import VehicleStates
 from sumo_bridge.tracked import TrackedVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.trajectory import Trajectory
 
-
-
 VIEW_SHARE = 0.9  # take the vehicle over once it is this deep inside the observation radius
-STITCH_S = 3.0  # the start offset of a sampled row fades out over this horizon
-
-
-def stitch(row: np.ndarray, current: np.ndarray, dt: float, fade_s: float = STITCH_S) -> np.ndarray:
-    """Shift a sampled row [T, 4] so it starts where the vehicle is and goes, fading the shift out.
-
-    The model's neighbour rows are accurate over seconds but can be metres off at the first waypoint
-    (the x0 loss weighs every step alike); a tracked vehicle must not be asked to jump there.
-    `current`: the vehicle's observed features (x, y, cos, sin, vx, vy, ...) in the same frame.
-    """
-    first = current[:2] + dt * current[4:6]
-    w = np.clip(1.0 - np.arange(len(row)) * dt / fade_s, 0.0, 1.0)[:, None]
-    out = row.copy()
-    out[:, :2] += w * (first - row[0, :2])
-    d = np.diff(np.vstack([current[None, :2], out[:, :2]]), axis=0)
-    h = np.arctan2(d[:, 1], d[:, 0])
-    slow = np.hypot(d[:, 0], d[:, 1]) < 0.05  # standing still: keep the sampled heading
-    h = np.where(slow, np.arctan2(row[:, 3], row[:, 2]), h)
-    out[:, 2], out[:, 3] = np.cos(h), np.sin(h)
-    return out
 
 
 class Adversary:
