@@ -92,6 +92,10 @@ def test_guidance_toml(tmp_path):
     dap = parse_guidance({"guidance": {"sampler": "dapse", "dapse": {"preset": "fast", "J": 3},
                                        "energy": [{"type": "target_speed", "v_low": 1.0, "v_high": 2.0}]}})
     assert dap.dapse.J == 3 and dap.dapse.levels == PRESETS["fast"]["levels"]
+    one = parse_guidance({"guidance": {"sampler": "dps", "dps": {"preset": "single", "lr": 0.4},
+                                       "energy": [{"type": "lane_change", "agent": 1}]}})
+    assert one.dps.lr == 0.4 and one.dps.inner == 2 and one.dps.smooth_s == 0.3  # preset, then the keys
+    assert spec.dps.inner == 1  # no preset: "replan", the closed-loop default
 
 
 @pytest.mark.parametrize("doc, msg", [
@@ -104,6 +108,8 @@ def test_guidance_toml(tmp_path):
     ({"guidance": {"sampler": "dapse", "dapse": {"preset": "warp"}, "energy": [{"type": "collision"}]}}, "preset"),
     ({"guidance": {"sampler": "dapse", "dapse": {"jumps": 1}, "energy": [{"type": "collision"}]}}, "unknown key"),
     ({"nothing": 1}, "no [guidance] table"),
+    ({"guidance": {"sampler": "dps", "dps": {"preset": "huge"}, "energy": [{"type": "collision"}]}}, "dps preset"),
+    ({"guidance": {"sampler": "dps", "dps": 0.5, "energy": [{"type": "collision"}]}}, "must be a table"),
 ])
 def test_guidance_config_errors(doc, msg):
     with pytest.raises(UserError, match=msg.replace("[", r"\[").replace("]", r"\]")):

@@ -3,7 +3,7 @@
     [guidance]
     sampler = "dps"            # none | dps | dapse
     rows = [1]                 # optional: rows the sampler moves (default: the energies' own rows)
-    [guidance.dps]             # DPSConfig fields
+    [guidance.dps]             # DPSConfig fields, on top of a preset (replan: the default, or single)
     lr = 0.3
     [guidance.dapse]           # DAPSEConfig fields, on top of a preset
     preset = "fast"
@@ -27,6 +27,7 @@ from networks.errors import UserError
 
 from .composition import Weighted
 from .dapse import PRESETS, DAPSEConfig
+from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
 from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange, TargetSpeed, combined
 
@@ -122,8 +123,13 @@ def parse_guidance(doc: dict, where: str = "guidance") -> GuidanceSpec:
     energy = Weighted(terms) if terms else None
     if sampler != "none" and energy is None:
         raise UserError(f"{where}: sampler {sampler} needs at least one [[guidance.energy]]")
-    dapse_t = g.get("dapse", {})
-    preset = dapse_t.get("preset", "default")
+    dps_t, dapse_t = g.get("dps", {}), g.get("dapse", {})
+    for name, t in (("dps", dps_t), ("dapse", dapse_t)):
+        if not isinstance(t, dict):
+            raise UserError(f"{where}: [guidance.{name}] must be a table")
+    dps_preset, preset = dps_t.get("preset", "replan"), dapse_t.get("preset", "default")
+    if dps_preset not in DPS_PRESETS:
+        raise UserError(f"{where}: unknown dps preset {dps_preset!r}; choose one of {', '.join(DPS_PRESETS)}")
     if preset not in PRESETS:
         raise UserError(f"{where}: unknown dapse preset {preset!r}; choose one of {', '.join(PRESETS)}")
     rows = g.get("rows")
@@ -131,7 +137,8 @@ def parse_guidance(doc: dict, where: str = "guidance") -> GuidanceSpec:
         rows = None if rows is None else _rows(rows)
     except TypeError:
         raise UserError(f"{where}: rows must be an integer or a list of integers")
-    return GuidanceSpec(sampler, energy, _dataclass_from(DPSConfig, g.get("dps", {}), f"{where} [guidance.dps]"),
+    return GuidanceSpec(sampler, energy,
+                        _dataclass_from(DPSConfig, dps_t, f"{where} [guidance.dps]", DPS_PRESETS[dps_preset]),
                         _dataclass_from(DAPSEConfig, dapse_t, f"{where} [guidance.dapse]", PRESETS[preset]), rows)
 
 

@@ -29,18 +29,25 @@ class DPSConfig:
     steps: int = 20
     t_guide: float = 0.1
     t_end: float = 8e-4
-    # two steps of lr 0.5 (each cancels a squared residual, clipped to max_step m per waypoint): measured
-    # in guidance-eval, the reverse ODE between guided steps pulls waypoints back to the prior, and a single
-    # 0.3 step left cut-ins ~1 m short of the ego lane (22 % met); 0.5 x 2 centres them (100 %)
-    lr: float = 0.5
-    inner: int = 2
+    lr: float = 0.3
+    inner: int = 1
     max_step: float = 2.0
     temperature: float = 0.5
     recompute_heading: bool = True
-    # Gaussian smoothing (this std, seconds) of each position-energy step along time: with lr 0.5 x 2 the
-    # sparse gradients of TTC, collision and drivable area yanked single waypoints (guidance-eval jerk 468
-    # m/s^3 for TTC); 0.3 s brings it to 26 and centres as many cut-ins
-    smooth_s: float = 0.3
+    smooth_s: float = 0.0  # > 0: Gaussian smoothing (this std, seconds) of each position-energy step along time
+
+
+PRESETS = {
+    # closed loop (the default): a planner replanning at 5-10 Hz nudges every plan, and stronger steps made
+    # tracked vehicles weave (keep-lane ego across the lane line; stress adversary: lateral-acceleration
+    # realism 0.2 -> 0.8 on combined-straight)
+    "replan": dict(),
+    # one sample must meet the goal on its own (guidance-eval): the reverse ODE between guided steps pulls
+    # waypoints back to the prior, and one 0.3 step left cut-ins ~1 m short of the ego lane (22 % met);
+    # two 0.5 steps centre them (100 %), and smoothing over 0.3 s keeps the sparse gradients of TTC,
+    # collision and drivable area from kinking single waypoints (TTC jerk 468 -> 26 m/s^3)
+    "single": dict(lr=0.5, inner=2, smooth_s=0.3),
+}
 
 
 def schedule(cfg: DPSConfig) -> list[float]:

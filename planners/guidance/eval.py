@@ -37,6 +37,7 @@ from planners.diffusion.train import split_shards
 from .composition import Weighted
 from .config import GuidanceSpec
 from .dapse import PRESETS, DAPSEConfig, DAPSETrace
+from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
 from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange, TargetSpeed
 from .energies.base import Scene, with_current
@@ -58,7 +59,7 @@ class EvalConfig:
     settle_s: float = 2.0
     aim_margin: float = 0.4  # m/s: the speed energy's band sits this far inside the goal's
     min_speed: float = 5.0
-    dps_lr: float = DPSConfig.lr
+    dps_preset: str = "single"  # one open-loop sample must meet the goal (planners/guidance/dps.py)
     lane_change_ramp_s: float = 3.0  # as the scenario library: a cut-in over ~3 s, not a jump at 0.1 s
     brake_decel: float = 3.0
     brake_v_min: float = 2.0
@@ -129,7 +130,7 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
     idx = np.linspace(0, n - 1, min(cfg.scenes, n)).round().astype(int)
     rows: dict[tuple[str, str], dict[str, list]] = {}
     fast = replace(DAPSEConfig(**PRESETS["fast"]), beta=1.0)
-    dps = DPSConfig(lr=cfg.dps_lr)
+    dps = DPSConfig(**DPS_PRESETS[cfg.dps_preset])
     fig_done = figure is None
 
     def record(task, sampler, **vals):
