@@ -80,6 +80,11 @@ def test_braking_profile_value_and_gradient():
     assert e2.v_star == pytest.approx(19.7)
     off = constant_velocity(sc, lateral=[0.0, 1.0])
     fd_check(lambda t: e2(t, sc), off)
+    held = Braking(1, decel=0.0, v_min=19.0, keep_in_lane=0.0, hold=True)
+    held.update(sc)
+    assert float(held(slow, sc)) == pytest.approx(float(((0.5 * k) ** 2).mean()), rel=1e-6)  # 5 m/s too slow
+    assert float(held(fast, sc)) == pytest.approx(float(e(fast, sc)), rel=1e-9)  # ahead: as without hold
+    fd_check(lambda t: held(t, sc), slow)
 
 
 def test_drivable_area_value_and_gradient():

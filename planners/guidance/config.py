@@ -44,10 +44,10 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     "ttc": (TTC, {"agent": int, "lead": int, "lt": float, "ld": float, "v_min": float, "form": str}),
     "lane_change": (LaneChange, {"agent": int, "trigger_distance": float, "always": bool, "ramp_s": float}),
     "braking": (Braking, {"agent": int, "decel": float, "v_min": float, "trigger_distance": float,
-                          "keep_in_lane": float, "plan_dt": float, "always": bool}),
+                          "keep_in_lane": float, "plan_dt": float, "always": bool, "hold": bool}),
     "drivable_area": (DrivableArea, {"rows": _rows, "circles": int}),
     "combined": (combined, {"agent": int, "order": str, "d_comb": float, "decel": float, "v_min": float,
-                            "keep_in_lane": float, "ramp_s": float, "plan_dt": float}),
+                            "keep_in_lane": float, "ramp_s": float, "plan_dt": float, "hold": bool}),
     "collision": (CollisionAvoidance, {"margin": float, "agent": int}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),

@@ -5,6 +5,10 @@ v*(j) = max(v_min, v* - decel j dt), i.e. the paper's s*(k) = k v* dt with v* lo
 deceleration down to the minimum speed, resolved inside the horizon. Across replanning steps the
 latched v* itself drops by decel * plan_dt per update, so the profile continues where the last plan was.
 Only progress *beyond* the profile is penalised (relu), so the energy never pushes a slower vehicle on.
+`hold = true` penalises falling behind it too: the vehicle follows the profile and then holds v_min. The
+model's own prior, after a hard brake, is to brake on to a stop (SUMO vehicles that brake hard mostly stop in
+a jam), which keeps a stress adversary decelerating for most of a scene; holding v_min bounds the braking to
+(v* - v_min) / decel seconds.
 """
 from __future__ import annotations
 
@@ -23,10 +27,12 @@ def braking_profile(v0: float, decel: float, v_min: float, steps: int, dt: float
     return v, torch.cumsum(v * dt, 0)
 
 
-def braking_energy(pos: torch.Tensor, heading: torch.Tensor, s_star: torch.Tensor) -> torch.Tensor:
-    """(1/tau) sum_k relu(s(k) - s*(k))^2 for positions [B, T+1, 2] (k = 0 current), heading [2]."""
+def braking_energy(pos: torch.Tensor, heading: torch.Tensor, s_star: torch.Tensor, hold: bool = False) -> torch.Tensor:
+    """(1/tau) sum_k relu(s(k) - s*(k))^2 for positions [B, T+1, 2] (k = 0 current), heading [2];
+    with `hold`, (s(k) - s*(k))^2 (the profile followed from both sides)."""
     s = ((pos[:, 1:] - pos[:, :1]) * heading.to(pos)).sum(-1)
-    return (torch.relu(s - s_star.to(pos)) ** 2).mean(-1)
+    r = s - s_star.to(pos)
+    return ((r if hold else torch.relu(r)) ** 2).mean(-1)
 
 
 def keep_in_lane_energy(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
@@ -43,6 +49,7 @@ class Braking(Triggered):
     keep_in_lane: float = 1.0  # weight of the companion term; 0 turns it off
     plan_dt: float = 0.1
     always: bool = False
+    hold: bool = False
 
     def __post_init__(self) -> None:
         self.reset()
@@ -74,7 +81,7 @@ class Braking(Triggered):
         h = scene.current[self.agent, 2:4]
         h = h / h.norm().clamp(min=1e-6)
         _, s_star = self.profile(traj.shape[2], scene.dt)
-        e = braking_energy(pos, h, s_star)
+        e = braking_energy(pos, h, s_star, self.hold)
         if self.lane is not None and self.keep_in_lane > 0:
             e = e + self.keep_in_lane * keep_in_lane_energy(pos[:, 1:], self.lane.to(traj.dtype))
         return e
