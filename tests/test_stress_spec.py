@@ -82,7 +82,9 @@ def test_library_networks_and_energies_per_kind():
     types = {n: [e["type"] for e in load_scenario(n).guidance["energy"]] for n in DEFAULT_SET}
     assert types["cut-in-straight"] == ["lane_change"]
     assert types["lead-brake-straight"] == ["braking"]
-    assert types["combined-straight"] == ["combined"]
+    assert types["combined-straight"] == ["combined", "collision"]  # the adversary keeps clear of bystanders
+    combined = load_scenario("combined-straight").guidance["energy"]
+    assert combined[0]["hold"] is True and combined[1]["agent"] == 1
     assert types["intersection-grid"] == ["ttc", "drivable_area"]
     brake = load_scenario("lead-brake-straight")
     assert brake.guidance["energy"][0]["plan_dt"] == pytest.approx(brake.adversary.replan_every * 0.1)
