@@ -77,3 +77,11 @@ def smooth_in_time(delta: torch.Tensor, sigma_steps: float) -> torch.Tensor:
     w = w / w.sum(-1, keepdim=True)
     zeros = delta.new_zeros(*delta.shape[:-2], pad, delta.shape[-1])
     return torch.einsum("ij,...jc->...ic", w, torch.cat([zeros, delta], -2))
+
+
+def energy_step(g: torch.Tensor, lr: float, order: int, dt: float, max_step: float | None,
+                smooth_s: float = 0.0) -> torch.Tensor:
+    """explicit_step, then smoothed along time for position energies (order-1 steps are integrated
+    velocities, smooth already: smoothing them only cost compliance)."""
+    d = explicit_step(g, lr, order, dt, max_step)
+    return smooth_in_time(d, smooth_s / dt) if order == 0 else d

@@ -28,7 +28,7 @@ import torch
 
 from planners.diffusion import sde, solver
 
-from .common import explicit_step, smooth_in_time
+from .common import energy_step
 
 EnergyFn = Callable[[torch.Tensor], torch.Tensor]
 
@@ -120,9 +120,8 @@ def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r:
         else:
             g = torch.zeros_like(x)
         if energy_lr is not None:  # explicit step in metres on the positions (x: [..., T, 4] trajectories)
-            d = explicit_step(g[..., :2] / pos_scale, energy_lr, order, dt, None if clip is None else clip * pos_scale)
-            if order == 0:  # order-1 steps are integrated velocities, smooth already
-                d = smooth_in_time(d, smooth_s / dt)
+            d = energy_step(g[..., :2] / pos_scale, energy_lr, order, dt, None if clip is None else clip * pos_scale,
+                            smooth_s)
             step_e = torch.zeros_like(x)
             step_e[..., :2] = -d / pos_scale
         else:

@@ -20,7 +20,7 @@ import torch
 from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
-from .common import explicit_step, recompute_headings, row_mask, smooth_in_time
+from .common import energy_step, recompute_headings, row_mask
 from .energies.base import Energy, Scene
 
 
@@ -66,10 +66,7 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
             (g,) = torch.autograd.grad(e, pos, allow_unused=True)
         if g is None:
             break
-        order = getattr(energy, "order", 0)
-        delta = explicit_step(g, lr, order, scene.dt, max_step) * mask[..., None]
-        if order == 0:  # order-1 steps are integrated velocities, smooth already
-            delta = smooth_in_time(delta, smooth_s / scene.dt)
+        delta = energy_step(g, lr, getattr(energy, "order", 0), scene.dt, max_step, smooth_s) * mask[..., None]
         m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
     return traj_to_model(m)
 

@@ -34,7 +34,6 @@ from planners.diffusion.normalise import traj_from_model
 from planners.diffusion.planner import shipped_weights
 from planners.diffusion.train import split_shards
 
-from .composition import Weighted
 from .config import GuidanceSpec
 from .dapse import PRESETS, DAPSEConfig, DAPSETrace
 from .dps import PRESETS as DPS_PRESETS
