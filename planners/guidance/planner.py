@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from planners.diffusion.batch import model_batch
-from planners.diffusion.planner import DiffusionPlanner, observation_tensors
+from planners.diffusion.planner import EGO_STITCH_S, DiffusionPlanner, observation_tensors
 from sumo_bridge.observation import Observation
 from sumo_bridge.planner import PlannerContext
 from sumo_bridge.trajectory import Trajectory
@@ -25,12 +25,10 @@ from .sampling import guided_sample, scene_from_raw
 class GuidedDiffusionPlanner(DiffusionPlanner):
     def __init__(self, weights: str | Path | None = None, decoder: str = "dit", steps: int = 10,
                  temperature: float = 0.5, threads: int = 1, fixed_noise: bool = True,
-                 guidance: GuidanceSpec | str | Path | None = None, stitch_s: float | None = None):
-        super().__init__(weights, decoder, steps, temperature, threads, fixed_noise,
-                         **({} if stitch_s is None else {"stitch_s": stitch_s}))
+                 guidance: GuidanceSpec | str | Path | None = None, stitch_s: float = EGO_STITCH_S):
+        super().__init__(weights, decoder, steps, temperature, threads, fixed_noise, stitch_s)
         self.guidance = load_guidance(guidance) if isinstance(guidance, (str, Path)) else guidance
         self.lanemap = None
-        self.last_plan_s = 0.0
 
     def reset(self, context: PlannerContext) -> None:
         super().reset(context)
