@@ -40,10 +40,12 @@ def place(api, vid: str, pose: Pose, length: float) -> None:
     v.moveToXY(vid, "", -1, float(fx), float(fy), float(yaw_to_sumo_angle(pose.heading)), 2, 100.0)
 
 
-def detach(api, vid: str) -> None:
-    """Switch SUMO's own speed and lane-change control off for `vid`."""
+def detach(api, vid: str) -> tuple[int, int]:
+    """Switch SUMO's own speed and lane-change control off for `vid`; returns the modes it had."""
+    modes = api.vehicle.getSpeedMode(vid), api.vehicle.getLaneChangeMode(vid)
     api.vehicle.setSpeedMode(vid, 0)
     api.vehicle.setLaneChangeMode(vid, 0)
+    return modes
 
 
 class ExternalVehicle:
@@ -54,9 +56,23 @@ class ExternalVehicle:
         self.params, self.lanemap = params, lanemap
         self.ghost_id = GHOST_PREFIX + vid
         self.ghost_active = False
+        self._modes: tuple[int, int] | None = None  # SUMO's own modes of a taken-over vehicle
 
     def detach(self, vid: str) -> None:
-        detach(self.api, vid)
+        modes = detach(self.api, vid)
+        if vid == self.id:
+            self._modes = modes
+
+    def release(self) -> None:
+        """Hand the vehicle back to SUMO's own driving from where it was last put (its ghost goes)."""
+        v = self.api.vehicle
+        if self.ghost_active:
+            v.remove(self.ghost_id)
+            self.ghost_active = False
+        speed_mode, lane_change_mode = self._modes or (31, 1621)  # SUMO's defaults
+        v.setSpeed(self.id, -1.0)
+        v.setSpeedMode(self.id, speed_mode)
+        v.setLaneChangeMode(self.id, lane_change_mode)
 
     def push(self, pose: Pose) -> None:
         """Place the vehicle (and its ghost) for the coming SUMO step."""

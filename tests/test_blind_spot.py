@@ -78,3 +78,34 @@ def test_follower_brakes_for_straddling_vehicle(tmp_path):
 def test_without_ghost_the_follower_drives_through(tmp_path):
     min_speed, _, overlapped = _straddle_run(tmp_path, ghosts=False)
     assert overlapped and min_speed > 5.0
+
+
+def test_released_vehicle_drives_on_under_sumo(tmp_path):
+    """An external vehicle handed back (the adversary once its test is over) gets SUMO's own modes back,
+    loses its ghost and is driven by SUMO again: it keeps moving along its lane without being pushed."""
+    net = resolve_network("highway-2lane")
+    lm = LaneMap.from_net(net)
+    edges = main_route(lm)
+    params = VehicleParams()
+    lane0 = lm.index[f"{edges[0]}_0"]
+    xy, heading = lm.to_xy(np.array([lane0]), np.array([200.0]), np.array([1.6]))  # straddling: a ghost
+    with SumoSession(SessionConfig(net, [_routes(tmp_path / "r.rou.xml", edges)], seed=1)) as ses:
+        v = ses.api.vehicle
+        v.add("adv", "main", typeID=BACKGROUND_TYPE, depart="now", departLane="0", departPos="200", departSpeed="20")
+        ses.step()
+        modes = v.getSpeedMode("adv"), v.getLaneChangeMode("adv")
+        ext = ExternalVehicle(ses.api, "adv", "main", BACKGROUND_TYPE, params, lm)
+        ext.detach("adv")
+        assert (v.getSpeedMode("adv"), v.getLaneChangeMode("adv")) == (0, 0)
+        for _ in range(3):
+            ext.push(Pose(float(xy[0, 0]), float(xy[0, 1]), float(heading[0]), 20.0))
+            ses.step()
+        assert ext.ghost_active
+        ext.release()
+        assert (v.getSpeedMode("adv"), v.getLaneChangeMode("adv")) == modes
+        assert not ext.ghost_active and ext.ghost_id not in v.getIDList()
+        s0 = lm.frenet(np.array([v.getPosition("adv")]), np.array([lane0]))[0][0]
+        for _ in range(20):
+            ses.step()
+        s1 = lm.frenet(np.array([v.getPosition("adv")]), np.array([lane0]))[0][0]
+        assert 30.0 < s1 - s0 < 50.0  # ~2 s at ~20 m/s, by SUMO alone

@@ -131,3 +131,20 @@ def test_a_dying_worker_is_recorded_and_the_suite_goes_on(tmp_path):
     records = {r["planner"]: r for r in run_suite(opts)}
     assert records["tests.faulty_planners:KillsItsProcess"]["error"] == "the worker process died"
     assert "adv" in records["idm"]
+
+
+def test_adversary_goes_back_to_sumo_once_the_ego_hits_it(tmp_path):
+    """The keep-lane ego drives into the braking adversary; from that frame SUMO drives the adversary
+    again (no more plans), so it cannot wander off into a bystander with the ego inside its box."""
+    rec = run_scene(load_scenario("combined-straight").with_duration(9.0), "keep-lane", tmp_path)
+    log, result = _adv_log(tmp_path, rec)
+    hits = [c for c in rec["adv"]["adversary_collisions"]["collisions"] if c["role"] == "ego"]
+    assert hits, "the constant-speed ego should run into the braking adversary"
+    release = [e for e in result["events"] if e["kind"] == "adversary_release"]
+    assert len(release) == 1 and release[0]["reason"] == "collided with the ego"
+    k = int(round(release[0]["t"] / log.dt))
+    assert k == hits[0]["frame"]
+    plans = log.extras["adv_plan"]
+    assert np.isfinite(plans[k - 1]).any() and np.isnan(plans[k:]).all()
+    a = int(np.flatnonzero(log.role == ROLE_ADVERSARY)[0])
+    assert np.isfinite(log.x[k:, a]).all() and log.x[-1, a] != log.x[k, a]  # still there, moving, by SUMO

@@ -4,7 +4,10 @@ Each replan it asks for a joint (ego + neighbours) sample built around the ego, 
 listed first among the neighbours so it is always model row 1 (the row the scenario's energies
 name); it keeps that row, tracks it with LQR on a bicycle model and pushes the pose into SUMO, so
 SUMO's followers react to it. A sample that fails or is not finite becomes a braking fallback and
-an event, as for the ego.
+an event, as for the ego. The adversary goes back to SUMO's own driving (an event says why) once it
+has collided with the ego - the test is decided, and the model, seeing the two boxes overlap, would
+steer it anywhere - or once it leaves the model's view of the ego, where no energy can steer it and
+the last plan would drive on blind into whatever is ahead.
 """
 from __future__ import annotations
 
@@ -20,7 +23,8 @@ from sumo_bridge.engine import PLAN_POINTS
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder, observed_route
-from sumo_bridge.planner import PLAN_HORIZON_S, PlannerContext, braking_fallback
+from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.planner import PlannerContext, braking_fallback
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.tracked import TrackedVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.trajectory import Trajectory
@@ -45,6 +49,8 @@ class Adversary:
         self.plan_s = 0.0
         self.num_plans = 0
         self._tracked: TrackedVehicle | None = None
+        self.released = False  # handed back to SUMO: for good
+        self._released_step: int | None = None
         self._ref: Trajectory | None = None
         self._ref_step = 0
 
@@ -54,6 +60,8 @@ class Adversary:
             self._tracked.write_into(states, states.row(self.vehicle_id))
 
     def act(self, k: int, states: VehicleStates, history: AgentHistory) -> None:
+        if self.released:
+            return
         if self._tracked is None:
             if self.target not in states.ids:
                 if k == 0:
@@ -64,10 +72,13 @@ class Adversary:
             self._take_over(states, k)
         if self.vehicle_id not in states.ids:
             return
+        if self._touches_ego(states):
+            return self._release(k, "collided with the ego")
         if self._ref is None or k - self._ref_step >= self.replan_every:
             plan = self._plan(k, history)
-            if plan is not None:  # None: keep the plan in force
-                self._ref, self._ref_step = plan, k
+            if plan is None:
+                return self._release(k, "left the model's view of the ego")
+            self._ref, self._ref_step = plan, k
         self._tracked.follow(self._ref, (k - self._ref_step) * self.dt)
 
     def extras(self, steps: int) -> dict[str, np.ndarray]:
@@ -75,7 +86,8 @@ class Adversary:
             return {}
         out = np.full((steps, PLAN_POINTS, 3), np.nan)
         last = None
-        for k in range(steps):  # the plan in force at every step (it is re-made every replan_every steps)
+        end = steps if self._released_step is None else min(steps, self._released_step)
+        for k in range(end):  # the plan in force at every step until the release (re-made every replan_every steps)
             last = self.plans.get(k, last)
             if last is not None:
                 n = min(len(last), PLAN_POINTS)
@@ -87,6 +99,19 @@ class Adversary:
         e, a = states.row(self.ego_id), states.row(self.target)
         dist = np.hypot(states.x[a] - states.x[e], states.y[a] - states.y[e])
         return bool(dist <= VIEW_SHARE * self.builder.config.radius)
+
+    def _touches_ego(self, states: VehicleStates) -> bool:
+        if self.ego_id not in states.ids:
+            return False
+        rows = [states.row(self.ego_id), states.row(self.vehicle_id)]
+        boxes = box_corners(states.x[rows], states.y[rows], states.heading[rows], states.length[rows], states.width[rows])
+        return bool(boxes_overlap(boxes[:1], boxes[1:])[0, 0])
+
+    def _release(self, k: int, reason: str) -> None:
+        self._tracked.external.release()
+        self._tracked, self.released, self._released_step = None, True, k
+        self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_release", "vehicle": self.vehicle_id,
+                            "reason": reason})
 
     def _take_over(self, states: VehicleStates, k: int) -> None:
         api, vid = self.session.api, self.target
@@ -104,7 +129,7 @@ class Adversary:
                             "speed": float(states.speed[r])})
 
     def _plan(self, k: int, history: AgentHistory) -> Trajectory | None:
-        """A rear-axle world-frame plan from row 1 of a guided joint sample around the ego (None: keep the last)."""
+        """A rear-axle world-frame plan from row 1 of a guided joint sample around the ego (None: out of view)."""
         tic = time.perf_counter()
         tracked = self._tracked
         try:
@@ -115,9 +140,7 @@ class Adversary:
                                    self.route_lanes)
             obs = self.builder.build(history, self.ego_id, route, first=(self.vehicle_id,))
             if not obs.neighbor_ids or obs.neighbor_ids[0] != self.vehicle_id:
-                if self._ref is not None and (k - self._ref_step) * self.dt < PLAN_HORIZON_S - 1.0:
-                    return None  # out of view for now: keep driving the last plan while it lasts
-                raise RuntimeError("the adversary is outside the model's view of the ego")
+                return None
             x = self.model.sample(obs)
             row = x[1]
             if not np.isfinite(row).all():
