@@ -8,7 +8,8 @@ import pytest
 from scipy.stats import wasserstein_distance
 
 from networks import UserError
-from scenarios.metrics import adversary_collisions, adversary_realism, realism_deviation, reference_histograms
+from scenarios.metrics import adversary_collisions, adversary_histograms, adversary_realism, pooled_deviation
+from scenarios.metrics import realism_deviation, reference_histograms
 from scenarios.metrics import realism_histograms as histograms
 from scenarios.metrics import realism_signals as signals
 from scenarios.metrics.realism import BINS, RANGES, wasserstein_hist
@@ -202,3 +203,21 @@ def test_reference_pools_background_agents_of_several_logs_and_bad_input_fails()
         signals(a, np.array([7]))
     with pytest.raises(UserError, match="missing"):
         realism_deviation({"acc_lon": ref["acc_lon"]}, ref)
+
+
+def test_pooled_deviation_averages_histograms_across_scenes():
+    T = 200
+    ref = reference_histograms([_agents_log(*[_smooth(T, s) for s in range(6)], T=T)])
+    brake = adversary_histograms(_agents_log(dict(_braking(T, 6.0), **ADV), T=T))
+    calm = adversary_histograms(_agents_log(dict(_smooth(T, 11), **ADV), T=T))
+    one = pooled_deviation([(brake, ref)])
+    assert one == pytest.approx(realism_deviation(brake, ref))  # one scene: the per-scene deviation
+    both = pooled_deviation([(brake, ref), (calm, ref)])
+    per_scene = np.mean([realism_deviation(h, ref)["mean"] for h in (brake, calm)])
+    assert both["mean"] <= per_scene + 1e-12  # W1 is convex: pooling never exceeds the mean over scenes
+    assert both["mean"] > realism_deviation(calm, ref)["mean"]  # the braking scene still shows
+    lists = {k: list(v) for k, v in brake.items()}  # as stored in the records (JSON lists)
+    assert pooled_deviation([(lists, {k: list(v) for k, v in ref.items()})])["mean"] == pytest.approx(one["mean"])
+    empty = {k: np.full(BINS, np.nan) for k in RANGES}  # a scene without samples is left out
+    assert pooled_deviation([(brake, ref), (empty, ref)])["mean"] == pytest.approx(one["mean"])
+    assert np.isnan(pooled_deviation([(empty, ref)])["mean"])

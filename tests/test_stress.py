@@ -82,6 +82,7 @@ def test_stress_cli_writes_the_table_and_resumes(tmp_path, capsys):
     assert "No-Adv" in text and "Adv" in text and "idm" in text
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["all"]["idm"]["scenes"] == 1
+    assert "pooled" in text and np.isfinite(summary["all"]["idm"]["adv"]["realism_pooled"]["mean"])
     lines = (tmp_path / "stress.jsonl").read_text().splitlines()
     runs = sorted(p.name for p in (tmp_path / "runs").iterdir())
     assert main(args) == 0  # resumed: nothing runs again

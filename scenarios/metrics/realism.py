@@ -13,6 +13,10 @@ Definition reported here (CTG's, not SafeSim's):
   * per term the Wasserstein-1 distance between the agent and reference histograms on the same bins,
     sum |CDF_1 - CDF_2| * bin width, in the signal's units; `mean` (the headline, as CTG's code) averages
     acc_lon, acc_lat and jerk, `mean_with_speed` adds speed (as the paper's text lists it).
+  * over a set of scenes two aggregates: the mean of the per-scene deviations (each scene's adversary, some
+    28 samples, against that scene's nominal run: the stricter one, a short sample's histogram is itself
+    noisy), and the pooled deviation (`pooled_deviation`: the scene-averaged adversary histogram against the
+    scene-averaged reference, a dataset-level distance between distributions).
 """
 from __future__ import annotations
 
@@ -129,7 +133,25 @@ def reference_histograms(logs: Iterable[RunLog], roles: tuple[int, ...] = (ROLE_
     return histograms({name: np.concatenate(v) if v else np.zeros(0) for name, v in pooled.items()})
 
 
+def adversary_histograms(log: RunLog, agents: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The adversary's (or `agents`') normalised histograms in one run."""
+    return histograms(signals(log, log.role == ROLE_ADVERSARY if agents is None else agents))
+
+
 def adversary_realism(log: RunLog, ref_hist: dict[str, np.ndarray], agents: np.ndarray | None = None) -> dict[str, float]:
     """Realism deviation of the adversary (or of `agents`) of one run against a reference."""
-    agents = log.role == ROLE_ADVERSARY if agents is None else agents
-    return realism_deviation(histograms(signals(log, agents)), ref_hist)
+    return realism_deviation(adversary_histograms(log, agents), ref_hist)
+
+
+def pooled_deviation(pairs: Iterable[tuple[dict, dict]]) -> dict[str, float]:
+    """Realism deviation of the scene-averaged adversary histograms against the scene-averaged references;
+    `pairs`: (adversary, reference) histograms per scene (lists or arrays); scenes whose histogram of a term
+    is undefined (NaN) leave that term out. NaNs when no scene has the term."""
+    pairs = list(pairs)
+    adv, ref = {}, {}
+    for name in RANGES:
+        both = [(np.asarray(a[name], float), np.asarray(r[name], float)) for a, r in pairs]
+        both = [(a, r) for a, r in both if np.isfinite(a).all() and np.isfinite(r).all()]
+        adv[name] = np.mean([a for a, _ in both], 0) if both else np.full(BINS, np.nan)
+        ref[name] = np.mean([r for _, r in both], 0) if both else np.full(BINS, np.nan)
+    return realism_deviation(adv, ref)

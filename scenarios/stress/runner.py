@@ -16,7 +16,7 @@ from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.planner import PlannerContext
 from sumo_bridge.runlog import RunLog
 
-from ..metrics import adversary_collisions, adversary_realism, reference_histograms
+from ..metrics import adversary_collisions, adversary_histograms, realism_deviation, reference_histograms
 from ..rundir import write_result
 from ..runner import RunOutcome, run_nominal
 from ..scene import EGO_ID, Scene, insert_ego, prepare_scene, start_session, write_demand
@@ -80,7 +80,10 @@ def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None) -> 
         row["adversary_at_fault"] = adv.at_fault
         row["adversary_collisions"] = adv.to_dict()
         if reference is not None:
-            row["realism"] = adversary_realism(log, reference)
+            hist = adversary_histograms(log)
+            row["realism"] = realism_deviation(hist, reference)
+            row["realism_hist"] = {"adversary": {k: v.tolist() for k, v in hist.items()},
+                                   "reference": {k: v.tolist() for k, v in reference.items()}}
         faults = [e for e in out.result["events"] if e["kind"] == "adversary_fault"]
         row["adversary_faults"] = len(faults)
     return row

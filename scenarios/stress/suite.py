@@ -17,6 +17,8 @@ from tqdm import tqdm
 
 from networks.errors import UserError
 
+from ..metrics import pooled_deviation
+
 from .runner import planner_label
 from .spec import StressScenario
 
@@ -144,7 +146,8 @@ def _mean(values: list[float]) -> float:
 
 def summarise(records: list[dict]) -> dict:
     """Per planner and mode: mean score, % TTC in bound, % ego-at-fault, % comfortable; for Adv also the
-    realism deviation and the adversary's own at-fault collisions. Scenes skipped or failed are counted."""
+    realism deviation (mean over scenes; `realism_pooled`: all its terms, from the scene-averaged histograms)
+    and the adversary's own at-fault collisions. Scenes skipped or failed are counted."""
     out: dict = {}
     for planner in dict.fromkeys(r["planner"] for r in records):
         mine = [r for r in records if r["planner"] == planner]
@@ -162,6 +165,8 @@ def summarise(records: list[dict]) -> dict:
                 real = [x["realism"] for x in runs if x.get("realism")]
                 m["realism"] = _mean([x["mean"] for x in real if np.isfinite(x["mean"])])
                 m["realism_with_speed"] = _mean([x["mean_with_speed"] for x in real if np.isfinite(x["mean_with_speed"])])
+                hists = [(x["realism_hist"]["adversary"], x["realism_hist"]["reference"]) for x in runs if "realism_hist" in x]
+                m["realism_pooled"] = pooled_deviation(hists) if hists else None
                 m["adversary_at_fault_pct"] = 100 * _mean([x.get("adversary_at_fault", False) for x in runs])
             row[mode] = m
         out[planner] = row
@@ -176,16 +181,17 @@ def by_kind(records: list[dict]) -> dict[str, dict]:
 def format_table(summary: dict, title: str = "") -> str:
     """The layout of the paper's Table 2: planners x {No-Adv, Adv}."""
     head = (f"{'planner':<18} {'mode':<7} {'score':>13} {'TTC in bound':>13} {'ego at-fault':>13} "
-            f"{'comfort':>8} {'realism':>8} {'adv at-fault':>13}")
+            f"{'comfort':>8} {'realism':>8} {'pooled':>7} {'adv at-fault':>13}")
     lines = ([title] if title else []) + [head, "-" * len(head)]
     for planner, row in summary.items():
         for mode, label in (("no_adv", "No-Adv"), ("adv", "Adv")):
             m = row[mode]
             real = f"{m['realism']:.2f}" if mode == "adv" and np.isfinite(m.get("realism", np.nan)) else "-"
+            pooled = f"{m['realism_pooled']['mean']:.2f}" if mode == "adv" and m.get("realism_pooled") else "-"
             adv = f"{m['adversary_at_fault_pct']:.0f} %" if mode == "adv" and row["scenes"] else "-"
             lines.append(f"{planner:<18} {label:<7} {m['score']:>6.2f} +-{m['score_std']:>5.2f} "
                          f"{m['ttc_in_bound_pct']:>11.0f} % {m['ego_at_fault_pct']:>11.0f} % {m['comfort_pct']:>6.0f} % "
-                         f"{real:>8} {adv:>13}")
+                         f"{real:>8} {pooled:>7} {adv:>13}")
         lines.append(f"{'':<18} scenes {row['scenes']}, skipped (no candidate) {row['skipped']}"
                      + (f", failed {row['errors']}" if row["errors"] else ""))
     return "\n".join(lines)
