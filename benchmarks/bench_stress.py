@@ -13,8 +13,8 @@ from pathlib import Path
 from scenarios.stress.spec import resolve_scenarios
 from scenarios.stress.suite import SuiteOptions, by_kind, format_table, latest_records, run_suite, summarise
 
-# (scenario names, seeds each): 3 x 9 = 27 combined, 3 x 4 = 12 cut-in, 3 x 4 = 12 lead-brake, 2 x 5 = 10 intersection
-PLAN = [("combined-straight,combined-curved,combined-onramp", 9),
+# (scenario names, seeds each): 3 x 10 = 30 combined, 3 x 4 = 12 cut-in, 3 x 4 = 12 lead-brake, 2 x 5 = 10 intersection
+PLAN = [("combined-straight,combined-curved,combined-onramp", 10),
         ("cut-in-straight,cut-in-curved,cut-in-onramp", 4),
         ("lead-brake-straight,lead-brake-curved,lead-brake-onramp", 4),
         ("intersection-grid,intersection-nuplan", 5)]
@@ -26,7 +26,8 @@ def targets(row: dict) -> list[tuple[str, str, bool]]:
     return [("score drop No-Adv -> Adv >= 15 points", f"{drop:.1f}", drop >= 15),
             ("ego at-fault with Adv >= 20 %", f"{adv['ego_at_fault_pct']:.0f} %", adv["ego_at_fault_pct"] >= 20),
             ("ego at-fault without Adv <= 5 %", f"{no['ego_at_fault_pct']:.0f} %", no["ego_at_fault_pct"] <= 5),
-            ("realism deviation <= 0.4", f"{adv['realism']:.2f}", adv["realism"] <= 0.4),
+            ("realism deviation <= 0.4 (mean over scenes)", f"{adv['realism']:.2f}"
+             + (f" (pooled {adv['realism_pooled']['mean']:.2f})" if adv.get("realism_pooled") else ""), adv["realism"] <= 0.4),
             ("adversary at-fault <= 5 %", f"{adv['adversary_at_fault_pct']:.0f} %", adv["adversary_at_fault_pct"] <= 5)]
 
 
