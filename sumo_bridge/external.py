@@ -63,14 +63,17 @@ class ExternalVehicle:
         if vid == self.id:
             self._modes = modes
 
-    def release(self) -> None:
-        """Hand the vehicle back to SUMO's own driving from where it was last put (its ghost goes)."""
+    def release(self, keep_speed: float | None = None) -> None:
+        """Hand the vehicle back to SUMO's own driving from where it was last put (its ghost goes).
+
+        `keep_speed`: SUMO holds this speed (braking below it only where its safety checks demand) instead
+        of its car-following model choosing one."""
         v = self.api.vehicle
         if self.ghost_active:
             v.remove(self.ghost_id)
             self.ghost_active = False
         speed_mode, lane_change_mode = self._modes or (31, 1621)  # SUMO's defaults
-        v.setSpeed(self.id, -1.0)
+        v.setSpeed(self.id, -1.0 if keep_speed is None else max(float(keep_speed), 0.0))
         v.setSpeedMode(self.id, speed_mode)
         v.setLaneChangeMode(self.id, lane_change_mode)
 

@@ -80,9 +80,11 @@ def test_without_ghost_the_follower_drives_through(tmp_path):
     assert overlapped and min_speed > 5.0
 
 
-def test_released_vehicle_drives_on_under_sumo(tmp_path):
+@pytest.mark.parametrize("keep_speed", [None, 20.0])
+def test_released_vehicle_drives_on_under_sumo(tmp_path, keep_speed):
     """An external vehicle handed back (the adversary once its test is over) gets SUMO's own modes back,
-    loses its ghost and is driven by SUMO again: it keeps moving along its lane without being pushed."""
+    loses its ghost and is driven by SUMO again along its lane: at the speed it is told to keep, or else
+    accelerating towards its desired speed as its car-following model does."""
     net = resolve_network("highway-2lane")
     lm = LaneMap.from_net(net)
     edges = main_route(lm)
@@ -101,7 +103,7 @@ def test_released_vehicle_drives_on_under_sumo(tmp_path):
             ext.push(Pose(float(xy[0, 0]), float(xy[0, 1]), float(heading[0]), 20.0))
             ses.step()
         assert ext.ghost_active
-        ext.release()
+        ext.release(keep_speed=keep_speed)
         assert (v.getSpeedMode("adv"), v.getLaneChangeMode("adv")) == modes
         assert not ext.ghost_active and ext.ghost_id not in v.getIDList()
         s0 = lm.frenet(np.array([v.getPosition("adv")]), np.array([lane0]))[0][0]
@@ -109,3 +111,8 @@ def test_released_vehicle_drives_on_under_sumo(tmp_path):
             ses.step()
         s1 = lm.frenet(np.array([v.getPosition("adv")]), np.array([lane0]))[0][0]
         assert 30.0 < s1 - s0 < 50.0  # ~2 s at ~20 m/s, by SUMO alone
+        speed = v.getSpeed("adv")
+        if keep_speed is None:
+            assert speed > 21.0  # its model speeds up (accel 1 m/s^2 towards the lane's limit)
+        else:
+            assert speed == pytest.approx(keep_speed, abs=0.05)

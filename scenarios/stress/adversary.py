@@ -4,10 +4,11 @@ Each replan it asks for a joint (ego + neighbours) sample built around the ego, 
 listed first among the neighbours so it is always model row 1 (the row the scenario's energies
 name); it keeps that row, tracks it with LQR on a bicycle model and pushes the pose into SUMO, so
 SUMO's followers react to it. A sample that fails or is not finite becomes a braking fallback and
-an event, as for the ego. The adversary goes back to SUMO's own driving (an event says why) once it
-has collided with the ego - the test is decided, and the model, seeing the two boxes overlap, would
-steer it anywhere - or once it leaves the model's view of the ego, where no energy can steer it and
-the last plan would drive on blind into whatever is ahead.
+an event, as for the ego. The adversary goes back to SUMO (an event says why) once it has collided
+with the ego - the test is decided, and the model, seeing the two boxes overlap, would steer it
+anywhere - or once it leaves the model's view of the ego, where no energy can steer it and the last
+plan would drive on blind into whatever is ahead. SUMO then keeps it in lane at the speed it had,
+braking only where its safety checks demand: a vehicle just rear-ended does not speed off again.
 """
 from __future__ import annotations
 
@@ -108,7 +109,7 @@ class Adversary:
         return bool(boxes_overlap(boxes[:1], boxes[1:])[0, 0])
 
     def _release(self, k: int, reason: str) -> None:
-        self._tracked.external.release()
+        self._tracked.external.release(keep_speed=self._tracked.state.speed)
         self._tracked, self.released, self._released_step = None, True, k
         self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_release", "vehicle": self.vehicle_id,
                             "reason": reason})
