@@ -12,7 +12,7 @@ from scenarios.metrics import adversary_collisions, adversary_histograms, advers
 from scenarios.metrics import realism_deviation, reference_histograms
 from scenarios.metrics import realism_histograms as histograms
 from scenarios.metrics import realism_signals as signals
-from scenarios.metrics.realism import BINS, RANGES, wasserstein_hist
+from scenarios.metrics.realism import BINS, RANGES, near_ego, wasserstein_hist
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND
 from tests.test_metrics import DT, make_log, track
 
@@ -81,6 +81,18 @@ def test_adversary_rear_ended_by_a_background_car_is_not_at_fault():
     [c] = res.collisions
     assert (c["view"], c["type"], c["at_fault"]) == ("adversary", "active-rear", False)
     assert not res.at_fault
+
+
+def test_collisions_after_the_release_are_sumos_but_the_ego_is_always_judged():
+    T = 60
+    log = make_log(track(T, -40.0, 0, speed=10.0), track(T, 0.0, 3.5, speed=10.0, **ADV), track(T, 30.0, 3.5, speed=0.0))
+    frame = adversary_collisions(log).collisions[0]["frame"]  # the stopped car is hit at ~2.5 s
+    for released, driver in ((None, "model"), (frame, "model"), (frame - 1, "sumo"), (0, "sumo")):
+        res = adversary_collisions(log, released)
+        [c] = res.collisions
+        assert c["driver"] == driver and c["at_fault"] == (driver == "model") and res.at_fault == c["at_fault"]
+    rear = adversary_collisions(make_log(track(80, 20.0, 0, speed=5.0), track(80, 0.0, 0, speed=12.0, **ADV)), 0)
+    assert rear.at_fault and rear.collisions[0]["driver"] == "model"  # ramming the ego counts whoever drives
 
 
 def test_absent_agents_and_distant_ones_never_collide():
@@ -221,3 +233,18 @@ def test_pooled_deviation_averages_histograms_across_scenes():
     empty = {k: np.full(BINS, np.nan) for k in RANGES}  # a scene without samples is left out
     assert pooled_deviation([(brake, ref), (empty, ref)])["mean"] == pytest.approx(one["mean"])
     assert np.isnan(pooled_deviation([(empty, ref)])["mean"])
+
+
+def test_local_reference_keeps_the_traffic_near_the_ego():
+    """A bend near the ego, straight road far away: the local reference is the traffic on the bend."""
+    T = 100
+    v, R = 20.0, 400.0
+    th = v / R * np.arange(T) * DT
+    bend = lambda y0: {"x": R * np.sin(th), "y": y0 + R * (1 - np.cos(th)), "heading": th, "speed": np.full(T, v)}  # noqa: E731
+    log = make_log(bend(0.0), bend(4.0), bend(-4.0), track(T, 0.0, 300.0, speed=v), track(T, 0.0, 304.0, speed=v),
+                   dict(bend(8.0), **ADV))
+    assert near_ego(log, 100.0).tolist() == [False, True, True, False, False, False]  # background only
+    local, everyone = reference_histograms([log], radius=100.0), reference_histograms([log])
+    on_bend = histograms(signals(log, np.array([5])))
+    assert realism_deviation(on_bend, local)["acc_lat"] == pytest.approx(0.0, abs=1e-9)
+    assert realism_deviation(on_bend, everyone)["acc_lat"] > 0.3 * v * v / R  # half the reference drives straight

@@ -13,6 +13,10 @@ Definition (the nuPlan rules of REFERENCE 3, `classify_collision`, applied from 
     its rear axle at the nuPlan ego's centre offset scaled by its length): at fault for "stopped-track"
     (the other agent at <= 0.05 m/s) and "active-front" (the adversary's front edge hits it); not for
     "stopped-adversary" (nuPlan's stopped-ego), "active-rear" or "active-lateral".
+  * `released`: the frame at which SUMO takes the vehicle back (the stress adversary hands it back once the
+    test is decided or out of the model's view); collisions with other agents that begin after it are listed
+    with `driver = "sumo"` and never at fault - SUMO's traffic, not the model's driving. The ego collision
+    is always judged.
 """
 from __future__ import annotations
 
@@ -81,7 +85,7 @@ def _front_hits(corners: np.ndarray, t: int, a: int, j: int) -> bool:
     return bool(shapely.intersects(shapely.LineString(corners[t, a][[0, 3]]), shapely.Polygon(corners[t, j])))
 
 
-def adversary_collisions(log: RunLog) -> AdversaryCollisionResult:
+def adversary_collisions(log: RunLog, released: int | None = None) -> AdversaryCollisionResult:
     """The adversary's collisions, each classified and marked at fault per the module docstring."""
     a = adversary_index(log)
     if a is None:
@@ -111,6 +115,8 @@ def adversary_collisions(log: RunLog) -> AdversaryCollisionResult:
         else:
             c.update(view="adversary", type=adv_kind, bearing_deg=float(np.degrees(adv_bearing[t, j])),
                      at_fault=adv_kind in AT_FAULT_TYPES)
+        c["driver"] = "sumo" if released is not None and t > released and j != e else "model"
+        c["at_fault"] = bool(c["at_fault"]) and c["driver"] == "model"
         out.append(c)
     return AdversaryCollisionResult(at_fault=any(c["at_fault"] for c in out), collisions=out,
                                     adversary=str(log.agent_ids[a]))

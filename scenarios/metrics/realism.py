@@ -10,6 +10,10 @@ Definition reported here (CTG's, not SafeSim's):
   * samples pooled over the chosen agents into normalised 20-bin histograms on fixed ranges: accelerations
     -2..2 m/s^2, jerk -1..1 m/s^3, speed 0..40 m/s; values outside a range are clipped into its end bins
     (so a hard brake at -6 m/s^2 counts as -2, the histogram's mass is never lost).
+  * the reference (`reference_histograms`): the background vehicles of a nominal run, all of them or (with
+    `radius`, as the stress bench uses) those that start within `radius` of the ego. The local one compares
+    like with like: lateral acceleration on a bend is v^2 / R, so vehicles spread over a whole S-curve average
+    to ~0 m/s^2 while any vehicle on the ego's bend, driven by SUMO or not, shows ~0.5.
   * per term the Wasserstein-1 distance between the agent and reference histograms on the same bins,
     sum |CDF_1 - CDF_2| * bin width, in the signal's units; `mean` (the headline, as CTG's code) averages
     acc_lon, acc_lat and jerk, `mean_with_speed` adds speed (as the paper's text lists it).
@@ -123,11 +127,25 @@ def realism_deviation(agent_hist: dict[str, np.ndarray], ref_hist: dict[str, np.
     return out
 
 
-def reference_histograms(logs: Iterable[RunLog], roles: tuple[int, ...] = (ROLE_BACKGROUND,)) -> dict[str, np.ndarray]:
-    """Nominal-driving reference: the signals of every agent with one of `roles` in every log, pooled."""
+def near_ego(log: RunLog, radius: float, roles: tuple[int, ...] = (ROLE_BACKGROUND,)) -> np.ndarray:
+    """[N] mask: agents with one of `roles` within `radius` m of the ego at their first present frame - the
+    traffic that drives the same stretch of road as the ego (and its adversary) during the run."""
+    valid = agent_valid(log)
+    first = valid.argmax(0)
+    cols = np.arange(len(log.agent_ids))
+    e = log.ego_index
+    with np.errstate(invalid="ignore"):
+        d = np.hypot(log.x[first, cols] - log.x[first, e], log.y[first, cols] - log.y[first, e])
+    return np.isin(log.role, roles) & valid.any(0) & (d <= radius)
+
+
+def reference_histograms(logs: Iterable[RunLog], roles: tuple[int, ...] = (ROLE_BACKGROUND,),
+                         radius: float | None = None) -> dict[str, np.ndarray]:
+    """Nominal-driving reference: the signals of every agent with one of `roles` in every log, pooled;
+    with `radius`, only those that start within it of the ego (`near_ego`)."""
     pooled: dict[str, list[np.ndarray]] = {name: [] for name in RANGES}
     for log in logs:
-        sig = signals(log, np.isin(log.role, roles))
+        sig = signals(log, np.isin(log.role, roles) if radius is None else near_ego(log, radius, roles))
         for name in RANGES:
             pooled[name].append(sig[name])
     return histograms({name: np.concatenate(v) if v else np.zeros(0) for name, v in pooled.items()})

@@ -25,6 +25,8 @@ from .background import ReplayedBackground, record_nominal
 from .mining import Selection, select_adversary
 from .spec import StressScenario
 
+REFERENCE_RADIUS = 100.0  # m: the realism reference is the nominal traffic that starts this close to the ego
+
 
 def probe(scn: StressScenario) -> Selection:
     """The adversary the rule picks on the first frame of the scene (the ego just inserted)."""
@@ -75,7 +77,8 @@ def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None) -> 
     row = {"score": 100.0 * m["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
            "ego_at_fault": len(m["at_fault_collisions"]) > 0, "comfortable": float(m["weighted"]["comfort"]) >= 1.0,
            "collided": len(m["collisions"]) > 0}
-    adv = adversary_collisions(log)
+    release = [e for e in out.result["events"] if e["kind"] == "adversary_release"]
+    adv = adversary_collisions(log, int(round(release[0]["t"] / log.dt)) if release else None)
     if adv.adversary is not None:
         row["adversary_at_fault"] = adv.at_fault
         row["adversary_collisions"] = adv.to_dict()
@@ -112,11 +115,15 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, progress: bool
     recording = record_nominal(prepare_scene(scn.scene)) if scn.background == "replay" else None
     nominal = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-noadv", guidance=guidance,
                           agents=agents_factory(scn, None, recording), extra={**base, "mode": "no-adv"})
-    reference = reference_histograms([nominal.log])  # nominal SUMO driving on the same network
+    # nominal SUMO driving on the same stretch of road (the model's view of the ego); the whole network's too
+    reference = reference_histograms([nominal.log], radius=REFERENCE_RADIUS)
+    network = reference_histograms([nominal.log])
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
     adv = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-adv", guidance=guidance,
                       agents=agents_factory(scn, sel.vehicle, recording), extra={**base, "mode": "adv"})
     record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference)}
+    if "realism" in record["adv"]:
+        record["adv"]["realism_network"] = realism_deviation(adversary_histograms(adv.log), network)
     adv.result["stress"]["metrics"] = record["adv"]
     write_result(adv.run_dir, adv.result)
     return record
