@@ -17,14 +17,14 @@ import time
 import numpy as np
 
 from networks.lanemap import LaneMap
-from planners.diffusion.stitch import stitch
 from planners.diffusion.planner import row_trajectory
+from planners.diffusion.stitch import stitch
 from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.engine import PLAN_POINTS
 from sumo_bridge.external import ExternalVehicle
+from sumo_bridge.geometry import box_corners, boxes_overlap
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder, observed_route
-from sumo_bridge.geometry import box_corners, boxes_overlap
 from sumo_bridge.planner import PlannerContext, braking_fallback
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.tracked import TrackedVehicle, centers_to_rear_axle, params_for_size

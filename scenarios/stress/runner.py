@@ -69,8 +69,10 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
     return make
 
 
-def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None) -> dict:
-    """The table's columns for one run, beside the nuPlan score already in result.json."""
+def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None,
+                   network: dict[str, np.ndarray] | None = None) -> dict:
+    """The table's columns for one run, beside the nuPlan score already in result.json; the adversary's
+    realism against `reference` (and, as `realism_network`, against `network`) when given."""
     m = out.result["metrics"]
     log = out.log
     ttc = m["metrics"]["ttc"]
@@ -87,6 +89,8 @@ def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None) -> 
             row["realism"] = realism_deviation(hist, reference)
             row["realism_hist"] = {"adversary": {k: v.tolist() for k, v in hist.items()},
                                    "reference": {k: v.tolist() for k, v in reference.items()}}
+            if network is not None:
+                row["realism_network"] = realism_deviation(hist, network)
         faults = [e for e in out.result["events"] if e["kind"] == "adversary_fault"]
         row["adversary_faults"] = len(faults)
     return row
@@ -121,9 +125,7 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, progress: bool
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
     adv = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-adv", guidance=guidance,
                       agents=agents_factory(scn, sel.vehicle, recording), extra={**base, "mode": "adv"})
-    record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference)}
-    if "realism" in record["adv"]:
-        record["adv"]["realism_network"] = realism_deviation(adversary_histograms(adv.log), network)
+    record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference, network)}
     adv.result["stress"]["metrics"] = record["adv"]
     write_result(adv.run_dir, adv.result)
     return record
