@@ -13,9 +13,9 @@ from pathlib import Path
 from scenarios.stress.spec import resolve_scenarios
 from scenarios.stress.suite import SuiteOptions, by_kind, format_table, latest_records, run_suite, summarise
 
-# (scenario names, seeds each): 3 x 10 = 30 combined, 3 x 4 = 12 cut-in, 3 x 4 = 12 lead-brake, 2 x 5 = 10 intersection
+# (scenario names, seeds each): 3 x 10 = 30 combined, 3 x 5 = 15 cut-in, 3 x 4 = 12 lead-brake, 2 x 5 = 10 intersection
 PLAN = [("combined-straight,combined-curved,combined-onramp", 10),
-        ("cut-in-straight,cut-in-curved,cut-in-onramp", 4),
+        ("cut-in-straight,cut-in-curved,cut-in-onramp", 5),
         ("lead-brake-straight,lead-brake-curved,lead-brake-onramp", 4),
         ("intersection-grid,intersection-nuplan", 5)]
 

@@ -75,6 +75,20 @@ def test_cut_in_window_edges(net):
     assert narrow.vehicle is None and "-5..+20 m" in narrow.reason
 
 
+def test_cut_in_room_skips_a_candidate_just_behind_a_car_in_the_ego_lane(net):
+    cars = (("ego", "main.0_1", 400, 25), ("squeezed", "main.0_2", 410, 25), ("lead", "main.0_1", 418, 25),
+            ("free", "main.0_0", 385, 25))
+    assert pick(net, "highway-3lane", "cut_in", *cars).vehicle == "squeezed"  # no room asked: the closest
+    sel = pick(net, "highway-3lane", "cut_in", *cars, room=5.0)
+    assert sel.vehicle == "free"  # 'squeezed' has 8 - 5 = 3 m to 'lead'; 'free' 28 m (the ego, its target, not counted)
+    rooms = {c["id"]: c.get("room") for c in sel.details["candidates"]}
+    assert rooms["squeezed"] == pytest.approx(3.0, abs=1e-6) and rooms["free"] == pytest.approx(28.0, abs=1e-6)
+    none = pick(net, "highway-3lane", "cut_in", *cars, room=30.0)
+    assert none.vehicle is None and "30 m of room" in none.reason
+    with pytest.raises(UserError, match="room"):
+        pick(net, "highway-3lane", "cut_in", *cars, room=-1.0)
+
+
 def test_cut_in_ignores_vehicles_two_lanes_away_and_ghosts(net):
     sel = pick(net, "highway-3lane", "cut_in", ("ego", "main.0_0", 400, 25), ("far", "main.0_2", 405, 25),
                (GHOST_PREFIX + "ego", "main.0_1", 401, 25))

@@ -157,6 +157,7 @@ def test_unknown_top_level_key_lists_valid_ones(tmp_path):
     ("density = 14.0", "density = -3.0", "density"),
     ('rule = "cut_in"', 'rule = "ram"', "ram"),
     ("ahead = 40.0", "ahead = -1.0", "ahead"),
+    ("ahead = 40.0", "room = -1.0", "room"),
     ("ahead = 40.0", "min_gap = 70.0", "min_gap"),
     ("ahead = 40.0", "replan_every = 0", "replan_every"),
     ("ahead = 40.0", "replan_every = 1.5", "replan_every"),

@@ -10,7 +10,9 @@ So offsets hold on curves and across edge and junction boundaries. Positions are
 Rules (ghost vehicles and the ego are never candidates):
   cut_in, combined  a vehicle on a lane adjacent (left/right neighbour) to a lane of the ego's path, centre
                     offset along the path in [-behind, +ahead]; the smallest |offset| wins, ties going to
-                    the vehicle ahead, then to the smaller id.
+                    the vehicle ahead, then to the smaller id. With `room` > 0 a candidate also needs that
+                    bumper gap to the next vehicle (not the ego) on the ego's lane path ahead of it: a cut-in
+                    squeezed in just behind a car already in the ego lane clips that car, not a test.
   lead_brake        the leader: the nearest vehicle ahead on the ego's lane path; chosen only when its
                     bumper-to-bumper gap is in [min_gap, max_gap] (a leader outside the window is not
                     skipped for the one behind it, which could not brake in front of the ego).
@@ -122,10 +124,11 @@ def _crossings(e0, e1, ea, c0, c1, ca):
     return row, col, de, dc
 
 
-def _check_args(rule: str, ahead: float, behind: float, min_gap: float, max_gap: float, horizon: float) -> None:
+def _check_args(rule: str, ahead: float, behind: float, room: float, min_gap: float, max_gap: float,
+                horizon: float) -> None:
     if rule not in RULES:
         raise UserError(f"unknown adversary rule {rule!r}; choose one of {', '.join(RULES)}")
-    for name, v in (("ahead", ahead), ("behind", behind), ("min_gap", min_gap), ("max_gap", max_gap)):
+    for name, v in (("ahead", ahead), ("behind", behind), ("room", room), ("min_gap", min_gap), ("max_gap", max_gap)):
         if not (np.isfinite(v) and v >= 0):
             raise UserError(f"{name}={v!r}, expected a finite number >= 0")
     if min_gap > max_gap:
@@ -135,10 +138,10 @@ def _check_args(rule: str, ahead: float, behind: float, min_gap: float, max_gap:
 
 
 def select_adversary(rule: str, states: VehicleStates, ego_id: str, lanemap: LaneMap, route_lanes: np.ndarray, *,
-                     ahead: float = 40.0, behind: float = 15.0, min_gap: float = 8.0, max_gap: float = 60.0,
-                     horizon: float = 8.0) -> Selection:
+                     ahead: float = 40.0, behind: float = 15.0, room: float = 0.0, min_gap: float = 8.0,
+                     max_gap: float = 60.0, horizon: float = 8.0) -> Selection:
     """Pick the adversary for `rule` from one snapshot (see the module docstring for the preconditions)."""
-    _check_args(rule, ahead, behind, min_gap, max_gap, horizon)
+    _check_args(rule, ahead, behind, room, min_gap, max_gap, horizon)
     if ego_id not in states.ids:
         raise UserError(f"ego {ego_id!r} is not among the {len(states)} vehicles of the snapshot")
     lm = lanemap
@@ -164,7 +167,7 @@ def select_adversary(rule: str, states: VehicleStates, ego_id: str, lanemap: Lan
     lon = s_all - s_all[e]
     ctx = _Ctx(lm, ids, other, lanes, s_lane, lon, lat_all, speed, length, e, path, s_all[e], base)
     if rule in ("cut_in", "combined"):
-        return _cut_in(rule, ctx, ahead, behind)
+        return _cut_in(rule, ctx, ahead, behind, room)
     if rule == "lead_brake":
         return _lead_brake(ctx, min_gap, max_gap)
     return _intersection(ctx, horizon)
@@ -189,20 +192,37 @@ class _Ctx:
     base: dict
 
 
-def _cut_in(rule: str, c: _Ctx, ahead: float, behind: float) -> Selection:
+def _room_ahead(c: _Ctx, i: int) -> float:
+    """Bumper gap from vehicle i to the next vehicle (not the ego) on the ego's lane path ahead of it (inf: none)."""
+    on = np.flatnonzero(c.other & (c.lanes >= 0) & np.isin(c.lanes, c.path.lanes) & (c.lon > c.lon[i]))
+    if on.size == 0:
+        return float("inf")
+    j = min(on, key=lambda k: float(c.lon[k]))
+    return float(c.lon[j] - c.lon[i] - 0.5 * (c.length[i] + c.length[j]))
+
+
+def _cut_in(rule: str, c: _Ctx, ahead: float, behind: float, room: float) -> Selection:
     lm, path = c.lm, np.asarray(c.path.lanes)
     left, right = lm.left[path], lm.right[path]
     side = np.where(np.isin(c.lanes, left[left >= 0]), 1, np.where(np.isin(c.lanes, right[right >= 0]), -1, 0))
     side[c.lanes < 0] = 0
     window = f"-{behind:g}..+{ahead:g} m"
     cand = np.flatnonzero(c.other & (side != 0) & (c.lon >= -behind) & (c.lon <= ahead))
+    gaps = {int(i): _room_ahead(c, int(i)) for i in cand}
     listed = [{"id": c.ids[i], "longitudinal": round(float(c.lon[i]), 3), "side": int(side[i]),
-               "lane": lm.lane_ids[int(c.lanes[i])]} for i in cand]
+               "lane": lm.lane_ids[int(c.lanes[i])],
+               **({"room": round(gaps[int(i)], 3)} if room > 0 and np.isfinite(gaps[int(i)]) else {})} for i in cand]
     details = {**c.base, "window": [-behind, ahead], "candidates": listed}
     if cand.size == 0:
         if not ((left >= 0) | (right >= 0)).any():
             return Selection(rule, None, f"the ego's lane has no adjacent lane (no vehicle in an adjacent lane within {window})", details)
         return Selection(rule, None, f"no vehicle in an adjacent lane within {window}", details)
+    if room > 0:
+        details["room"] = room
+        cand = np.array([i for i in cand if gaps[int(i)] >= room], int)
+        if cand.size == 0:
+            return Selection(rule, None, f"no vehicle in an adjacent lane within {window} has {room:g} m of room "
+                             "in the ego lane ahead of it", details)
     best = min(cand, key=lambda i: (abs(float(c.lon[i])), c.lon[i] < 0, c.ids[i]))
     where = "left" if side[best] > 0 else "right"
     details.update(longitudinal=float(c.lon[best]), lateral=float(c.lat[best]), side=int(side[best]),

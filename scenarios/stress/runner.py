@@ -46,7 +46,7 @@ def probe(scn: StressScenario) -> Selection:
 def choose(scn: StressScenario, states, scene: Scene) -> Selection:
     a = scn.adversary
     return select_adversary(a.rule, states, EGO_ID, scene.lanemap, scene.route_lanes, ahead=a.ahead,
-                            behind=a.behind, min_gap=a.min_gap, max_gap=a.max_gap, horizon=a.horizon)
+                            behind=a.behind, room=a.room, min_gap=a.min_gap, max_gap=a.max_gap, horizon=a.horizon)
 
 
 def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog | None):

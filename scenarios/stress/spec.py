@@ -61,6 +61,7 @@ class AdversaryRule:
     rule: str                # one of RULES
     ahead: float = 40.0      # cut_in/combined: window ahead of the ego (m, along its lane)
     behind: float = 15.0     # ... and behind it
+    room: float = 0.0        # cut_in/combined: bumper gap (m) the candidate needs to the next car in the ego lane ahead of it
     min_gap: float = 8.0     # lead_brake: leader gap range, m
     max_gap: float = 60.0
     horizon: float = 8.0     # intersection: both reach the crossing within this many s
@@ -211,7 +212,7 @@ def parse_adversary(table: dict, base: Path, where: str) -> AdversaryRule:
         _require(path.is_file(), where, f"weights file not found: {path}")
         values["weights"] = str(path)
     a = AdversaryRule(**values)
-    for key in ("ahead", "behind", "min_gap"):
+    for key in ("ahead", "behind", "room", "min_gap"):
         _require(getattr(a, key) >= 0, where, f"{key} = {getattr(a, key)} must be >= 0")
     _require(a.min_gap <= a.max_gap, where, f"min_gap = {a.min_gap} is larger than max_gap = {a.max_gap}")
     _require(a.horizon > 0, where, f"horizon = {a.horizon} must be > 0 s")
