@@ -192,9 +192,14 @@ class _Ctx:
     base: dict
 
 
-def _room_ahead(c: _Ctx, i: int) -> float:
+def _on_path(c: _Ctx) -> np.ndarray:
+    """[N] mask of the candidates (not the ego) on a lane of the ego's lane path."""
+    return c.other & (c.lanes >= 0) & np.isin(c.lanes, c.path.lanes)
+
+
+def _room_ahead(c: _Ctx, i: int, on_path: np.ndarray) -> float:
     """Bumper gap from vehicle i to the next vehicle (not the ego) on the ego's lane path ahead of it (inf: none)."""
-    on = np.flatnonzero(c.other & (c.lanes >= 0) & np.isin(c.lanes, c.path.lanes) & (c.lon > c.lon[i]))
+    on = np.flatnonzero(on_path & (c.lon > c.lon[i]))
     if on.size == 0:
         return float("inf")
     j = min(on, key=lambda k: float(c.lon[k]))
@@ -208,10 +213,11 @@ def _cut_in(rule: str, c: _Ctx, ahead: float, behind: float, room: float) -> Sel
     side[c.lanes < 0] = 0
     window = f"-{behind:g}..+{ahead:g} m"
     cand = np.flatnonzero(c.other & (side != 0) & (c.lon >= -behind) & (c.lon <= ahead))
-    gaps = {int(i): _room_ahead(c, int(i)) for i in cand}
+    on_path = _on_path(c)
+    gaps = {int(i): _room_ahead(c, int(i), on_path) for i in cand} if room > 0 else {}
     listed = [{"id": c.ids[i], "longitudinal": round(float(c.lon[i]), 3), "side": int(side[i]),
                "lane": lm.lane_ids[int(c.lanes[i])],
-               **({"room": round(gaps[int(i)], 3)} if room > 0 and np.isfinite(gaps[int(i)]) else {})} for i in cand]
+               **({"room": round(gaps[int(i)], 3)} if np.isfinite(gaps.get(int(i), np.inf)) else {})} for i in cand]
     details = {**c.base, "window": [-behind, ahead], "candidates": listed}
     if cand.size == 0:
         if not ((left >= 0) | (right >= 0)).any():
@@ -234,7 +240,7 @@ def _cut_in(rule: str, c: _Ctx, ahead: float, behind: float, room: float) -> Sel
 
 def _lead_brake(c: _Ctx, min_gap: float, max_gap: float) -> Selection:
     lm = c.lm
-    ahead = np.flatnonzero(c.other & np.isin(c.lanes, c.path.lanes) & (c.lanes >= 0) & (c.lon > 0))
+    ahead = np.flatnonzero(_on_path(c) & (c.lon > 0))
     details = {**c.base, "window": [min_gap, max_gap]}
     if ahead.size == 0:
         reach = c.path.arc[-1] - c.s_ego

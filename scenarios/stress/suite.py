@@ -18,7 +18,6 @@ from tqdm import tqdm
 from networks.errors import UserError
 
 from ..metrics import pooled_deviation
-
 from .runner import planner_label
 from .spec import StressScenario
 
