@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from typing import Callable
 
 from networks.errors import UserError
@@ -41,6 +42,20 @@ BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example,
 
 
 GUIDABLE = ("diffusion-dit", "diffusion-ssds")
+
+
+def planner_checkpoints(spec: str) -> list[Path]:
+    """The weight files a planner loads, so a run's identity can cover their content: the shipped weights
+    for the diffusion planners; a `package.module:Class` may list its own in a `checkpoints` attribute."""
+    if spec in GUIDABLE:
+        from .diffusion.planner import shipped_weights
+
+        return [shipped_weights(spec.removeprefix("diffusion-"))]
+    if ":" in spec:
+        module_name, _, cls_name = spec.partition(":")
+        cls = getattr(importlib.import_module(module_name), cls_name, None)
+        return [Path(p) for p in getattr(cls, "checkpoints", ())]
+    return []
 
 
 def load_planner(spec: str, guidance: str | None = None) -> Planner:

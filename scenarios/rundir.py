@@ -13,7 +13,10 @@ SCHEMA_VERSION = 1
 
 
 def versions() -> dict[str, str]:
-    out = {}
+    """Package versions and the metric code's version (scenarios.metrics.METRICS_VERSION)."""
+    from .metrics import METRICS_VERSION
+
+    out = {"metrics": str(METRICS_VERSION)}
     for dist in ("sumo-bridge", "eclipse-sumo", "libsumo", "sumolib", "numpy", "torch"):
         try:
             out[dist] = metadata.version(dist)
@@ -22,14 +25,14 @@ def versions() -> dict[str, str]:
     return out
 
 
-def make_run_dir(out: str | Path, name: str) -> Path:
-    """Create OUT/<timestamp>-<name>/; an unwritable OUT is a user error."""
+def make_run_dir(out: str | Path, name: str, stamp: bool = True) -> Path:
+    """Create OUT/<timestamp>-<name>/ (OUT/<name>/ without the stamp); an unwritable OUT is a user error."""
     out = Path(out)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
+    prefix = time.strftime("%Y%m%d-%H%M%S-") if stamp else ""
     try:
         out.mkdir(parents=True, exist_ok=True)
         for n in range(1000):
-            run = out / (f"{stamp}-{name}" + (f"-{n}" if n else ""))
+            run = out / (f"{prefix}{name}" + (f"-{n}" if n else ""))
             try:
                 run.mkdir()
                 break

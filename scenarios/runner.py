@@ -14,10 +14,10 @@ from sumo_bridge.planner import PlannerContext
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.session import SumoSession
 
-from .expert import expert_path
 from .metrics import score_run
 from .nominal import NominalScenario
 from .replay import write_replay
+from .rollout import Rollout, cached_expert_path
 from .rundir import make_run_dir, versions, write_result
 from .scene import Scene, insert_ego, prepare_scene, start_session, write_demand
 
@@ -39,16 +39,19 @@ def _slug(text: str) -> str:
 
 def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "runs", progress: bool = True,
                 gui: bool = False, guidance: str | None = None, agents: AgentFactory | None = None,
-                name: str | None = None, extra: dict | None = None) -> RunOutcome:
+                name: str | None = None, extra: dict | None = None, rollout: Rollout | None = None,
+                stamp: bool = True) -> RunOutcome:
     """Closed-loop run of `planner` in the nominal scene; writes OUT/<run-id>/ and returns its result.
 
     `agents` adds externally driven vehicles beside the ego (the stress bench's adversary); `extra`
-    is merged into result.json.
+    is merged into result.json; `rollout` is the scene's nominal rollout when the caller has it (the
+    batch engine), else the expert comes from the disk cache; stamp=False names the run directory
+    `name` exactly instead of <timestamp>-<name>.
     """
     wall = time.perf_counter()
     agent = load_planner(planner, guidance)
     scene = prepare_scene(scn)
-    run = make_run_dir(out, name or f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}")
+    run = make_run_dir(out, name or f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}", stamp=stamp)
     route_file = write_demand(scene, run / "routes.rou.xml")
     session = start_session(scene, route_file, fcd_path=run / "fcd.xml", gui=gui)
     try:
@@ -67,7 +70,7 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
     finally:
         session.close()  # also flushes fcd.xml
     outcome.log.save(run / "runlog.npz")
-    expert = expert_path(scene, progress=progress)
+    expert = rollout.expert_path() if rollout is not None else cached_expert_path(scene, progress=progress)
     metrics = score_run(outcome.log, scene.lanemap, expert)
     faults = [e for e in outcome.events if e["kind"] == "planner_fault"]
     result = {

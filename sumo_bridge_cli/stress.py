@@ -1,4 +1,8 @@
-"""`sumo-bridge stress`: the main job - planners against a guided diffusion adversary, No-Adv vs Adv."""
+"""`sumo-bridge stress`: planners against a guided diffusion adversary, No-Adv vs Adv - a batch front end.
+
+The flags build a grid (scenarios x planners x seeds, and any traffic models or networks asked for)
+that the batch engine runs into OUT/results.sqlite; the Table 2 layout is then built from the store.
+"""
 from __future__ import annotations
 
 import json
@@ -13,8 +17,11 @@ def add_parser(sub) -> None:
     p = sub.add_parser("stress", help="stress-test planners against a diffusion adversary (No-Adv vs Adv table)",
                        description="Run each planner in each scenario without (No-Adv) and with (Adv) a guided "
                                    "diffusion adversary chosen by the scenario's rule, print the paper's Table 2 "
-                                   "layout and write one run directory per run under OUT/runs. Re-running with the "
-                                   "same -o resumes. With no arguments: one scene of each kind for idm and "
+                                   "layout (overall, per kind, per varied factor) and keep every job in "
+                                   "OUT/results.sqlite, run directories under OUT/runs. It runs on the batch "
+                                   "engine: each scene's nominal rollout is computed once for all planners, "
+                                   "re-running with the same -o resumes, and `sumo-bridge report OUT` prints the "
+                                   "table again. With no arguments: one scene of each kind for idm and "
                                    "diffusion-dit.")
     p.add_argument("--planner", action="append", default=None,
                    help="planner(s), repeatable or comma-separated: idm, keep-lane, diffusion-dit, diffusion-ssds, "
@@ -23,11 +30,23 @@ def add_parser(sub) -> None:
                    help="library names, kinds (cut_in, lead_brake, combined, intersection), globs (cut-in-*) or "
                         "TOML paths, comma-separated (default: cut-in-straight, lead-brake-straight, "
                         "combined-straight, intersection-grid)")
+    p.add_argument("--traffic-model", action="append", default=None, metavar="A,B",
+                   help="SUMO traffic model(s) replacing each scene's own (idm, eidm, krauss, acc, w99, ...)")
+    p.add_argument("--network", action="append", default=None, metavar="NET",
+                   help="network(s) replacing each scene's own: presets, .net.xml files or MAP.gpkg@X,Y,R; "
+                        "an ego_start or ego_lane the network cannot offer is clamped with a warning")
     p.add_argument("--guidance", default=None, metavar="FILE",
                    help="[guidance] TOML for the ego's diffusion planner (e.g. planners/guidance/presets/keep-lane.toml)")
     p.add_argument("--seeds", type=int, default=1, help="the first N seeds of each scenario (default 1)")
     p.add_argument("--duration", type=float, default=None, help="override every scenario's duration (s)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local process pool (default) or Ray")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (e.g. ray://host:10001 or auto); default: start a local instance")
+    p.add_argument("--workers", type=int, default=2, help="parallel jobs (default 2)")
+    p.add_argument("--timeout", type=float, default=None,
+                   help="per-job timeout in seconds (default 120 + 20 x the scene's duration)")
+    p.add_argument("--retry-failed", action="store_true", help="run again the jobs the store has as failed")
     p.add_argument("--list", action="store_true", help="list the scenario library and exit")
     p.add_argument("-o", "--out", default="runs/stress", help="output directory (default ./runs/stress)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -40,10 +59,27 @@ def _split(values: list[str] | None) -> list[str] | None:
     return [v.strip() for item in values for v in item.split(",") if v.strip()]
 
 
+def stress_grid(args) -> dict:
+    """The grid table the flags stand for (factors left out keep each scene's own values)."""
+    from scenarios.stress.spec import DEFAULT_SET
+
+    grid: dict = {"scenarios": _split(args.scenarios) or list(DEFAULT_SET),
+                  "planners": _split(args.planner) or DEFAULT_PLANNERS, "seeds": args.seeds}
+    if args.duration is not None:
+        grid["duration"] = args.duration
+    if args.traffic_model:
+        grid["traffic_models"] = _split(args.traffic_model)
+    if args.network:
+        grid["networks"] = _split(args.network)
+    if args.guidance is not None:
+        grid["guidance"] = [str(Path(args.guidance).resolve())]
+    return grid
+
+
 def execute(args) -> int:
-    from scenarios.batch.grid import check_planner
-    from scenarios.stress.spec import library_names, load_scenario, resolve_scenarios
-    from scenarios.stress.suite import SuiteOptions, by_kind, format_table, run_suite, summarise
+    from scenarios.batch import BatchOptions, parse_grid, plan, run_batch
+    from scenarios.stress.spec import library_names, load_scenario
+    from scenarios.stress.table import load_records, stress_report
 
     if args.list:
         for name in library_names():
@@ -52,30 +88,31 @@ def execute(args) -> int:
         return 0
     if args.seeds < 1:
         raise UserError(f"--seeds must be >= 1, got {args.seeds}")
-    if args.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {args.workers}")
-    planners = _split(args.planner) or DEFAULT_PLANNERS
-    for planner in planners:
-        check_planner("--planner", planner)
-    scenarios = resolve_scenarios(_split(args.scenarios))
+    if args.address and args.engine != "ray":
+        raise UserError("--address needs --engine ray")
+    out = Path(args.out)
+    if (out / "stress.jsonl").is_file():
+        raise UserError(f"{out} holds a stress.jsonl from an older sumo-bridge, which this version does not read; "
+                        f"re-run into a new directory (-o) or remove {out / 'stress.jsonl'}")
     if args.guidance is not None and not Path(args.guidance).is_file():
         raise UserError(f"guidance file {args.guidance} does not exist")
-    opts = SuiteOptions(planners, scenarios, list(range(args.seeds)), Path(args.out), args.workers,
-                        not args.quiet, args.duration, args.guidance)
-    records = run_suite(opts)
-    summary = summarise(records)
-    table = format_table(summary, f"{len(scenarios)} scenario(s) x {args.seeds} seed(s)")
-    kinds = by_kind(records)
-    per_kind = "\n\n".join(format_table(s, f"kind {k}") for k, s in kinds.items())
-    print(table)
-    out = Path(args.out)
-    (out / "table.txt").write_text(table + "\n\n" + per_kind + "\n")
-    (out / "summary.json").write_text(json.dumps({"all": summary, "by_kind": kinds}, indent=2))
-    skipped = [r for r in records if "skipped" in r]
-    for r in skipped:
-        print(f"skipped {r['scenario']} seed {r['seed']}: {r['skipped']}")
-    failed = [r for r in records if "error" in r]
-    for r in failed:
-        print(f"failed {r['scenario']} seed {r['seed']} {r['planner']}: {r['error']}")
-    print(f"per-kind tables: {out / 'table.txt'}; runs: {out / 'runs'}")
-    return 1 if failed else 0
+    grid_table = stress_grid(args)
+    grid = parse_grid({"name": "stress", "grid": grid_table}, out / "stress.grid.toml",
+                      json.dumps(grid_table, indent=1))
+    summary = run_batch(grid, BatchOptions(out=out, engine=args.engine, address=args.address, workers=args.workers,
+                                           quiet=args.quiet, retry_failed=args.retry_failed,
+                                           timeout_s=args.timeout))
+    mine = {p.hash for p in plan(grid)}  # this invocation's jobs (the store may hold others)
+    records = load_records(out, mine)
+    text, numbers = stress_report(records, f"{len(mine)} job(s) in {out}")
+    print(text)
+    (out / "table.txt").write_text(text + "\n")
+    (out / "summary.json").write_text(json.dumps(numbers, indent=2, default=float))
+    for r in records:
+        if "skipped" in r:
+            print(f"skipped {r['scenario']} seed {r['seed']}: {r['skipped']}")
+        elif "error" in r:
+            print(f"failed ({r['error_kind']}) {r['scenario']} seed {r['seed']} {r['planner']}: {r['error']}")
+    print(summary.line())
+    print(f"tables: {out / 'table.txt'}; runs: {out / 'runs'}; again: sumo-bridge report {out}")
+    return 1 if summary.failed else 0

@@ -1,7 +1,9 @@
 """Running a grid: resolve networks, hash every configuration, skip what the store has, run the rest.
 
-Resume is the same call again: the pending set is the grid minus the committed rows, so a batch
-killed at any point finishes the rest without redoing, duplicating or losing a run.
+Two stages share the engine: each pending job's scene gets its nominal rollout first (once per scene
+key, kept in OUT/scenes/ and counted in the store), and a job is handed to the engine as soon as its
+scene's rollout is in. Resume is the same call again: the pending set is the grid minus the committed
+rows, so a batch killed at any point finishes the rest without redoing, duplicating or losing a job.
 """
 from __future__ import annotations
 
@@ -15,13 +17,16 @@ from tqdm import tqdm
 
 from networks.errors import UserError
 
+from scenarios.rollout import Rollout
+
 from .grid import Grid, RunSpec
 from .identity import config_hash
 from .netspec import PreparedNetwork, prepare
+from .registry import scene_params
 from .store import ResultStore, lock_batch_dir
-from .task import RunRecord, RunTask
+from .task import SCENE, RunRecord, RunTask
 
-RUNS_DIR = "runs"
+RUNS_DIR, SCENES_DIR = "runs", "scenes"
 
 
 @dataclass
@@ -38,15 +43,18 @@ class BatchOptions:
 @dataclass
 class BatchSummary:
     total: int
-    skipped: int
+    skipped: int  # already in the store
     done: int
     failed: int
     wall_s: float
     store: Path
+    rollouts: int = 0  # scene rollouts computed by this call
+    no_candidate: int = 0  # stress jobs stored as skipped (no adversary candidate)
 
     def line(self) -> str:
-        return (f"{self.total} runs in the grid: {self.skipped} already in the store, {self.done} done, "
-                f"{self.failed} failed in {self.wall_s:.1f} s -> {self.store}")
+        extra = f" ({self.no_candidate} without an adversary candidate)" if self.no_candidate else ""
+        return (f"{self.total} jobs in the grid: {self.skipped} already in the store, {self.done} done{extra}, "
+                f"{self.failed} failed, {self.rollouts} scene rollouts in {self.wall_s:.1f} s -> {self.store}")
 
 
 @dataclass
@@ -55,6 +63,8 @@ class PlannedRun:
     net: PreparedNetwork
     config: dict
     hash: str
+    scene_config: dict
+    scene_key: str
 
 
 def plan(grid: Grid, quiet: bool = True) -> list[PlannedRun]:
@@ -65,8 +75,9 @@ def plan(grid: Grid, quiet: bool = True) -> list[PlannedRun]:
         nets[spec] = prepare(spec)
     out = []
     for r in grid.runs:
-        config = r.config(nets[r.network])
-        out.append(PlannedRun(r, nets[r.network], config, config_hash(config)))
+        net = nets[r.network]
+        config, scene = r.config(net), r.scene_config(net)
+        out.append(PlannedRun(r, net, config, config_hash(config), scene, config_hash(scene)))
     return list({p.hash: p for p in out}.values())
 
 
@@ -108,38 +119,109 @@ def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
             finished = store.finished(opts.retry_failed)
             pending = [p for p in planned if p.hash not in finished]
             store.note_grid(grid.name, grid.text)
-            runs_dir = out / RUNS_DIR
-            _clean_partials(runs_dir)
-            runs_dir.mkdir(parents=True, exist_ok=True)
-            by_hash = {p.hash: p for p in pending}
-            tasks = [_task(p, grid, opts, runs_dir) for p in pending]
-            counts = {"done": 0, "failed": 0}
-            bar = tqdm(total=len(tasks), desc=f"batch {grid.name}", unit="run", disable=opts.quiet,
+            runs_dir, scenes_dir = out / RUNS_DIR, out / SCENES_DIR
+            for d in (runs_dir, scenes_dir):
+                _clean_partials(d)
+                d.mkdir(parents=True, exist_ok=True)
+            stages = _Stages(grid, opts, store, pending, runs_dir, scenes_dir)
+            bar = tqdm(total=len(pending), desc=f"batch {grid.name}", unit="job", disable=opts.quiet,
                        dynamic_ncols=True)
-
-            def on_record(rec: RunRecord) -> None:
-                p = by_hash[rec.config_hash]
-                store.record(grid.name, p.spec.factors(), p.config, rec)
-                counts["done" if rec.ok else "failed"] += 1
-                bar.set_postfix(done=counts["done"], failed=counts["failed"], refresh=False)
-                bar.update(1)
-                if not rec.ok and not opts.quiet:
-                    bar.write(f"failed ({rec.error_kind}): {p.spec.factors()['network']} "
-                              f"{p.spec.traffic.label} {p.spec.planner} seed {p.spec.params.get('seed')}: "
-                              f"{(rec.error or '').splitlines()[0][:200]}")
-
+            stages.bar = bar
             try:
-                executor.run(tasks, on_record)
+                stages.fail_known_scenes()
+                executor.run(stages.initial(), stages.on_record)
             finally:
                 bar.close()
-        return BatchSummary(len(planned), len(planned) - len(pending), counts["done"], counts["failed"],
-                            time.perf_counter() - wall, out / "results.sqlite")
+        c = stages.counts
+        return BatchSummary(len(planned), len(planned) - len(pending), c["done"] + c["skipped"], c["failed"],
+                            time.perf_counter() - wall, out / "results.sqlite", c["rollouts"], c["skipped"])
     finally:
         lock.close()
 
 
-def _task(p: PlannedRun, grid: Grid, opts: BatchOptions, runs_dir: Path) -> RunTask:
-    timeout = opts.timeout_s if opts.timeout_s is not None else grid.run_timeout(p.spec)
-    return RunTask(config_hash=p.hash, scenario=p.spec.scenario, planner=p.spec.planner, params=dict(p.spec.params),
-                   traffic=p.config["traffic"], net_digest=p.net.digest, net_name=p.net.path.name,
-                   timeout_s=timeout, net_path=str(p.net.path), run_dir=str(runs_dir / p.hash[:16]))
+class _Stages:
+    """Scene rollouts first, each job released to the engine when its scene's rollout is in."""
+
+    def __init__(self, grid: Grid, opts: BatchOptions, store: ResultStore, pending: list[PlannedRun],
+                 runs_dir: Path, scenes_dir: Path):
+        self.grid, self.opts, self.store, self.runs_dir, self.scenes_dir = grid, opts, store, runs_dir, scenes_dir
+        self.jobs = {p.hash: p for p in pending}
+        self.counts = {"done": 0, "skipped": 0, "failed": 0, "rollouts": 0}
+        self.bar = None
+        known = store.scenes(opts.retry_failed)
+        self.ready = {k for k, s in known.items() if s["status"] == "done" and s["path"] and Rollout.exists(s["path"])}
+        self.failed = {k: s for k, s in known.items() if s["status"] == "failed"}
+        self.scenes: dict[str, PlannedRun] = {}  # scene key -> the first job that needs it
+        self.waiting: dict[str, list[RunTask]] = {}
+        for p in pending:
+            self.scenes.setdefault(p.scene_key, p)
+
+    def scene_dir(self, key: str) -> Path:
+        return self.scenes_dir / key[:16]
+
+    def initial(self) -> list[RunTask]:
+        tasks = []
+        for key, p in self.scenes.items():
+            if key not in self.ready and key not in self.failed:
+                tasks.append(self._scene_task(p))
+        for p in self.jobs.values():
+            if p.scene_key in self.ready:
+                tasks.append(self._task(p))
+            elif p.scene_key not in self.failed:
+                self.waiting.setdefault(p.scene_key, []).append(self._task(p))
+        return tasks
+
+    def fail_known_scenes(self) -> None:
+        """Jobs of a scene whose rollout failed before (and failures are not retried) fail with it."""
+        for p in [p for p in self.jobs.values() if p.scene_key in self.failed]:
+            s = self.failed[p.scene_key]
+            self._job_record(p, RunRecord(p.hash, "failed", s["error_kind"], f"scene rollout failed: {s['error']}",
+                                          finished_at=time.time(), worker=s["worker"] or ""))
+
+    def on_record(self, rec: RunRecord) -> list[RunTask]:
+        """Store a finished task; a scene's rollout releases the jobs that wait for it."""
+        if rec.config_hash in self.jobs:
+            self._job_record(self.jobs[rec.config_hash], rec)
+            return []
+        p = self.scenes[rec.config_hash]
+        self.store.record_scene(p.scene_config, rec)
+        self.counts["rollouts"] += 1
+        waiting = self.waiting.pop(rec.config_hash, [])
+        if rec.ok:
+            return waiting
+        for task in waiting:
+            self._job_record(self.jobs[task.config_hash], RunRecord(
+                task.config_hash, "failed", rec.error_kind, f"scene rollout failed: {rec.error}", detail=rec.detail,
+                started_at=rec.started_at, finished_at=rec.finished_at, worker=rec.worker))
+        return []
+
+    def _job_record(self, p: PlannedRun, rec: RunRecord) -> None:
+        self.store.record(self.grid.name, p.spec.factors(), p.config, rec)
+        status = rec.status if rec.status in self.counts else "failed"
+        self.counts[status] += 1
+        bar = self.bar
+        bar.set_postfix(done=self.counts["done"], skipped=self.counts["skipped"], failed=self.counts["failed"],
+                        rollouts=self.counts["rollouts"], refresh=False)
+        bar.update(1)
+        if not rec.ok and not self.opts.quiet:
+            bar.write(f"failed ({rec.error_kind}): {p.spec.scenario} {p.spec.factors()['network']} "
+                      f"{p.spec.traffic.label} {p.spec.planner} seed {p.spec.params.get('seed')}: "
+                      f"{(rec.error or '').splitlines()[0][:200]}")
+
+    def _timeout(self, p: PlannedRun) -> float:
+        return self.opts.timeout_s if self.opts.timeout_s is not None else self.grid.run_timeout(p.spec)
+
+    def _scene_task(self, p: PlannedRun) -> RunTask:
+        return RunTask(config_hash=p.scene_key, scenario=p.spec.scenario, planner="", stage=SCENE,
+                       params=scene_params(p.spec.params), traffic=p.config["traffic"], net_digest=p.net.digest,
+                       net_name=p.net.path.name, timeout_s=self._timeout(p), net_path=str(p.net.path),
+                       run_dir=str(self.scene_dir(p.scene_key)))
+
+    def _task(self, p: PlannedRun) -> RunTask:
+        g = p.spec.guidance
+        return RunTask(config_hash=p.hash, scenario=p.spec.scenario, planner=p.spec.planner, params=dict(p.spec.params),
+                       traffic=p.config["traffic"], net_digest=p.net.digest, net_name=p.net.path.name,
+                       timeout_s=self._timeout(p), net_path=str(p.net.path), run_dir=str(self.runs_dir / p.hash[:16]),
+                       scene_key=p.scene_key, scene_dir=str(self.scene_dir(p.scene_key)),
+                       stress=p.spec.stress.to_dict() if p.spec.stress is not None else None,
+                       guidance=(Path(g).name, Path(g).read_text()) if g else None)

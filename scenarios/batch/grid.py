@@ -2,9 +2,10 @@
 
     name = "tm-sweep"                 # optional, default: the file's stem
     [batch]
-    timeout_s = 120                   # per run; default 60 s + 10 x the simulated duration
+    timeout_s = 120                   # per job; default 60 s + 10 x the simulated duration (stress: 120 + 20 x)
     [grid]
-    scenarios = ["nominal"]
+    scenarios = ["nominal", "combined-*", "my_scenes/*.toml"]  # nominal, stress library names, globs, files
+    guidance = ["none", "keep-lane.toml"]  # [guidance] files steering a diffusion ego (other planners: none)
     planners = ["idm"]
     networks = ["highway-3lane", {family = "highway", lanes = [2, 3], curvature = ["straight", "s-curve"]}]
     traffic_models = ["idm", "krauss", {model = "idm", tau = {min = 1.0, max = 2.0, num = 3}}]
@@ -12,8 +13,10 @@
     seeds = 4                          # the first 4 seeds, or a list, or a range table
     duration = 20.0
 
-Everything is checked while the file is read (names, ranges, generator parameters, planner
-imports) so that a bad grid fails with one line before any run starts.
+A stress scene takes the grid's factors as `nominal` does; a factor the grid leaves out (the network,
+the traffic model and its overrides included) keeps the scene file's own value. Everything is checked
+while the file is read (names, scene files, ranges, generator parameters, planner imports) so that a
+bad grid fails with one line before any run starts.
 """
 from __future__ import annotations
 
@@ -28,38 +31,80 @@ from networks.errors import UserError
 from networks.presets import DEFAULT_NETWORK
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
 
+from scenarios.rollout import ROLLOUT_VERSION
+
+from .identity import file_sha256
 from .netspec import NetworkSpec, PreparedNetwork, parse_networks
-from .registry import SCENARIOS, normalise, scenario_kind
+from .registry import NOMINAL_TIMEOUT, factor_names, normalise, scenario_kinds, scene_params
 from .traffic import TrafficSpec, parse_traffic_models
 from .values import expand, fail
 
 HASH_VERSION = 1
 MAX_RUNS = 100_000
 TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
-STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds")
+STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds", "guidance")
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One cell of the grid, before its network is resolved."""
+    """One cell of the grid, before its network is resolved: one job (a stress job is its No-Adv and Adv runs)."""
 
     scenario: str
     planner: str
     network: NetworkSpec
     traffic: TrafficSpec
     params: dict
+    guidance: str | None = None  # [guidance] TOML steering a diffusion ego
+    stress: Any = field(default=None, compare=False)  # the StressScenario of a stress kind
+    timeout: tuple[float, float] = NOMINAL_TIMEOUT
 
     def factors(self) -> dict[str, Any]:
         """Flat factor columns for the store and the reports."""
-        return {"scenario": self.scenario, "planner": self.planner, **self.network.factors(),
-                **self.traffic.factors(), **self.params}
+        out = {"scenario": self.scenario, "planner": self.planner, **self.network.factors(),
+               **self.traffic.factors(), **self.params}
+        if self.guidance:
+            out["guidance"] = self.guidance
+        if self.stress is not None:
+            out["stress_kind"] = self.stress.kind
+        return out
 
     def config(self, net: PreparedNetwork) -> dict:
-        """The full configuration of the run: what its hash (identity) is computed over."""
-        return {"hash_version": HASH_VERSION, "scenario": self.scenario, "planner": self.planner,
-                "network": net.identity(), "traffic": {"model": self.traffic.model,
-                                                       "overrides": self.traffic.vtype_overrides()},
-                "params": self.params}
+        """The full configuration of the job: what its hash (identity) is computed over. Keys a nominal
+        IDM run does not use are left out, so its hash is the one earlier versions gave it."""
+        cfg = {"hash_version": HASH_VERSION, "scenario": self.scenario, "planner": self.planner,
+               "network": net.identity(), "traffic": self.traffic_config(), "params": self.params}
+        if self.stress is not None:
+            cfg["stress"] = self.stress.identity()
+        if self.guidance:
+            cfg["ego_guidance"] = tomllib.loads(Path(self.guidance).read_text())
+        weights = self.checkpoints()
+        if weights:
+            cfg["checkpoints"] = weights
+        return cfg
+
+    def traffic_config(self) -> dict:
+        return {"model": self.traffic.model, "overrides": self.traffic.vtype_overrides()}
+
+    def checkpoints(self) -> dict[str, str]:
+        """sha256 of every weight file the ego and the adversary load, by role."""
+        from planners.registry import planner_checkpoints
+
+        out = {f"ego:{p.name}": file_sha256(p) for p in planner_checkpoints(self.planner)}
+        if self.stress is not None:
+            from planners.diffusion.planner import shipped_weights
+
+            a = self.stress.adversary
+            out["adversary"] = file_sha256(a.weights or shipped_weights(a.decoder))
+        return out
+
+    def scene_config(self, net: PreparedNetwork) -> dict:
+        """What the scene's nominal rollout depends on (not the planner, not the adversary): its key."""
+        return {"rollout_version": ROLLOUT_VERSION, "network": net.identity(), "traffic": self.traffic_config(),
+                "scene": scene_params(self.params)}
+
+    def timeout_s(self) -> float:
+        base, per_s = self.timeout
+        return base + per_s * float(self.params.get("duration") or 20.0)
 
 
 @dataclass
@@ -79,9 +124,7 @@ class Grid:
     ray: RayOptions = field(default_factory=RayOptions)
 
     def run_timeout(self, spec: RunSpec) -> float:
-        if self.timeout_s is not None:
-            return self.timeout_s
-        return 60.0 + 10.0 * float(spec.params.get("duration") or 20.0)
+        return self.timeout_s if self.timeout_s is not None else spec.timeout_s()
 
 
 def load_grid(path: str | Path) -> Grid:
@@ -176,12 +219,33 @@ def _seeds(raw: Any) -> list[int]:
     return levels
 
 
+def _guidance(grid: dict, base_dir: Path) -> list[str | None]:
+    """The ego-guidance levels: [guidance] TOML files (relative to the grid) or "none", each checked."""
+    from planners.guidance.config import load_guidance
+
+    out: list[str | None] = []
+    for i, v in enumerate(_names(grid, "guidance", "none")):
+        if v == "none":
+            out.append(None)
+            continue
+        path = Path(v).expanduser()
+        path = (path if path.is_absolute() else base_dir / path).resolve()
+        try:
+            load_guidance(path)
+        except UserError as err:
+            raise fail(f"guidance[{i}]", str(err)) from None
+        out.append(str(path))
+    return list(dict.fromkeys(out))
+
+
 def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
     """All cells of the grid, in a fixed order (seeds innermost), duplicates removed."""
+    from planners.registry import GUIDABLE
+
     scenarios = _names(grid, "scenarios", "nominal")
-    kinds = [scenario_kind(s, "scenarios") for s in scenarios]
+    kinds = scenario_kinds(scenarios, base_dir)
     param_names = {p for kind in kinds for p in kind.params}
-    known = set(STRUCTURAL) | {p for name in SCENARIOS for p in SCENARIOS[name]().params}
+    known = set(STRUCTURAL) | factor_names()
     for key in grid:
         if key not in known or key == "seed":
             raise fail(key, f"unknown factor {key!r}; known factors: {', '.join(sorted(known - {'seed'}))}")
@@ -190,12 +254,19 @@ def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
     planners = _names(grid, "planners", "idm")
     for i, p in enumerate(planners):
         check_planner(f"planners[{i}]", p)
-    networks = parse_networks(grid.get("networks", DEFAULT_NETWORK), base_dir)
-    traffic = parse_traffic_models(grid.get("traffic_models", DEFAULT_TRAFFIC_MODEL))
-    seeds = _seeds(grid.get("seeds", 1))
+    guidance = _guidance(grid, base_dir)
+    if any(guidance) and not any(p in GUIDABLE for p in planners):
+        raise fail("guidance", f"steers the diffusion planners only ({', '.join(GUIDABLE)}); none is in planners")
+    networks = parse_networks(grid["networks"], base_dir) if "networks" in grid else None
+    traffic = parse_traffic_models(grid["traffic_models"]) if "traffic_models" in grid else None
+    seeds = _seeds(grid["seeds"]) if "seeds" in grid else None  # None: each scene's own seed
 
     runs: list[RunSpec] = []
-    for scenario, kind in zip(scenarios, kinds):
+    for kind in kinds:
+        nets = networks or parse_networks(kind.default_network() or DEFAULT_NETWORK, base_dir)
+        own = kind.default_traffic()
+        models = traffic or ([TrafficSpec(own[0], tuple(sorted(own[1].items())))] if own
+                             else parse_traffic_models(DEFAULT_TRAFFIC_MODEL))
         levels: list[tuple[str, list]] = []
         for name, param in kind.params.items():
             if name == "seed":
@@ -205,20 +276,23 @@ def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
                 if name in grid:
                     param.check(f"{name}[{i}]" if len(values) > 1 else name, v)
             levels.append((name, values))
-        levels.append(("seed", seeds))
+        levels.append(("seed", seeds or [kind.params["seed"].default]))
         combos: list[dict] = [{}]
         for name, values in levels:
             combos = [{**c, name: v} for c in combos for v in values]
-            if len(combos) * len(planners) * len(networks) * len(traffic) > MAX_RUNS:
+            if len(combos) * len(planners) * len(nets) * len(models) * len(guidance) > MAX_RUNS:
                 raise UserError(f"grid expands to more than {MAX_RUNS} runs; split it")
         for planner in planners:
-            for net in networks:
-                for tm in traffic:
-                    for combo in combos:
-                        runs.append(RunSpec(scenario, planner, net, tm, normalise(kind, combo)))
+            for g in (guidance if planner in GUIDABLE else [None]):
+                for net in nets:
+                    for tm in models:
+                        for combo in combos:
+                            runs.append(RunSpec(kind.name, planner, net, tm, normalise(kind, combo), g,
+                                                kind.stress, kind.timeout))
     unique = {_key(r): r for r in runs}
     return list(unique.values())
 
 
 def _key(r: RunSpec) -> tuple:
-    return (r.scenario, r.planner, r.network, r.traffic, tuple(sorted(r.params.items(), key=lambda kv: kv[0])))
+    return (r.scenario, r.planner, r.guidance, r.network, r.traffic,
+            tuple(sorted(r.params.items(), key=lambda kv: kv[0])))

@@ -1,5 +1,8 @@
 """The local engine: a pool of worker processes, one SUMO each, fed one task at a time.
 
+Tasks may arrive while the pool runs (a finished scene rollout releases its jobs); workers start as
+work appears, up to the pool's size.
+
 Not concurrent.futures: a run stuck past its timeout must be killed without losing the pool, and
 a worker that dies (a crash inside SUMO) must cost one run, not the batch. Workers are started
 through forkserver (spawn where there is none), never plain fork, since libsumo holds global state;
@@ -46,7 +49,7 @@ def _worker_main(conn) -> None:
             return
         if task is None:
             return
-        rec = execute(task, Path(task.net_path), Path(task.run_dir))
+        rec = execute(task, Path(task.net_path), Path(task.run_dir), Path(task.scene_dir) if task.scene_dir else None)
         try:
             conn.send(rec)
         except (BrokenPipeError, OSError):
@@ -107,12 +110,16 @@ class LocalPool:
             slot.proc.join(timeout=5.0)
         slot.conn.close()
 
-    def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
+    def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], list[RunTask] | None]) -> None:
+        """Run every task; `on_record` may hand back follow-up tasks (jobs a finished scene releases)."""
         queue = deque(tasks)
-        idle = self._ready([self._spawn() for _ in range(min(self.workers, len(tasks)))])
+        idle: list[_Slot] = []
         busy: list[_Slot] = []
         try:
             while queue or busy:
+                missing = min(self.workers, len(queue) + len(busy)) - len(idle) - len(busy)
+                if missing > 0:  # start workers as work appears; replace those that exited
+                    idle.extend(self._ready([self._spawn() for _ in range(missing)]))
                 while queue and idle:
                     slot = idle.pop()
                     slot.task = queue.popleft()
@@ -132,9 +139,7 @@ class LocalPool:
                         idle.append(slot)
                     else:  # the worker exits after a failure by itself (or was killed at the hard timeout)
                         self._stop(slot)
-                        if queue:
-                            idle.extend(self._ready([self._spawn()]))
-                    on_record(rec)
+                    queue.extend(on_record(rec) or ())
         finally:
             for slot in idle:
                 self._stop(slot)

@@ -35,16 +35,19 @@ def materialise_network(digest: str, name: str, data: bytes) -> Path:
     return path
 
 
-def run_remote(task: RunTask, net_bytes: bytes) -> RunRecord:
-    """The Ray task body: run in a private temp dir, return the record with the files attached."""
+def run_remote(task: RunTask, net_bytes: bytes, scene_files: dict[str, bytes] | None = None) -> RunRecord:
+    """The Ray task body: run in a private temp dir (a job's scene rollout unpacked beside it), return the
+    record with the files attached."""
     net_path = materialise_network(task.net_digest, task.net_name, net_bytes)
     tmp = Path(tempfile.mkdtemp(prefix="sumo-bridge-run-"))
     try:
-        run_dir = tmp / "run"
-        rec = execute(task, net_path, run_dir)
+        run_dir, scene_dir = tmp / "run", None
+        if scene_files is not None:
+            scene_dir = tmp / "scene"
+            write_run_files(scene_dir, scene_files)
+        rec = execute(task, net_path, run_dir, scene_dir)
         if rec.ok:
-            rec.files = {p.relative_to(run_dir).as_posix(): p.read_bytes()
-                         for p in sorted(run_dir.rglob("*")) if p.is_file()}
+            rec.files = _read_dir(run_dir)
         rec.run_dir = None
         return rec
     finally:
@@ -61,6 +64,10 @@ def write_run_files(run_dir: Path, files: dict[str, bytes]) -> None:
         target.write_bytes(data)
     shutil.rmtree(run_dir, ignore_errors=True)
     os.replace(partial, run_dir)
+
+
+def _read_dir(directory: Path) -> dict[str, bytes]:
+    return {p.relative_to(directory).as_posix(): p.read_bytes() for p in sorted(directory.rglob("*")) if p.is_file()}
 
 
 def _module_dirs(names: list[str]) -> list[str]:
@@ -103,7 +110,8 @@ class RayEngine:
         self._started = True
         return ray
 
-    def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
+    def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], list[RunTask] | None]) -> None:
+        """Run every task; `on_record` may hand back follow-up tasks (jobs a finished scene releases)."""
         if not tasks:
             return
         ray = self._init()
@@ -114,12 +122,15 @@ class RayEngine:
                 ray.shutdown()
                 self._started = False
 
-    def _run(self, ray, tasks: list[RunTask], on_record: Callable[[RunRecord], None]) -> None:
+    def _run(self, ray, tasks: list[RunTask], on_record: Callable[[RunRecord], list[RunTask] | None]) -> None:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_remote)
-        refs: dict[str, object] = {}
-        for task in tasks:  # one object per distinct network, shared by all its runs
-            if task.net_digest not in refs:
-                refs[task.net_digest] = ray.put(Path(task.net_path).read_bytes())
+        refs: dict[str, object] = {}  # one object per distinct network and scene rollout, shared by its tasks
+
+        def ref(key: str, read: Callable[[], object]):
+            if key not in refs:
+                refs[key] = ray.put(read())
+            return refs[key]
+
         cpus = int(ray.cluster_resources().get("CPU", 1))
         window = max(1, min(cpus, self.workers or cpus))  # in flight ~ running, so deadlines mean something
         queue = list(reversed(tasks))
@@ -127,22 +138,24 @@ class RayEngine:
         while queue or flight:
             while queue and len(flight) < window:
                 task = queue.pop()
-                ship = RunTask(**{**task.__dict__, "net_path": None, "run_dir": None})
-                ref = remote.remote(ship, refs[task.net_digest])
-                flight[ref] = (task, time.time(), time.monotonic() + task.timeout_s + HARD_TIMEOUT_GRACE_S)
+                ship = RunTask(**{**task.__dict__, "net_path": None, "run_dir": None, "scene_dir": None})
+                net = ref(task.net_digest, lambda: Path(task.net_path).read_bytes())
+                scene = ref(f"scene:{task.scene_key}", lambda: _read_dir(Path(task.scene_dir))) if task.scene_dir else None
+                handle = remote.remote(ship, net, scene)
+                flight[handle] = (task, time.time(), time.monotonic() + task.timeout_s + HARD_TIMEOUT_GRACE_S)
             wait_s = max(0.1, min(d for _, _, d in flight.values()) - time.monotonic())
             ready, _ = ray.wait(list(flight), num_returns=1, timeout=wait_s)
-            for ref in ready:
-                task, started, _ = flight.pop(ref)
-                on_record(self._finish(ray, ref, task, started))
+            for handle in ready:
+                task, started, _ = flight.pop(handle)
+                queue[:0] = reversed(on_record(self._finish(ray, handle, task, started)) or [])
             now = time.monotonic()
-            for ref in [r for r, (_, _, d) in flight.items() if d < now]:
-                task, started, _ = flight.pop(ref)
-                ray.cancel(ref, force=True)
-                on_record(RunRecord(task.config_hash, "failed", "timeout",
+            for handle in [r for r, (_, _, d) in flight.items() if d < now]:
+                task, started, _ = flight.pop(handle)
+                ray.cancel(handle, force=True)
+                queue[:0] = reversed(on_record(RunRecord(task.config_hash, "failed", "timeout",
                                     f"RunTimeout: cancelled after {task.timeout_s + HARD_TIMEOUT_GRACE_S:g} s "
                                     "(hard timeout)", started_at=started, finished_at=time.time(),
-                                    wall_s=time.time() - started, worker="ray"))
+                                    wall_s=time.time() - started, worker="ray")) or [])
 
     @staticmethod
     def _finish(ray, ref, task: RunTask, started: float) -> RunRecord:

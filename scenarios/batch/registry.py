@@ -1,19 +1,37 @@
-"""Scenario kinds a grid can name. "nominal" for now; adversarial scenarios register here later.
+"""Scenario kinds a grid can name: "nominal", and every stress scene (library name, glob or scene file).
 
-A kind says which grid factors it takes (with their defaults, so every run's configuration is
-complete before it is hashed) and how to run one configuration in a worker process.
+A kind says which grid factors it takes (with their defaults, so every run's configuration is complete
+before it is hashed) and how to run one job in a worker process. A stress kind's defaults are its scene
+file's own values: a factor the grid leaves out keeps them. Every job of every kind gets its scene's
+nominal rollout (scenarios.rollout), computed once per scene key by the engine.
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 from .values import check_number, fail
 
-# run(params, traffic, net_path, planner, out) -> (run directory, result dict)
-RunFn = Callable[[dict, dict, Path, str, Path], tuple[Path, dict]]
+NOMINAL = "nominal"
+STRESS_TIMEOUT = (120.0, 20.0)  # a stress job: two runs, one of them with the guided adversary
+NOMINAL_TIMEOUT = (60.0, 10.0)  # s + s per simulated s
+
+
+@dataclass
+class JobOutcome:
+    """What a kind's run leaves: its directory (moved into the batch by the worker) and its store row."""
+
+    run_dir: Path
+    summary: dict
+    versions: dict
+    status: str = "done"  # or "skipped" (a stress scene without a candidate)
+
+
+# run(params, traffic, net_path, planner, out, rollout, guidance file) -> JobOutcome
+RunFn = Callable[[dict, dict, Path, str, Path, Any, "str | None"], JobOutcome]
 
 
 @dataclass(frozen=True)
@@ -30,16 +48,62 @@ class ScenarioKind:
     name: str
     params: dict[str, Param]
     run: RunFn
+    stress: Any = None  # the StressScenario behind a stress kind (None: nominal)
+    timeout: tuple[float, float] = NOMINAL_TIMEOUT
+
+    def default_network(self) -> str | None:
+        """The network a grid without `networks` uses for this kind (None: the project default)."""
+        return self.stress.scene.network if self.stress is not None else None
+
+    def default_traffic(self) -> tuple[str, dict] | None:
+        return (self.stress.scene.traffic_model, dict(self.stress.scene.model_overrides)) if self.stress else None
 
 
-def _run_nominal(params: dict, traffic: dict, net_path: Path, planner: str, out: Path) -> tuple[Path, dict]:
+def scene_of(params: dict, traffic: dict, net_path: Path):
+    """The NominalScenario of a job: its network, traffic and scene parameters (the rest default)."""
     from scenarios.nominal import NominalScenario
+
+    return NominalScenario(network=str(net_path), traffic_model=traffic["model"],
+                           model_overrides=dict(traffic["overrides"]), **params)
+
+
+def scene_params(params: dict) -> dict:
+    """Every scene field a rollout depends on, defaults filled in: the scene key is computed over this."""
+    from scenarios.nominal import NominalScenario
+
+    skip = {"network", "traffic_model", "model_overrides"}
+    d = {f.name: f.default for f in dataclasses.fields(NominalScenario) if f.name not in skip}
+    return {**d, **params}
+
+
+def _run_nominal(params: dict, traffic: dict, net_path: Path, planner: str, out: Path, rollout,
+                 guidance: str | None) -> JobOutcome:
     from scenarios.runner import run_nominal
 
-    scn = NominalScenario(network=str(net_path), traffic_model=traffic["model"],
-                          model_overrides=dict(traffic["overrides"]), **params)
-    outcome = run_nominal(scn, planner=planner, out=out, progress=False)
-    return outcome.run_dir, outcome.result
+    from .task import summarise
+
+    if rollout.log is None:  # the same seed's traffic leaves the ego no gap in this run either
+        raise RuntimeError(rollout.reason)
+    outcome = run_nominal(scene_of(params, traffic, net_path), planner=planner, out=out, progress=False,
+                          guidance=guidance, rollout=rollout)
+    return JobOutcome(outcome.run_dir, summarise(outcome.result), outcome.result.get("versions", {}))
+
+
+def _run_stress(scn) -> RunFn:
+    def run(params: dict, traffic: dict, net_path: Path, planner: str, out: Path, rollout,
+            guidance: str | None) -> JobOutcome:
+        from scenarios.rundir import versions
+        from scenarios.stress.table import stress_summary
+        from scenarios.stress.runner import run_scene
+
+        job = dataclasses.replace(scn, scene=scene_of(params, traffic, net_path))
+        out.mkdir(parents=True, exist_ok=True)
+        record = run_scene(job, planner, out, rollout=rollout, guidance=guidance)
+        (out / "record.json").write_text(json.dumps(record, indent=1, default=float))
+        return JobOutcome(out, stress_summary(record), record.get("versions") or versions(),
+                          "skipped" if "skipped" in record else "done")
+
+    return run
 
 
 def _lane_change(where: str, value: Any) -> None:
@@ -66,30 +130,73 @@ def _seed(where: str, v: Any) -> None:
     check_number(where, v, 0.0, integer=True)
 
 
-def _nominal_kind() -> ScenarioKind:
+def _params(scene) -> dict[str, Param]:
+    """The factors a scene takes, its own values as defaults."""
+    return {
+        "lane_change": Param(scene.lane_change, _lane_change),
+        "duration": Param(float(scene.duration), _positive),
+        "seed": Param(scene.seed, _seed, integer=True),
+        "density": Param(float(scene.density), _non_negative),
+        "flow": Param(scene.flow, _optional_non_negative),
+        "ego_start": Param(float(scene.ego_start), _non_negative),
+        "ego_lane": Param(scene.ego_lane, _seed, integer=True),
+        "ego_speed": Param(scene.ego_speed, _optional_non_negative),
+    }
+
+
+STRESS_ONLY = {"warmup": _non_negative, "side_traffic": _non_negative}  # scene fields only stress files set
+
+
+def nominal_kind() -> ScenarioKind:
     from scenarios.nominal import NominalScenario
 
-    d = {f.name: (f.default if f.default is not dataclasses.MISSING else None)
-         for f in dataclasses.fields(NominalScenario)}
-    return ScenarioKind("nominal", {
-        "lane_change": Param(d["lane_change"], _lane_change),
-        "duration": Param(float(d["duration"]), _positive),
-        "seed": Param(d["seed"], _seed, integer=True),
-        "density": Param(float(d["density"]), _non_negative),
-        "flow": Param(d["flow"], _optional_non_negative),
-        "ego_start": Param(float(d["ego_start"]), _non_negative),
-        "ego_lane": Param(d["ego_lane"], _seed, integer=True),
-        "ego_speed": Param(d["ego_speed"], _optional_non_negative),
-    }, _run_nominal)
+    return ScenarioKind(NOMINAL, _params(NominalScenario()), _run_nominal)
 
 
-SCENARIOS: dict[str, Callable[[], ScenarioKind]] = {"nominal": _nominal_kind}
+def stress_kind(scn) -> ScenarioKind:
+    """A stress scene as a kind: its name, its scene's values as the defaults of every factor."""
+    params = _params(scn.scene)
+    params.update({k: Param(float(getattr(scn.scene, k)), check) for k, check in STRESS_ONLY.items()})
+    return ScenarioKind(scn.name, params, _run_stress(scn), scn, STRESS_TIMEOUT)
 
 
-def scenario_kind(name: str, where: str = "scenarios") -> ScenarioKind:
-    if name not in SCENARIOS:
-        raise fail(where, f"unknown scenario {name!r}; choose one of: {', '.join(SCENARIOS)}")
-    return SCENARIOS[name]()
+def factor_names() -> set[str]:
+    """Every scenario factor some kind takes."""
+    return set(nominal_kind().params) | set(STRESS_ONLY)
+
+
+def scenario_kinds(names: list[str], base_dir: Path, where: str = "scenarios") -> list[ScenarioKind]:
+    """Grid `scenarios` levels -> kinds: "nominal", stress library names, kinds, globs and scene files
+    (relative to the grid file); each scene once, two different scenes under one name refused."""
+    kinds: dict[str, ScenarioKind] = {}
+    for i, name in enumerate(names):
+        found = [nominal_kind()] if name == NOMINAL else [stress_kind(s) for s in _stress(name, base_dir, where, i)]
+        for kind in found:
+            old = kinds.get(kind.name)
+            if old is not None and old.stress is not None and old.stress.source != kind.stress.source:
+                raise fail(where, f"two scene files are named {kind.name!r}: {old.stress.source} and "
+                                  f"{kind.stress.source}; give one a different name")
+            kinds.setdefault(kind.name, kind)
+    return list(kinds.values())
+
+
+def _stress(name: str, base_dir: Path, where: str, i: int) -> list:
+    from networks.errors import UserError
+    from scenarios.stress.spec import resolve_scenarios
+
+    try:
+        return resolve_scenarios([name], base=base_dir)
+    except UserError as err:
+        raise fail(f"{where}[{i}]", f"{err}; or {NOMINAL!r}") from None
+
+
+def kind_of(scenario: str, stress: dict | None) -> ScenarioKind:
+    """The kind a worker runs: nominal, or the stress scene the task carries (scene files need not exist there)."""
+    if stress is None:
+        return nominal_kind()
+    from scenarios.stress.spec import StressScenario
+
+    return stress_kind(StressScenario.from_dict(stress))
 
 
 def normalise(kind: ScenarioKind, params: dict) -> dict:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..stats import ci95
 from .store import ResultStore
 
 METRICS = ("score", "at_fault_collisions", "collisions", "min_ttc", "ego_progress_m", "planner_faults")
@@ -32,7 +33,7 @@ def load_runs(results: str | Path) -> pd.DataFrame:
                 p = store.resolve(r[key])
                 rec[key] = str(p) if p else None
             rec.update(r["factors"])
-            rec.update(r["summary"])
+            rec.update({k: v for k, v in r["summary"].items() if not isinstance(v, (dict, list))})
             records.append(rec)
     return pd.DataFrame.from_records(records)
 
@@ -49,22 +50,6 @@ def factor_columns(df: pd.DataFrame) -> list[str]:
     return out
 
 
-def ci95(values: pd.Series) -> tuple[int, float, float]:
-    """n, mean and the half-width of the 95 % t confidence interval (NaN with fewer than 2 values)."""
-    x = pd.to_numeric(values, errors="coerce").to_numpy(dtype=float)
-    x = x[np.isfinite(x)]
-    n = int(x.size)
-    if n == 0:
-        return 0, math.nan, math.nan
-    mean = float(x.mean())
-    if n < 2:
-        return n, mean, math.nan
-    from scipy import stats
-
-    half = float(stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / math.sqrt(n))
-    return n, mean, half
-
-
 def summarise_by(df: pd.DataFrame, factor: str, metrics=METRICS) -> pd.DataFrame:
     """Mean and 95 % CI of each metric per level of `factor` (and per planner, when that varies)."""
     keys = [factor] if factor == "planner" or df["planner"].nunique() < 2 else ["planner", factor]
@@ -74,7 +59,7 @@ def summarise_by(df: pd.DataFrame, factor: str, metrics=METRICS) -> pd.DataFrame
         level = level if isinstance(level, tuple) else (level,)
         group = done.loc[done.index.intersection(all_group.index)]
         row = dict(zip(keys, level))
-        row.update({"runs": len(all_group), "failed": int((all_group["status"] != "done").sum())})
+        row.update({"runs": len(all_group), "failed": int((all_group["status"] == "failed").sum())})
         for m in metrics:
             if m not in group.columns:
                 continue
@@ -169,32 +154,54 @@ def build_report(results: str | Path, out: str | Path | None = None) -> Report:
     df.to_csv(files[0], index=False)
     _to_parquet(df, files[1])
     n_done = int((df["status"] == "done").sum()) if len(df) else 0
-    factors = factor_columns(df) if len(df) else []
-    if len(df) and not factors:
+    n_failed = int((df["status"] == "failed").sum()) if len(df) else 0
+    nominal = df[df["stress_kind"].isna()] if "stress_kind" in df.columns else df  # stress jobs: Table 2 below
+    factors = factor_columns(nominal) if len(nominal) else []
+    if len(nominal) and not factors:
         factors = ["planner"]
-    sections = [f"{len(df)} runs in {store}: {n_done} done, {len(df) - n_done} failed"]
-    if len(df) and len(df) > n_done:
-        kinds = df.loc[df["status"] != "done", "error_kind"].value_counts()
+    skipped = len(df) - n_done - n_failed
+    sections = [f"{len(df)} jobs in {store}: {n_done} done, " + (f"{skipped} skipped (no adversary candidate), "
+                                                                if skipped else "") + f"{n_failed} failed"]
+    if n_failed:
+        kinds = df.loc[df["status"] == "failed", "error_kind"].value_counts()
         sections[0] += " (" + ", ".join(f"{k}: {v}" for k, v in kinds.items()) + ")"
     long_tables = []
     for factor in factors:
-        table = summarise_by(df, factor)
+        table = summarise_by(nominal, factor)
         path = out / f"by_{_safe(factor)}.csv"
         table.to_csv(path, index=False)
         files.append(path)
         long_tables.append(table.assign(factor=factor).rename(columns={factor: "level"}).astype({"level": str}))
         sections.append(f"\nby {factor}\n" + text_table(table, factor))
-        if n_done and (factor in ("traffic_model", "network") or factor.startswith(("net.", "tm."))
+        if (nominal["status"] == "done").any() and (factor in ("traffic_model", "network") or factor.startswith(("net.", "tm."))
                        or factor == "planner"):
             files.append(_plot(table, factor, out / f"score_by_{_safe(factor)}.png"))
     if long_tables:
         path = out / "summary.parquet"
         _to_parquet(pd.concat(long_tables, ignore_index=True), path)
         files.append(path)
-    text = "\n".join(sections)
+    stress = _stress_section(store, out, files)
+    text = "\n".join(sections + ([stress] if stress else []))
     (out / "report.txt").write_text(text + "\n")
     files.append(out / "report.txt")
-    return Report(out, len(df), n_done, len(df) - n_done, factors, text, files)
+    return Report(out, len(df), n_done, n_failed, factors, text, files)
+
+
+def _stress_section(store: Path, out: Path, files: list[Path]) -> str:
+    """The stress jobs' Table 2 (overall, per kind, per varied factor), when the store has any."""
+    import json
+
+    from scenarios.stress.table import load_records, stress_report
+
+    records = load_records(store)
+    if not records:
+        return ""
+    text, numbers = stress_report(records, f"stress: {len(records)} job(s), Table 2 layout")
+    for name, body in (("stress_table.txt", text + "\n"), ("stress_summary.json", json.dumps(numbers, indent=2,
+                                                                                               default=float))):
+        (out / name).write_text(body)
+        files.append(out / name)
+    return "\n" + text
 
 
 def _to_parquet(df: pd.DataFrame, path: Path) -> None:

@@ -1,10 +1,13 @@
-"""The durable results store: one SQLite file (WAL), one row per run, keyed by the config hash.
+"""The durable results store: one SQLite file (WAL), one row per job, keyed by the config hash.
+
+A 'skipped' row is a stress scene without an adversary candidate (its reason in the summary). The
+scenes table counts each scene key's nominal rollouts: computed once, then shared by every job of it.
 
 Only the driver writes. A run's row is written in one transaction when the run finishes, and a
 run counts as finished only once that transaction has committed, so a batch killed at any moment
 (kill -9 included) loses at most the runs in flight and never leaves a half-written row. The
-UNIQUE hash makes a second row for the same configuration impossible; a 'done' row is never
-overwritten (a 'failed' one is, when failures are retried).
+UNIQUE hash makes a second row for the same configuration impossible; a 'done' or 'skipped' row is
+never overwritten (a 'failed' one is, when failures are retried).
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ from typing import Any
 from .task import RunRecord
 
 STORE_NAME = "results.sqlite"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: 'skipped' rows, the scenes table
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -30,7 +33,7 @@ CREATE TABLE IF NOT EXISTS runs (
     network       TEXT NOT NULL,
     traffic_model TEXT NOT NULL,
     seed          INTEGER,
-    status        TEXT NOT NULL CHECK (status IN ('done', 'failed')),
+    status        TEXT NOT NULL CHECK (status IN ('done', 'skipped', 'failed')),
     error_kind    TEXT,
     error         TEXT,
     detail        TEXT,
@@ -50,6 +53,19 @@ CREATE TABLE IF NOT EXISTS runs (
 );
 CREATE INDEX IF NOT EXISTS runs_status ON runs (status);
 CREATE TABLE IF NOT EXISTS grids (name TEXT NOT NULL, text TEXT NOT NULL, started_at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS scenes (
+    scene_key   TEXT PRIMARY KEY NOT NULL,
+    status      TEXT NOT NULL,
+    error_kind  TEXT,
+    error       TEXT,
+    summary     TEXT NOT NULL,
+    config      TEXT NOT NULL,
+    path        TEXT,
+    rollouts    INTEGER NOT NULL DEFAULT 1,
+    wall_s      REAL,
+    finished_at REAL,
+    worker      TEXT
+);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
@@ -93,8 +109,23 @@ class ResultStore:
         self.conn.execute("PRAGMA synchronous=FULL")
         self.conn.execute("PRAGMA busy_timeout=30000")
         if create:
+            self._migrate()
             self.conn.executescript(SCHEMA)
-            self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+            self.conn.execute("INSERT OR REPLACE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+
+    def _migrate(self) -> None:
+        """A version-1 store: its runs table's status check predates 'skipped'; rebuild it, rows kept."""
+        has = self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table' AND name = 'meta'").fetchone()
+        version = self.conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() if has else None
+        if version is None or int(version[0]) >= SCHEMA_VERSION:
+            return
+        with self.conn:
+            self.conn.execute("BEGIN IMMEDIATE")
+            self.conn.execute("ALTER TABLE runs RENAME TO runs_v1")
+            self.conn.execute("DROP INDEX IF EXISTS runs_status")
+            self.conn.execute(SCHEMA.split("CREATE INDEX")[0].strip().rstrip(";"))
+            self.conn.execute("INSERT INTO runs SELECT * FROM runs_v1")
+            self.conn.execute("DROP TABLE runs_v1")
 
     def close(self) -> None:
         self.conn.close()
@@ -126,9 +157,35 @@ class ResultStore:
             self.conn.execute("INSERT INTO grids VALUES (?, ?, ?)", (name, text, time.time()))
 
     def finished(self, retry_failed: bool = False) -> set[str]:
-        """Hashes not to run again: 'done' rows, and 'failed' ones unless failures are retried."""
-        query = "SELECT config_hash FROM runs" + (" WHERE status = 'done'" if retry_failed else "")
+        """Hashes not to run again: 'done' and 'skipped' rows, and 'failed' ones unless failures are retried."""
+        query = "SELECT config_hash FROM runs" + (" WHERE status != 'failed'" if retry_failed else "")
         return {row[0] for row in self.conn.execute(query)}
+
+    def scenes(self, retry_failed: bool = False) -> dict[str, dict]:
+        """Scene rollouts on record by key (failed ones only while failures are not retried)."""
+        out = {}
+        for r in self.conn.execute("SELECT * FROM scenes"):
+            d = dict(r)
+            if retry_failed and d["status"] == "failed":
+                continue
+            d["summary"] = json.loads(d["summary"])
+            d["path"] = self.resolve(d["path"])
+            out[d["scene_key"]] = d
+        return out
+
+    def record_scene(self, config: dict, rec: RunRecord) -> None:
+        """Commit one rollout; `rollouts` counts how often the key was computed."""
+        row = {"scene_key": rec.config_hash, "status": rec.status, "error_kind": rec.error_kind,
+               "error": rec.error, "summary": _json(rec.summary), "config": _json(config),
+               "path": self._rel(rec.run_dir) if rec.run_dir else None, "wall_s": rec.wall_s,
+               "finished_at": rec.finished_at, "worker": rec.worker}
+        names = ", ".join(row)
+        marks = ", ".join(f":{c}" for c in row)
+        updates = ", ".join(f"{c} = excluded.{c}" for c in row if c != "scene_key")
+        with self.conn:
+            self.conn.execute("BEGIN IMMEDIATE")
+            self.conn.execute(f"INSERT INTO scenes ({names}) VALUES ({marks}) ON CONFLICT(scene_key) DO UPDATE SET "
+                              f"{updates}, rollouts = scenes.rollouts + 1", row)
 
     def record(self, grid: str, factors: dict, config: dict, rec: RunRecord) -> None:
         """Commit one finished run (one transaction); a 'done' row already there is left alone."""
@@ -152,7 +209,7 @@ class ResultStore:
             self.conn.execute("BEGIN IMMEDIATE")
             self.conn.execute(
                 f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT(config_hash) DO UPDATE SET {updates}, "
-                "attempts = runs.attempts + 1 WHERE runs.status != 'done'", row)
+                "attempts = runs.attempts + 1 WHERE runs.status = 'failed'", row)
 
     def rows(self, status: str | None = None) -> list[dict]:
         query = "SELECT * FROM runs" + (" WHERE status = ?" if status else "") + " ORDER BY finished_at"

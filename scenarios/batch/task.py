@@ -5,9 +5,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 
+SCENE, JOB = "scene", "job"
+
+
 @dataclass
 class RunTask:
-    """Everything a worker needs for one run; no driver paths except on the local pool."""
+    """Everything a worker needs for one task; no driver paths except on the local pool.
+
+    Two stages: a SCENE task computes a scene's nominal rollout (config_hash is the scene key, its
+    directory the rollout); a JOB runs a planner in a scene, given that rollout (scene_key).
+    """
 
     config_hash: str
     scenario: str
@@ -18,7 +25,12 @@ class RunTask:
     net_name: str  # file name of the network (.net.xml or .net.xml.gz)
     timeout_s: float
     net_path: str | None = None  # the driver's path; set for the local pool only
-    run_dir: str | None = None  # where the run's files go; the local pool writes there directly
+    run_dir: str | None = None  # where the task's files go; the local pool writes there directly
+    stage: str = JOB
+    scene_key: str | None = None  # a job's scene rollout
+    scene_dir: str | None = None  # ... its directory on the driver (the local pool reads it there)
+    stress: dict | None = None  # StressScenario.to_dict() of a stress job
+    guidance: tuple[str, str] | None = None  # the ego's [guidance] TOML: file name and text
 
 
 @dataclass
@@ -26,7 +38,7 @@ class RunRecord:
     """The outcome of one run, as the store keeps it."""
 
     config_hash: str
-    status: str  # "done" or "failed"
+    status: str  # "done", "skipped" (a stress scene without a candidate) or "failed"
     error_kind: str | None = None  # sumo, planner, timeout, worker, error
     error: str | None = None  # one line: exception type and message
     summary: dict = field(default_factory=dict)  # flat metrics and run facts
@@ -41,7 +53,7 @@ class RunRecord:
 
     @property
     def ok(self) -> bool:
-        return self.status == "done"
+        return self.status != "failed"
 
 
 def summarise(result: dict) -> dict[str, Any]:

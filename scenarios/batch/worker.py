@@ -1,6 +1,7 @@
-"""One run inside a worker process, whatever the engine: failures become records, never escape.
+"""One task inside a worker process, whatever the engine: failures become records, never escape.
 
-libsumo keeps one simulation per process, so a worker runs one configuration at a time. A soft
+A task is a scene's nominal rollout or a job (a planner in a scene, given that rollout).
+libsumo keeps one simulation per process, so a worker runs one task at a time. A soft
 timeout (SIGALRM) interrupts a run between Python bytecodes with a readable error; the engines add
 a hard timeout that kills the process for a run stuck inside C code.
 """
@@ -16,8 +17,8 @@ import time
 import traceback
 from pathlib import Path
 
-from .registry import scenario_kind
-from .task import RunRecord, RunTask, summarise
+from .registry import JobOutcome, kind_of, scene_of
+from .task import SCENE, RunRecord, RunTask
 
 HARD_TIMEOUT_GRACE_S = 15.0  # the engines kill a worker this long after the soft timeout
 
@@ -64,7 +65,7 @@ def _frames(exc: BaseException):
 
 
 def classify(exc: BaseException, planner: str) -> str:
-    """sumo, planner, timeout or error: who failed, from where the exception came."""
+    """sumo, planner, adversary, timeout or error: who failed, from where the exception came."""
     if isinstance(exc, RunTimeout):
         return "timeout"
     text = str(exc)
@@ -74,8 +75,11 @@ def classify(exc: BaseException, planner: str) -> str:
     if text.startswith("SUMO") or type(exc).__module__.startswith(("libsumo", "traci")):
         return "sumo"
     owned = _planner_paths(planner)
+    adversary = os.path.realpath(os.path.join(os.path.dirname(__file__), "..", "stress"))
     for fs in _frames(exc):
         name = os.path.realpath(fs.filename)
+        if name.startswith(adversary + os.sep) and name.endswith(("adversary.py", "background.py")):
+            return "adversary"
         if any(name == p or name.startswith(p + os.sep) for p in owned):
             return "planner"
         if "/libsumo/" in name or "/traci/" in name or name.endswith(os.path.join("sumo_bridge", "session.py")):
@@ -96,21 +100,22 @@ def _planner_paths(spec: str) -> list[str]:
     return [os.path.realpath(os.path.dirname(planners.__file__))]
 
 
-def execute(task: RunTask, net_path: Path, run_dir: Path) -> RunRecord:
-    """Run `task` on the network at `net_path`, its files ending up in `run_dir` (replaced)."""
+def execute(task: RunTask, net_path: Path, run_dir: Path, scene_dir: Path | None = None) -> RunRecord:
+    """Run `task` on the network at `net_path`, its files ending up in `run_dir` (replaced); a job reads
+    its scene's rollout from `scene_dir`."""
     started = time.time()
     t0 = time.perf_counter()
     partial = run_dir.with_name(f"{run_dir.name}.partial-{os.getpid()}")
     shutil.rmtree(partial, ignore_errors=True)
     try:
-        kind = scenario_kind(task.scenario)
         with soft_timeout(task.timeout_s):
-            inner, result = kind.run(dict(task.params), task.traffic, net_path, task.planner, partial)
+            outcome = _rollout(task, net_path, partial) if task.stage == SCENE else \
+                _job(task, net_path, partial, scene_dir)
         shutil.rmtree(run_dir, ignore_errors=True)
-        os.replace(inner, run_dir)  # the run directory appears complete or not at all
+        os.replace(outcome.run_dir, run_dir)  # the directory appears complete or not at all
         shutil.rmtree(partial, ignore_errors=True)
-        status, kind_, error, detail, summary = "done", None, None, None, summarise(result)
-        versions = result.get("versions", {})
+        status, kind_, error, detail = outcome.status, None, None, None
+        summary, versions = outcome.summary, outcome.versions
     except BaseException as exc:  # noqa: BLE001 - every failure is data; the batch goes on
         if isinstance(exc, KeyboardInterrupt):
             raise
@@ -121,8 +126,37 @@ def execute(task: RunTask, net_path: Path, run_dir: Path) -> RunRecord:
         error = f"{type(exc).__name__}: {message}"[:500]
         detail = "".join(traceback.format_exception(exc))[-8000:]
     return RunRecord(task.config_hash, status, kind_, error, summary,
-                     str(run_dir) if status == "done" else None, started, time.time(),
+                     str(run_dir) if status != "failed" else None, started, time.time(),
                      time.perf_counter() - t0, worker_name(), detail=detail, versions=versions)
+
+
+def _rollout(task: RunTask, net_path: Path, out: Path) -> JobOutcome:
+    from scenarios.rollout import nominal_rollout
+    from scenarios.rundir import versions
+    from scenarios.scene import prepare_scene
+
+    rollout = nominal_rollout(prepare_scene(scene_of(task.params, task.traffic, net_path)))
+    rollout.save(out)
+    steps = rollout.log.num_steps if rollout.log is not None else 0
+    return JobOutcome(out, {"steps": steps, "reason": rollout.reason}, versions())
+
+
+def _job(task: RunTask, net_path: Path, out: Path, scene_dir: Path | None) -> JobOutcome:
+    import tempfile
+
+    from scenarios.rollout import Rollout
+
+    if scene_dir is None or not Rollout.exists(scene_dir):
+        raise RuntimeError(f"the scene rollout {task.scene_key} is missing at {scene_dir}")
+    rollout = Rollout.load(scene_dir)
+    kind = kind_of(task.scenario, task.stress)
+    with tempfile.TemporaryDirectory(prefix="sumo-bridge-guidance-") as tmp:
+        guidance = None
+        if task.guidance is not None:  # shipped as text: a Ray node need not have the driver's file
+            name, text = task.guidance
+            guidance = str(Path(tmp) / name)
+            Path(guidance).write_text(text)
+        return kind.run(dict(task.params), task.traffic, net_path, task.planner, out, rollout, guidance)
 
 
 def _close_sumo() -> None:

@@ -1,4 +1,8 @@
 """nuPlan-style closed-loop metrics: pure functions of a RunLog and a LaneMap (REFERENCE section 3)."""
+# Bump when a metric's definition changes: every stored result and batch row records it, so numbers
+# computed by different metric code are never compared unknowingly.
+METRICS_VERSION = 1
+
 from .adversary import AdversaryCollisionResult, adversary_collisions, adversary_index, agent_overlaps
 from .collisions import Collision, CollisionResult, classify_collision, is_at_fault, no_at_fault_collisions
 from .comfort import BOUNDS as COMFORT_BOUNDS
@@ -15,7 +19,7 @@ from .speed_limit import SpeedLimitResult, lane_speed_limits, speed_limit_compli
 from .ttc import TTCResult, time_to_collision, ttc_within_bound
 
 __all__ = [
-    "score_run", "combine", "MULTIPLIERS", "WEIGHTS",
+    "METRICS_VERSION", "score_run", "combine", "MULTIPLIERS", "WEIGHTS",
     "no_at_fault_collisions", "classify_collision", "is_at_fault", "Collision", "CollisionResult",
     "drivable_area_compliance", "DrivableAreaResult",
     "driving_direction_compliance", "direction_score", "progress_along_lanes", "DrivingDirectionResult",

@@ -1,38 +1,19 @@
 """Non-reactive background: every background vehicle replays a recorded nominal run of the same scene.
 
-The recording is SUMO driving the whole scene, the ego included (the progress metric's expert run), so
-it depends on the scene only, never on the planner under test. During the replay SUMO's own control of
+The recording is the scene's nominal rollout (scenarios.rollout: SUMO driving the whole scene, the ego
+included), so it depends on the scene only, never on the planner under test. During the replay SUMO's own control of
 those vehicles is off and each is placed at its recorded pose every step: they ignore the ego and the
 adversary, as nuPlan's non-reactive agents do. Vehicles the recording never saw (inserted later in
 this run) stay under SUMO's control.
 """
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
-from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.external import Pose, detach, place
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.runlog import ROLE_BACKGROUND, RunLog
 from sumo_bridge.states import VehicleStates
-
-from ..scene import Scene, insert_ego, start_session, write_demand
-
-
-def record_nominal(scene: Scene) -> RunLog:
-    """SUMO driving the scene (ego included) for its duration: the log the background replays."""
-    with tempfile.TemporaryDirectory() as tmp:
-        session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
-        try:
-            ego = insert_ego(session, scene, external=False)
-            loop = ClosedLoop(session, scene.lanemap, ego, None, None, scene.route_lanes, scene.route_edges,
-                              LoopConfig(duration=scene.scenario.duration, progress=False, desc="nominal"))
-            return loop.run().log
-        finally:
-            session.close()
 
 
 class ReplayedBackground:

@@ -1,12 +1,11 @@
 """One stress scene: pick the adversary, then run the ego planner without it (No-Adv) and with it (Adv).
 
-The adversary is chosen on the scene's first closed-loop frame, before the planner has acted, by the
-scenario's fixed geometric rule (scenarios.stress.mining), so the choice is identical for every
+The adversary is chosen on the first frame of the scene's nominal rollout (the ego just inserted, before
+any planner has acted), by the scenario's fixed geometric rule (scenarios.stress.mining), so the choice is identical for every
 planner and for both runs; a scene without a candidate is skipped with the rule's reason.
 """
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -17,30 +16,23 @@ from sumo_bridge.planner import PlannerContext
 from sumo_bridge.runlog import RunLog
 
 from ..metrics import adversary_collisions, adversary_histograms, realism_deviation, reference_histograms
+from ..rollout import Rollout, nominal_rollout
 from ..rundir import write_result
 from ..runner import RunOutcome, run_nominal
-from ..scene import EGO_ID, Scene, insert_ego, prepare_scene, start_session, write_demand
+from ..scene import EGO_ID, Scene, prepare_scene
 from .adversary import Adversary
-from .background import ReplayedBackground, record_nominal
+from .background import ReplayedBackground
 from .mining import Selection, select_adversary
 from .spec import StressScenario
 
 REFERENCE_RADIUS = 100.0  # m: the realism reference is the nominal traffic that starts this close to the ego
 
 
-def probe(scn: StressScenario) -> Selection:
-    """The adversary the rule picks on the first frame of the scene (the ego just inserted)."""
-    scene = prepare_scene(scn.scene)
-    with tempfile.TemporaryDirectory() as tmp:
-        session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
-        try:
-            insert_ego(session, scene, external=True)
-            states = session.read_states()
-        except RuntimeError as err:  # no gap for the ego in this seed's traffic: the scene is skipped
-            return Selection(scn.adversary.rule, None, str(err), {})
-        finally:
-            session.close()
-    return choose(scn, states, scene)
+def select(scn: StressScenario, scene: Scene, rollout: Rollout) -> Selection:
+    """The adversary the rule picks on the rollout's first frame (the ego just inserted, before any planner)."""
+    if rollout.log is None:  # no gap for the ego in this seed's traffic: the scene is skipped
+        return Selection(scn.adversary.rule, None, rollout.reason or "the ego could not be inserted", {})
+    return choose(scn, rollout.snapshot(), scene)
 
 
 def choose(scn: StressScenario, states, scene: Scene) -> Selection:
@@ -101,31 +93,35 @@ def planner_label(planner: str, guidance: str | None) -> str:
     return planner if not guidance else f"{planner}+{Path(guidance).stem}"
 
 
-def run_scene(scn: StressScenario, planner: str, out: str | Path, progress: bool = False,
-              selection: Selection | None = None, guidance: str | None = None) -> dict:
-    """No-Adv and Adv runs of one planner in one scene; returns the record the suite stores.
+def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollout | None = None,
+              progress: bool = False, guidance: str | None = None) -> dict:
+    """No-Adv and Adv runs of one planner in one scene, into OUT/no-adv and OUT/adv; returns the job's record.
 
-    `guidance`: a [guidance] TOML for the ego planner (diffusion planners), as `sumo-bridge run` takes.
+    `rollout`: the scene's nominal rollout (the batch engine computes it once per scene; computed here
+    when not given). `guidance`: a [guidance] TOML for the ego planner (diffusion planners).
     """
-    sel = selection or probe(scn)
+    scene = prepare_scene(scn.scene)
+    rollout = rollout if rollout is not None else nominal_rollout(scene)
+    sel = select(scn, scene, rollout)
     label = planner_label(planner, guidance)
     record = {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed, "planner": label,
-              "selection": {"vehicle": sel.vehicle, "reason": sel.reason, "details": sel.details}}
+              "selection": sel.to_dict()}
     if sel.vehicle is None:
         record["skipped"] = sel.reason
         return record
-    tag = f"{scn.name}-s{scn.scene.seed}-{label.replace(':', '-').replace('/', '-')}"
     base = {"stress": {"scenario": scn.to_dict(), "selection": record["selection"], "background": scn.background}}
-    recording = record_nominal(prepare_scene(scn.scene)) if scn.background == "replay" else None
-    nominal = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-noadv", guidance=guidance,
-                          agents=agents_factory(scn, None, recording), extra={**base, "mode": "no-adv"})
+    recording = rollout.log if scn.background == "replay" else None
+    common = dict(progress=progress, guidance=guidance, rollout=rollout, stamp=False)
+    nominal = run_nominal(scn.scene, planner, out, name="no-adv", agents=agents_factory(scn, None, recording),
+                          extra={**base, "mode": "no-adv"}, **common)
     # nominal SUMO driving on the same stretch of road (the model's view of the ego); the whole network's too
     reference = reference_histograms([nominal.log], radius=REFERENCE_RADIUS)
     network = reference_histograms([nominal.log])
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
-    adv = run_nominal(scn.scene, planner, out, progress=progress, name=f"{tag}-adv", guidance=guidance,
-                      agents=agents_factory(scn, sel.vehicle, recording), extra={**base, "mode": "adv"})
+    adv = run_nominal(scn.scene, planner, out, name="adv", agents=agents_factory(scn, sel.vehicle, recording),
+                      extra={**base, "mode": "adv"}, **common)
     record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference, network)}
+    record["versions"] = adv.result["versions"]
     adv.result["stress"]["metrics"] = record["adv"]
     write_result(adv.run_dir, adv.result)
     return record

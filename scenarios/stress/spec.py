@@ -101,6 +101,19 @@ class StressScenario:
                 "adversary": dataclasses.asdict(self.adversary), "guidance": copy.deepcopy(self.guidance),
                 "source": self.source}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> StressScenario:
+        """The inverse of to_dict (a task carries its scene this way to workers that lack the file)."""
+        return cls(d["name"], d["kind"], d["description"], NominalScenario(**d["scene"]), d["background"],
+                   AdversaryRule(**d["adversary"]), copy.deepcopy(d["guidance"]), d["source"])
+
+    def identity(self) -> dict:
+        """What defines the stress part of a job (the scene's fields are the job's own factors): not the
+        file's bytes, place or description; custom adversary weights count by their content elsewhere."""
+        return {"name": self.name, "kind": self.kind, "background": self.background,
+                "adversary": {**dataclasses.asdict(self.adversary), "weights": ""},
+                "guidance": copy.deepcopy(self.guidance)}
+
     def guidance_spec(self) -> GuidanceSpec:
         """A fresh parse: energies latch triggers and stages, so every run needs its own."""
         return parse_guidance({"guidance": copy.deepcopy(self.guidance)}, f"{self.source} [guidance]")
@@ -323,10 +336,15 @@ def load_scenario(path_or_name: str | Path) -> StressScenario:
     return parse_scenario(doc, path)
 
 
-def _expand(token: str, names: list[str]) -> list[StressScenario]:
+def _expand(token: str, names: list[str], base: Path) -> list[StressScenario]:
     kind = token.replace("-", "_")
-    if _is_path(token) or Path(token).expanduser().is_file():
-        return [load_scenario(Path(token))]
+    path = _local_path(token, base)
+    if _is_path(token) and any(c in token for c in "*?["):
+        matched = sorted(p for p in path.parent.glob(path.name) if p.is_file())
+        _require(bool(matched), f"stress scenarios {token!r}", f"match no file in {path.parent}")
+        return [load_scenario(p) for p in matched]
+    if _is_path(token) or path.is_file():
+        return [load_scenario(path)]
     if kind in RULES:
         return [s for s in (load_scenario(n) for n in names) if s.kind == kind]
     if any(c in token for c in "*?["):
@@ -339,15 +357,17 @@ def _expand(token: str, names: list[str]) -> list[StressScenario]:
                     f"kinds: {', '.join(RULES)}; or a .toml path or a glob like cut-in-*")
 
 
-def resolve_scenarios(spec: str | list[str] | None) -> list[StressScenario]:
-    """Names, .toml paths, kinds (every library scenario of it) and globs, comma-separated or listed;
-    None -> one scenario of each kind (DEFAULT_SET). Duplicates are dropped, order kept."""
+def resolve_scenarios(spec: str | list[str] | None, base: Path | None = None) -> list[StressScenario]:
+    """Names, .toml paths and file globs (relative to `base`, default the working directory), kinds (every
+    library scenario of it) and name globs, comma-separated or listed; None -> one scenario of each kind
+    (DEFAULT_SET). Duplicates are dropped, order kept."""
+    base = Path.cwd() if base is None else Path(base)
     items = list(DEFAULT_SET) if spec is None else [spec] if isinstance(spec, str) else list(spec)
     tokens = [t.strip() for item in items for t in str(item).split(",") if t.strip()]
     _require(bool(tokens), "stress scenarios", "none given; name at least one (or leave the option out)")
     names = library_names()
     out: dict[str, StressScenario] = {}
     for token in tokens:
-        for s in _expand(token, names):
+        for s in _expand(token, names, base):
             out.setdefault(s.source, s)
     return list(out.values())

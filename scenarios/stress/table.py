@@ -1,0 +1,150 @@
+"""The paper's Table 2 from a batch store: planners x {No-Adv, Adv}, overall, per kind and per varied factor.
+
+A stress job's record (scenarios.stress.runner.run_scene) is kept whole in its store row (`summary.record`)
+beside flat columns for the generic report; everything here is recomputed from the store, so a table of a
+half-finished or resumed batch is as valid as one of a complete batch.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import pooled_deviation
+from ..stats import ci95
+
+MODES = ("no_adv", "adv")
+RUN_COLUMNS = ("score", "ttc_in_bound", "ego_at_fault", "comfortable", "collided", "adversary_at_fault")
+NOT_VARIED = {"scenario", "planner", "guidance", "seed", "net.kind", "tm.model", "stress_kind"}
+
+
+def stress_summary(record: dict) -> dict:
+    """A job's store row: flat columns (mode.metric, the score drop) and the whole record."""
+    out: dict = {"stress_kind": record["kind"], "adversary": record["selection"]["vehicle"],
+                 "skipped": record.get("skipped"), "record": record}
+    for mode in MODES:
+        if mode in record:
+            out.update({f"{mode}.{k}": record[mode][k] for k in RUN_COLUMNS if k in record[mode]})
+    if "adv" in record:
+        real = record["adv"].get("realism") or {}
+        out["adv.realism"] = real.get("mean")
+        out["score_drop"] = record["no_adv"]["score"] - record["adv"]["score"]
+    return out
+
+
+def records_from_rows(rows: list[dict], only: set[str] | None = None) -> list[dict]:
+    """Stress records of the store's rows (those with a hash in `only`, when given), each with its factors
+    (`factors`); failed jobs as error records."""
+    from .runner import planner_label
+
+    out = []
+    for r in rows:
+        f = r["factors"]
+        if "stress_kind" not in f or (only is not None and r["config_hash"] not in only):
+            continue  # a nominal row, or another grid's
+        label = planner_label(f["planner"], f.get("guidance"))
+        if r["status"] == "failed":
+            rec = {"scenario": f["scenario"], "kind": f["stress_kind"], "seed": f.get("seed"), "planner": label,
+                   "error": r["error"], "error_kind": r["error_kind"]}
+        else:
+            rec = dict(r["summary"]["record"])
+            rec["planner"] = label
+        rec["factors"] = f
+        out.append(rec)
+    return out
+
+
+def _pct(values: list) -> float:
+    return 100.0 * float(np.mean(values)) if values else math.nan
+
+
+def summarise(records: list[dict]) -> dict:
+    """Per planner and mode: mean score with its 95 % CI over scenes, % TTC in bound, % ego-at-fault,
+    % comfortable; for Adv also the realism deviation (mean over scenes; `realism_pooled`: all its terms,
+    from the scene-averaged histograms) and the adversary's own at-fault collisions. Scenes skipped or
+    failed are counted."""
+    out: dict = {}
+    for planner in dict.fromkeys(r["planner"] for r in records):
+        mine = [r for r in records if r["planner"] == planner]
+        ran = [r for r in mine if "adv" in r]
+        row = {"scenes": len(ran), "skipped": sum("skipped" in r for r in mine),
+               "errors": sum("error" in r for r in mine)}
+        for mode in MODES:
+            runs = [r[mode] for r in ran]
+            n, mean, half = ci95(x["score"] for x in runs)
+            m = {"score": mean, "score_ci95": half,
+                 "score_std": float(np.std([x["score"] for x in runs])) if runs else math.nan,
+                 "ttc_in_bound_pct": _pct([x["ttc_in_bound"] for x in runs]),
+                 "ego_at_fault_pct": _pct([x["ego_at_fault"] for x in runs]),
+                 "comfort_pct": _pct([x["comfortable"] for x in runs])}
+            if mode == "adv":
+                m["realism"] = ci95(x["realism"]["mean"] for x in runs if x.get("realism"))[1]  # NaN/None dropped
+                hists = [(x["realism_hist"]["adversary"], x["realism_hist"]["reference"]) for x in runs
+                         if "realism_hist" in x]
+                m["realism_pooled"] = pooled_deviation(hists) if hists else None
+                m["adversary_at_fault_pct"] = _pct([x.get("adversary_at_fault", False) for x in runs])
+            row[mode] = m
+        out[planner] = row
+    return out
+
+
+def by_kind(records: list[dict]) -> dict[str, dict]:
+    """The same summary per scenario kind (cut_in, lead_brake, combined, intersection)."""
+    return {kind: summarise([r for r in records if r["kind"] == kind]) for kind in dict.fromkeys(r["kind"] for r in records)}
+
+
+def varied_factors(records: list[dict]) -> list[str]:
+    """Factors (traffic model, network, density, ...) the grid varied: more than one level within a scene
+    (scenes that merely differ in their own values do not make a factor varied)."""
+    names = dict.fromkeys(k for r in records for k in r.get("factors", {}) if k not in NOT_VARIED)
+    scenes = {r["scenario"] for r in records}
+    return [k for k in names if any(len({str(r["factors"].get(k)) for r in records if r["scenario"] == s}) > 1
+                                    for s in scenes)]
+
+
+def by_factor(records: list[dict], factor: str) -> dict[str, dict]:
+    """The summary per level of one factor."""
+    levels = dict.fromkeys(str(r["factors"].get(factor)) for r in records)
+    return {lv: summarise([r for r in records if str(r["factors"].get(factor)) == lv]) for lv in levels}
+
+
+def format_table(summary: dict, title: str = "") -> str:
+    """The layout of the paper's Table 2: planners x {No-Adv, Adv}; score as mean +- 95 % CI half-width."""
+    head = (f"{'planner':<18} {'mode':<7} {'score (95% CI)':>15} {'TTC in bound':>13} {'ego at-fault':>13} "
+            f"{'comfort':>8} {'realism':>8} {'pooled':>7} {'adv at-fault':>13}")
+    lines = ([title] if title else []) + [head, "-" * len(head)]
+    for planner, row in summary.items():
+        for mode, label in (("no_adv", "No-Adv"), ("adv", "Adv")):
+            m = row[mode]
+            real = f"{m['realism']:.2f}" if mode == "adv" and np.isfinite(m.get("realism", np.nan)) else "-"
+            pooled = f"{m['realism_pooled']['mean']:.2f}" if mode == "adv" and m.get("realism_pooled") else "-"
+            adv = f"{m['adversary_at_fault_pct']:.0f} %" if mode == "adv" and row["scenes"] else "-"
+            ci = f"+-{m['score_ci95']:>5.2f}" if np.isfinite(m["score_ci95"]) else " " * 7
+            lines.append(f"{planner:<18} {label:<7} {m['score']:>7.2f} {ci} "
+                         f"{m['ttc_in_bound_pct']:>11.0f} % {m['ego_at_fault_pct']:>11.0f} % {m['comfort_pct']:>6.0f} % "
+                         f"{real:>8} {pooled:>7} {adv:>13}")
+        lines.append(f"{'':<18} scenes {row['scenes']}, skipped (no candidate) {row['skipped']}"
+                     + (f", failed {row['errors']}" if row["errors"] else ""))
+    return "\n".join(lines)
+
+
+def stress_report(records: list[dict], title: str) -> tuple[str, dict]:
+    """Table 2 overall, per kind and per varied factor (text), and the same numbers as one dict."""
+    summary = summarise(records)
+    kinds = by_kind(records)
+    sections = [format_table(summary, title)]
+    sections += [format_table(s, f"kind {k}") for k, s in kinds.items()] if len(kinds) > 1 else []
+    factors = {}
+    for factor in varied_factors(records):
+        factors[factor] = by_factor(records, factor)
+        sections += [format_table(s, f"{factor} = {level}") for level, s in factors[factor].items()]
+    return "\n\n".join(sections), {"all": summary, "by_kind": kinds, "by_factor": factors}
+
+
+def load_records(results: str | Path, only: set[str] | None = None) -> list[dict]:
+    """The stress records of a batch directory or store (of the jobs in `only`, when given)."""
+    from ..batch.store import ResultStore
+
+    with ResultStore(results, create=False) as store:
+        return records_from_rows(store.rows(), only)
