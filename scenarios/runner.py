@@ -84,6 +84,7 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
         "end_reason": outcome.end_reason,
         "duration_s": float(outcome.log.t[-1]) if len(outcome.log.t) else 0.0,
         "num_vehicles": int(len(outcome.log.agent_ids)),
+        "warnings": scene.warnings,
         "metrics": metrics,
         "planner_faults": len(faults),
         "events": outcome.events,

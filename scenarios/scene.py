@@ -1,7 +1,7 @@
 """Setting a scene up in SUMO: network, route, demand, session, the ego's start."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,7 @@ class Scene:
     ego_pos: float
     ego_speed: float
     params: VehicleParams
+    warnings: list[str] = field(default_factory=list)  # the ego's start, clamped to what the network offers
 
 
 def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
@@ -47,11 +48,19 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     while k < len(edges) - 1 and s > lengths[k] - 20.0:
         s -= lengths[k]
         k += 1
-    s = float(np.clip(s, 10.0, max(lengths[k] - 20.0, 10.0)))
+    clamped = float(np.clip(s, 10.0, max(lengths[k] - 20.0, 10.0)))
     lane = int(np.clip(scn.ego_lane, 0, counts[k] - 1))
+    warnings = []
+    if abs(clamped - s) > 1e-6:
+        at = sum(lengths[:k]) + clamped
+        warnings.append(f"ego_start {scn.ego_start:g} m is off the main route ({sum(lengths):.0f} m long, the ego "
+                        f"needs 10 m behind and 20 m ahead on its edge): clamped to {at:.0f} m")
+    if lane != scn.ego_lane:
+        warnings.append(f"ego_lane {scn.ego_lane} does not exist on edge {edges[k]} ({counts[k]} lanes): "
+                        f"clamped to lane {lane}")
     lane_idx = lm.index[f"{edges[k]}_{lane}"]
     speed = scn.ego_speed if scn.ego_speed is not None else 0.8 * float(lm.speed_limit[lane_idx])
-    return Scene(scn, net, lm, edges, lanes, edges[k], lane, s, speed, params)
+    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings)
 
 
 def _side_sources(scene: Scene, vph: float) -> list[tuple[list[str], float]]:

@@ -87,7 +87,10 @@ BAD = [
     ("[grid]\nnetworks = [{family = 'motorway'}]\n", "family='motorway'"),
     ("[grid]\nnetworks = [{family = 'highway', length = {min = 500, max = 100, num = 2}}]\n", "min 500 > max 100"),
     ("[grid]\nplanners = ['no_such_module:Planner']\n", "cannot import planner module"),
-    ("[grid]\nscenarios = ['cut-in']\n", "unknown scenario 'cut-in'"),
+    ("[grid]\nscenarios = ['cut-inn']\n", "unknown stress scenario 'cut-inn'"),
+    ("[grid]\nscenarios = ['nope/*.toml']\n", "match no file"),
+    ("[grid]\nscenarios = ['nominal']\nwarmup = 2.0\n", "does not apply to scenarios nominal"),
+    ("[grid]\nplanners = ['idm']\nguidance = ['missing.toml']\n", "guidance file"),
     ("[batch]\ntimeout_s = 0\n", "timeout_s"),
     ("[grid\n", "not valid TOML"),
 ]
@@ -108,4 +111,74 @@ def test_cli_rejects_a_bad_grid_before_anything_runs(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad range" in lines[0], proc.stderr
+    assert not out.exists()
+
+
+SCENE = """
+name = "my-cut-in"
+[scene]
+network = "highway-3lane"
+traffic_model = "krauss"
+model_overrides = { tau = 1.4 }
+density = 11.0
+ego_lane = 2
+[adversary]
+rule = "cut_in"
+[guidance]
+sampler = "dps"
+[[guidance.energy]]
+type = "lane_change"
+"""
+
+
+def _scene_grid(tmp_path: Path, factors: str, scene: str = SCENE) -> list:
+    (tmp_path / "scenes").mkdir(exist_ok=True)
+    (tmp_path / "scenes" / "mine.toml").write_text(scene)
+    return load_grid(write(tmp_path, '[grid]\nscenarios = ["scenes/*.toml", "combined-straight"]\n' + factors)).runs
+
+
+def test_a_stress_scene_keeps_its_own_values_unless_the_grid_sets_them(tmp_path):
+    own = {r.scenario: r for r in _scene_grid(tmp_path, "")}
+    assert set(own) == {"my-cut-in", "combined-straight"}
+    mine = own["my-cut-in"]
+    assert (mine.traffic.model, mine.traffic.vtype_overrides(), mine.params["density"], mine.params["ego_lane"]) \
+        == ("krauss", {"tau": "1.4"}, 11.0, 2)
+    assert own["combined-straight"].traffic.model == "idm" and own["combined-straight"].params["density"] == 15.0
+    swept = _scene_grid(tmp_path, 'traffic_models = ["w99", "eidm"]\ndensity = 20.0\nnetworks = ["highway-2lane"]\n')
+    assert len(swept) == 4
+    assert {r.traffic.label for r in swept} == {"w99", "eidm"}  # the factor replaces model and overrides
+    assert all(r.params["density"] == 20.0 and r.network.value == "highway-2lane" for r in swept)
+    assert all(r.params["ego_lane"] == 2 for r in swept if r.scenario == "my-cut-in")  # clamped when run
+
+
+def test_stress_identity_covers_the_parsed_scene_and_the_weights(tmp_path):
+    from scenarios.batch.driver import plan
+
+    jobs = plan(load_grid(write(tmp_path, '[grid]\nscenarios = ["combined-straight"]\nplanners = ["idm", "diffusion-dit"]\n')))
+    dit = next(p for p in jobs if p.spec.planner == "diffusion-dit")
+    idm = next(p for p in jobs if p.spec.planner == "idm")
+    assert set(dit.config["checkpoints"]) == {"ego:dit.pt", "adversary"} and set(idm.config["checkpoints"]) == {"adversary"}
+    assert dit.scene_key == idm.scene_key != dit.hash  # one rollout serves both planners
+    # a comment or description changes nothing; the guidance does
+    src = (Path(__file__).resolve().parents[1] / "scenarios/stress/library/combined-straight.toml").read_text()
+    (tmp_path / "a.toml").write_text(src.replace("description =", "# a comment\ndescription = 'x' #"))
+    (tmp_path / "b.toml").write_text(src.replace("decel = 4.0", "decel = 5.0"))
+    same, other = (plan(load_grid(write(tmp_path, f'[grid]\nscenarios = ["{n}.toml"]\n')))[0] for n in "ab")
+    assert same.hash == idm.hash and other.hash != idm.hash and other.scene_key == idm.scene_key
+
+
+def test_two_scenes_of_one_name_and_bad_scene_files_fail_before_running(tmp_path):
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "a.toml").write_text(SCENE)
+    (tmp_path / "scenes" / "b.toml").write_text(SCENE)
+    with pytest.raises(UserError, match="two scene files are named 'my-cut-in'"):
+        load_grid(write(tmp_path, '[grid]\nscenarios = ["scenes/*.toml"]\n'))
+    (tmp_path / "bad.toml").write_text(SCENE.replace("density = 11.0", "densty = 11.0"))
+    grid = write(tmp_path, '[grid]\nscenarios = ["nominal", "bad.toml"]\n')
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "sumo_bridge_cli.main", "batch", str(grid), "-o", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "densty" in lines[0], proc.stderr
     assert not out.exists()

@@ -1,4 +1,5 @@
-"""kill -9 in the middle of a batch, start it again: every run ends up in the store exactly once."""
+"""kill -9 in the middle of a batch of nominal and stress jobs, start it again: every job ends up in the
+store exactly once, and every scene's rollout is computed once."""
 from __future__ import annotations
 
 import os
@@ -15,9 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 GRID = """
 name = "resume"
 [grid]
+scenarios = ["nominal", "lead-brake-straight"]
 traffic_models = ["idm", "krauss", "acc"]
-seeds = 2
-duration = 4
+seeds = 1
+duration = 2
 """
 
 
@@ -64,3 +66,10 @@ def test_kill_9_then_resume_finishes_every_run_exactly_once(tmp_path):
     assert set(first) <= set(final)  # finished runs were not redone (same row, same finish time)
     run_dirs = sorted(p.name for p in (out / "runs").iterdir())
     assert run_dirs == sorted(h[:16] for h in hashes)  # one directory per run, no leftovers
+    conn = sqlite3.connect(out / "results.sqlite")
+    try:
+        scenes = conn.execute("SELECT rollouts FROM scenes").fetchall()
+    finally:
+        conn.close()
+    # six scene keys (a stress scene's defaults differ from nominal's); a rollout lost to the kill is redone
+    assert len(scenes) == 6 and all(n == 1 for (n,) in scenes)

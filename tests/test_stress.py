@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from networks.lanemap import LaneMap
-from scenarios.stress.runner import probe, run_scene
+from scenarios.rollout import nominal_rollout
+from scenarios.scene import prepare_scene
+from scenarios.stress.runner import run_scene, select
 from scenarios.stress.spec import load_scenario
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 from sumo_bridge_cli.main import main
@@ -66,11 +68,13 @@ def test_same_seed_same_result(tmp_path):
 
 
 def test_selection_is_made_before_the_planner_and_skips_without_candidate():
-    scn = load_scenario("lead-brake-straight")
-    sel = probe(scn)
+    scn = load_scenario("lead-brake-straight").with_duration(0.5)
+    scene = prepare_scene(scn.scene)
+    sel = select(scn, scene, nominal_rollout(scene))
     assert sel.vehicle is not None and sel.rule == "lead_brake"
     empty = dataclasses.replace(scn, scene=dataclasses.replace(scn.scene, density=0.0))
-    none = probe(empty)
+    scene = prepare_scene(empty.scene)
+    none = select(empty, scene, nominal_rollout(scene))
     assert none.vehicle is None and none.reason
 
 
@@ -83,11 +87,18 @@ def test_stress_cli_writes_the_table_and_resumes(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["all"]["idm"]["scenes"] == 1
     assert "pooled" in text and np.isfinite(summary["all"]["idm"]["adv"]["realism_pooled"]["mean"])
-    lines = (tmp_path / "stress.jsonl").read_text().splitlines()
+    assert (tmp_path / "results.sqlite").is_file() and not (tmp_path / "stress.jsonl").exists()
     runs = sorted(p.name for p in (tmp_path / "runs").iterdir())
     assert main(args) == 0  # resumed: nothing runs again
-    assert (tmp_path / "stress.jsonl").read_text().splitlines() == lines
+    assert "1 already in the store, 0 done" in capsys.readouterr().out
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == runs
+
+
+def test_stress_cli_refuses_an_old_output_directory(tmp_path, capsys):
+    (tmp_path / "stress.jsonl").write_text("{}\n")
+    assert main(["stress", "--planner", "idm", "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "stress.jsonl" in err and "-o" in err and len(err.splitlines()) == 1
 
 
 @pytest.mark.parametrize("bad, message", [
@@ -123,15 +134,17 @@ def test_replay_background_ignores_the_adversary(tmp_path):
     np.testing.assert_allclose(no.x[:T, i][both], adv.x[:T, j][both], atol=0.05)
 
 
-def test_a_dying_worker_is_recorded_and_the_suite_goes_on(tmp_path):
-    from scenarios.stress.suite import SuiteOptions, run_suite
+def test_a_dying_worker_is_recorded_and_the_batch_goes_on(tmp_path):
+    from scenarios.batch import BatchOptions, ResultStore, parse_grid, run_batch
 
-    scn = load_scenario("lead-brake-straight")
-    opts = SuiteOptions(["tests.faulty_planners:KillsItsProcess", "idm"], [scn], [0], tmp_path, workers=2,
-                        progress=False, duration=1.0)
-    records = {r["planner"]: r for r in run_suite(opts)}
-    assert records["tests.faulty_planners:KillsItsProcess"]["error"] == "the worker process died"
-    assert "adv" in records["idm"]
+    grid = parse_grid({"grid": {"scenarios": ["lead-brake-straight"], "duration": 1.0,
+                                "planners": ["tests.faulty_planners:KillsItsProcess", "idm"]}}, tmp_path / "g.toml")
+    summary = run_batch(grid, BatchOptions(out=tmp_path / "out", workers=2, quiet=True))
+    assert (summary.done, summary.failed, summary.rollouts) == (1, 1, 1)
+    with ResultStore(tmp_path / "out") as store:
+        rows = {r["planner"]: r for r in store.rows()}
+    assert rows["tests.faulty_planners:KillsItsProcess"]["error_kind"] == "worker"
+    assert rows["idm"]["status"] == "done" and rows["idm"]["summary"]["record"]["adv"]
 
 
 def test_adversary_goes_back_to_sumo_once_the_ego_hits_it(tmp_path):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,6 +187,8 @@ class _Stages:
         p = self.scenes[rec.config_hash]
         self.store.record_scene(p.scene_config, rec)
         self.counts["rollouts"] += 1
+        for warning in rec.summary.get("warnings", []):  # once per scene, not once per job
+            tqdm.write(f"warning: {p.spec.scenario} on {p.spec.network.label}: {warning}", file=sys.stderr)
         waiting = self.waiting.pop(rec.config_hash, [])
         if rec.ok:
             return waiting

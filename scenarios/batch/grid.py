@@ -221,8 +221,6 @@ def _seeds(raw: Any) -> list[int]:
 
 def _guidance(grid: dict, base_dir: Path) -> list[str | None]:
     """The ego-guidance levels: [guidance] TOML files (relative to the grid) or "none", each checked."""
-    from planners.guidance.config import load_guidance
-
     out: list[str | None] = []
     for i, v in enumerate(_names(grid, "guidance", "none")):
         if v == "none":
@@ -230,6 +228,8 @@ def _guidance(grid: dict, base_dir: Path) -> list[str | None]:
             continue
         path = Path(v).expanduser()
         path = (path if path.is_absolute() else base_dir / path).resolve()
+        from planners.guidance.config import load_guidance  # torch: only when a guidance file is named
+
         try:
             load_guidance(path)
         except UserError as err:

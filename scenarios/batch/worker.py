@@ -135,10 +135,11 @@ def _rollout(task: RunTask, net_path: Path, out: Path) -> JobOutcome:
     from scenarios.rundir import versions
     from scenarios.scene import prepare_scene
 
-    rollout = nominal_rollout(prepare_scene(scene_of(task.params, task.traffic, net_path)))
+    scene = prepare_scene(scene_of(task.params, task.traffic, net_path))
+    rollout = nominal_rollout(scene)
     rollout.save(out)
     steps = rollout.log.num_steps if rollout.log is not None else 0
-    return JobOutcome(out, {"steps": steps, "reason": rollout.reason}, versions())
+    return JobOutcome(out, {"steps": steps, "reason": rollout.reason, "warnings": scene.warnings}, versions())
 
 
 def _job(task: RunTask, net_path: Path, out: Path, scene_dir: Path | None) -> JobOutcome:
