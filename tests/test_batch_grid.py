@@ -103,15 +103,20 @@ def test_malformed_grid_fails_with_one_clear_line(tmp_path, text, message):
     assert message in str(err.value) and "\n" not in str(err.value)
 
 
-def test_cli_rejects_a_bad_grid_before_anything_runs(tmp_path):
-    grid = write(tmp_path, "[grid]\ntraffic_models = ['idm', 'krauss']\nduration = {min = 5, max = 1, num = 2}\n")
-    out = tmp_path / "out"
+def assert_refused(grid: Path, message: str) -> None:
+    """`sumo-bridge batch GRID` exits 2 with one line naming `message`, before anything is written."""
+    out = grid.parent / "out"
     proc = subprocess.run([sys.executable, "-m", "sumo_bridge_cli.main", "batch", str(grid), "-o", str(out)],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "bad range" in lines[0], proc.stderr
+    assert len(lines) == 1 and message in lines[0], proc.stderr
     assert not out.exists()
+
+
+def test_cli_rejects_a_bad_grid_before_anything_runs(tmp_path):
+    assert_refused(write(tmp_path, "[grid]\ntraffic_models = ['idm', 'krauss']\nduration = {min = 5, max = 1, num = 2}\n"),
+                   "bad range")
 
 
 SCENE = """
@@ -174,11 +179,5 @@ def test_two_scenes_of_one_name_and_bad_scene_files_fail_before_running(tmp_path
     with pytest.raises(UserError, match="two scene files are named 'my-cut-in'"):
         load_grid(write(tmp_path, '[grid]\nscenarios = ["scenes/*.toml"]\n'))
     (tmp_path / "bad.toml").write_text(SCENE.replace("density = 11.0", "densty = 11.0"))
-    grid = write(tmp_path, '[grid]\nscenarios = ["nominal", "bad.toml"]\n')
-    out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "sumo_bridge_cli.main", "batch", str(grid), "-o", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "densty" in lines[0], proc.stderr
-    assert not out.exists()
+    assert_refused(write(tmp_path, '[grid]\nscenarios = ["nominal", "bad.toml"]\n'), "densty")
+    assert_refused(write(tmp_path, '[grid]\nscenarios = ["no-such-scene"]\n'), "unknown stress scenario")

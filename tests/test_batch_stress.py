@@ -145,3 +145,30 @@ def test_adversary_from_the_shared_rollout_equals_the_probe(name):
         scn = load_scenario(name).with_seed(seed).with_duration(0.1)
         scene = prepare_scene(scn.scene)
         assert select(scn, scene, nominal_rollout(scene)).to_dict() == _probe(scn).to_dict(), (name, seed)
+
+
+def test_an_adversary_that_cannot_load_fails_its_job_with_kind_adversary(tmp_path):
+    (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
+    scene = EMPTY_SCENE.replace('name = "empty-lead"', 'name = "broken-adversary"').replace(
+        "density = 0.0", "density = 18.0\nego_start = 500.0").replace(
+        'rule = "lead_brake"', 'rule = "lead_brake"\nweights = "broken.pt"')
+    (tmp_path / "broken.toml").write_text(scene)
+    grid = tmp_path / "grid.toml"
+    grid.write_text('[grid]\nscenarios = ["broken.toml"]\nduration = 0.5\n')
+    summary = run_batch(load_grid(grid), BatchOptions(out=tmp_path / "out", workers=1, quiet=True))
+    assert (summary.done, summary.failed) == (0, 1)
+    with ResultStore(tmp_path / "out") as store:
+        (row,) = store.rows()
+    assert row["status"] == "failed" and row["error_kind"] == "adversary", row["error"]
+
+
+def test_a_network_factor_clamps_the_scene_start_with_a_warning():
+    from scenarios.batch.registry import scene_of
+
+    scn = load_scenario("combined-straight")
+    params = {"ego_lane": 2, "ego_start": 9000.0, "duration": 1.0}
+    scene = prepare_scene(scene_of(params, {"model": "idm", "overrides": {}}, "highway-2lane"))
+    assert scene.ego_lane == 1 and scene.ego_pos < 2500.0
+    text = " ".join(scene.warnings)
+    assert "ego_lane 2" in text and "clamped to lane 1" in text and "ego_start 9000" in text
+    assert not prepare_scene(scn.scene).warnings  # the library scenes fit their own networks

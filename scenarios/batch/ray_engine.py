@@ -1,8 +1,8 @@
 """The Ray engine: the same tasks as the local pool, as Ray tasks on a local instance or a cluster.
 
 A worker on another machine cannot read the driver's disk, so each task gets its network as bytes
-through Ray's object store (one `ray.put` per distinct network), its configuration in the task, and
-the planner as a module name (installed there, or shipped with the grid's `[ray] py_modules`).
+through Ray's object store (one `ray.put` per distinct network, and per scene rollout a job needs),
+its configuration in the task, and the planner as a module name (installed there, or shipped with the grid's `[ray] py_modules`).
 The run directory comes back as bytes in the record and the driver writes it next to its store.
 A local instance starts with the dashboard off, no usage reporting, and as many CPUs as asked.
 """

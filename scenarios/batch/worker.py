@@ -74,17 +74,27 @@ def classify(exc: BaseException, planner: str) -> str:
         return "planner"
     if text.startswith("SUMO") or type(exc).__module__.startswith(("libsumo", "traci")):
         return "sumo"
+    if any(_adversary_frame(fs) for fs in _frames(exc)):
+        return "adversary"
     owned = _planner_paths(planner)
-    adversary = os.path.realpath(os.path.join(os.path.dirname(__file__), "..", "stress"))
     for fs in _frames(exc):
         name = os.path.realpath(fs.filename)
-        if name.startswith(adversary + os.sep) and name.endswith(("adversary.py", "background.py")):
-            return "adversary"
         if any(name == p or name.startswith(p + os.sep) for p in owned):
             return "planner"
         if "/libsumo/" in name or "/traci/" in name or name.endswith(os.path.join("sumo_bridge", "session.py")):
             return "sumo"
     return "error"
+
+
+_STRESS_DIR = os.path.realpath(os.path.join(os.path.dirname(__file__), "..", "stress"))
+
+
+def _adversary_frame(fs) -> bool:
+    """A frame of the stress adversary: its controller, the replayed background, or building its model."""
+    name = os.path.realpath(fs.filename)
+    if not name.startswith(_STRESS_DIR + os.sep):
+        return False
+    return name.endswith(("adversary.py", "background.py")) or (name.endswith("runner.py") and fs.name == "make")
 
 
 def _planner_paths(spec: str) -> list[str]:

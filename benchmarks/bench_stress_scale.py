@@ -1,0 +1,129 @@
+"""Stress at scale: one 12-job stress grid on 1 worker, 2 workers and Ray (2 CPUs), and SUMO rollouts per job.
+
+Run: python benchmarks/bench_stress_scale.py [-o runs/bench-scale] [--duration 5] [--before REF]
+
+Each engine runs the same grid (3 stress scenes x 2 planners x 2 seeds, IDM and keep-lane egos, the
+shipped DiT adversary) into its own fresh store. SUMO simulations are counted where they start: a
+sitecustomize on the workers' path wraps libsumo.start and appends one line per start to a file.
+With --before REF (a git commit before the batch engine ran stress scenes, e.g. d39ff99) the old
+`sumo-bridge stress` suite runs one scene of the grid from a git worktree under the same counter.
+Prints wall times, speed-ups and rollouts per (scene, planner).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ["lead-brake-straight", "combined-straight", "cut-in-straight"]
+PLANNERS = ["idm", "keep-lane"]
+SEEDS = 2
+
+COUNTER = """
+import os
+if os.environ.get("SUMO_START_COUNTER"):
+    try:
+        import libsumo as _ls
+        _start = _ls.start
+        def _counted(*a, **k):
+            with open(os.environ["SUMO_START_COUNTER"], "a") as fh:
+                fh.write(f"{os.getpid()}\\n")
+            return _start(*a, **k)
+        _ls.start = _counted
+    except ImportError:
+        pass
+"""
+
+
+def _env(counter: Path, hook: Path, src: Path = ROOT) -> dict:
+    env = os.environ.copy()
+    env["SUMO_START_COUNTER"] = str(counter)
+    env["PYTHONPATH"] = os.pathsep.join([str(hook), str(src), env.get("PYTHONPATH", "")])
+    env["RAY_USAGE_STATS_ENABLED"] = "0"
+    return env
+
+
+def _starts(counter: Path) -> int:
+    return len(counter.read_text().splitlines()) if counter.is_file() else 0
+
+
+def run_engine(label: str, args: list[str], out: Path, hook: Path, tmp: Path) -> dict:
+    counter = tmp / f"{label}.count"
+    cmd = [sys.executable, "-m", "sumo_bridge_cli.main", "stress", "--scenarios", ",".join(SCENES),
+           "--planner", ",".join(PLANNERS), "--seeds", str(SEEDS), "-o", str(out), "--quiet", *args]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, env=_env(counter, hook), capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        sys.exit(f"{label} failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+    last = [ln for ln in proc.stdout.splitlines() if "jobs in the grid" in ln]
+    return {"label": label, "wall_s": wall, "starts": _starts(counter), "line": last[-1] if last else ""}
+
+
+def run_before(ref: str, duration: float, hook: Path, tmp: Path) -> dict | None:
+    """The pre-engine suite on one scene x both planners, from a worktree of `ref`, under the same counter."""
+    tree = tmp / "before"
+    made = subprocess.run(["git", "worktree", "add", "--detach", str(tree), ref], cwd=ROOT, capture_output=True,
+                          text=True)
+    if made.returncode != 0:
+        print(f"--before {ref}: no worktree ({made.stderr.strip()[:200]})")
+        return None
+    try:
+        counter = tmp / "before.count"
+        cache = tmp / "before-cache"  # a cold expert cache, as on a fresh Ray node
+        env = {**_env(counter, hook, tree), "SUMO_BRIDGE_CACHE": str(cache)}
+        cmd = [sys.executable, "-m", "sumo_bridge_cli.main", "stress", "--scenarios", SCENES[0], "--planner",
+               ",".join(PLANNERS), "--seeds", "1", "--duration", str(duration), "--workers", "1", "-o",
+               str(tmp / "before-out"), "--quiet"]
+        proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"--before {ref}: the old suite failed: {proc.stderr.strip().splitlines()[-1:]}")
+            return None
+        return {"starts": _starts(counter), "jobs": len(PLANNERS)}
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--out", default="runs/bench-scale")
+    ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per scene")
+    ap.add_argument("--before", default=None, metavar="REF", help="git commit of the pre-engine suite to count")
+    args = ap.parse_args()
+    out = Path(args.out)
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    jobs = len(SCENES) * len(PLANNERS) * SEEDS
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        hook = tmp / "hook"
+        hook.mkdir()
+        (hook / "sitecustomize.py").write_text(textwrap.dedent(COUNTER))
+        common = ["--duration", str(args.duration)]
+        rows = [run_engine("pool-1", [*common, "--workers", "1"], out / "pool-1", hook, tmp),
+                run_engine("pool-2", [*common, "--workers", "2"], out / "pool-2", hook, tmp),
+                run_engine("ray-2", [*common, "--workers", "2", "--engine", "ray"], out / "ray-2", hook, tmp)]
+        before = run_before(args.before, args.duration, hook, tmp) if args.before else None
+    print(f"{jobs} stress jobs ({len(SCENES)} scenes x {len(PLANNERS)} planners x {SEEDS} seeds, "
+          f"{args.duration:g} s each), {len(SCENES) * SEEDS} scene keys")
+    print(f"{'engine':<8} {'wall s':>8} {'speed-up':>9} {'SUMO starts':>12} {'per job':>8}")
+    base = rows[0]["wall_s"]
+    for r in rows:
+        print(f"{r['label']:<8} {r['wall_s']:>8.1f} {base / r['wall_s']:>8.2f}x {r['starts']:>12} "
+              f"{r['starts'] / jobs:>8.2f}")
+    print(f"Ray vs pool (2 workers): {rows[2]['wall_s'] / rows[1]['wall_s']:.2f} (target <= 1.10); "
+          f"2 workers vs 1: {base / rows[1]['wall_s']:.2f}x (target >= 1.7)")
+    if before:
+        print(f"before ({args.before}, cold expert cache): {before['starts'] / before['jobs']:.2f} SUMO starts per "
+              f"(scene, planner); after: {rows[0]['starts'] / jobs:.2f}")
+
+
+if __name__ == "__main__":
+    main()
