@@ -96,6 +96,7 @@ def main() -> None:
     ap.add_argument("-o", "--out", default="runs/bench-scale")
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per scene")
     ap.add_argument("--before", default=None, metavar="REF", help="git commit of the pre-engine suite to count")
+    ap.add_argument("--ray-first", action="store_true", help="run Ray before the pools (order effects)")
     args = ap.parse_args()
     out = Path(args.out)
     shutil.rmtree(out, ignore_errors=True)
@@ -107,9 +108,11 @@ def main() -> None:
         hook.mkdir()
         (hook / "sitecustomize.py").write_text(textwrap.dedent(COUNTER))
         common = ["--duration", str(args.duration)]
-        rows = [run_engine("pool-1", [*common, "--workers", "1"], out / "pool-1", hook, tmp),
-                run_engine("pool-2", [*common, "--workers", "2"], out / "pool-2", hook, tmp),
-                run_engine("ray-2", [*common, "--workers", "2", "--engine", "ray"], out / "ray-2", hook, tmp)]
+        plan = [("pool-1", ["--workers", "1"]), ("pool-2", ["--workers", "2"]),
+                ("ray-2", ["--workers", "2", "--engine", "ray"])]
+        order = [plan[2], plan[0], plan[1]] if args.ray_first else plan
+        done = {label: run_engine(label, [*common, *extra], out / label, hook, tmp) for label, extra in order}
+        rows = [done[label] for label, _ in plan]
         before = run_before(args.before, args.duration, hook, tmp) if args.before else None
     print(f"{jobs} stress jobs ({len(SCENES)} scenes x {len(PLANNERS)} planners x {SEEDS} seeds, "
           f"{args.duration:g} s each), {len(SCENES) * SEEDS} scene keys")

@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Callable
 
 from .task import RunRecord, RunTask
-from .worker import HARD_TIMEOUT_GRACE_S, worker_name
+from .worker import HARD_TIMEOUT_GRACE_S, PRELOAD, worker_name
 
-PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm"]
 START_TIMEOUT_S = 120.0
 
 

@@ -96,7 +96,9 @@ class RayEngine:
             raise UserError(f"--engine ray needs the ray package: {err}") from None
         if ray.is_initialized():
             return ray
-        runtime_env = {"py_modules": _module_dirs(self.py_modules)} if self.py_modules else None
+        runtime_env = {"worker_process_setup_hook": "scenarios.batch.worker.preload"}  # as the pool's forkserver
+        if self.py_modules:
+            runtime_env["py_modules"] = _module_dirs(self.py_modules)
         kwargs = dict(log_to_driver=False, runtime_env=runtime_env, configure_logging=False)
         try:
             if self.address:
