@@ -10,7 +10,7 @@ from typing import Callable
 from planners.registry import load_planner
 from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.observation import ObservationBuilder, ObservationConfig
-from sumo_bridge.planner import PlannerContext
+from sumo_bridge.planner import PlannerContext, planner_observation_config
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.session import SumoSession
 
@@ -29,8 +29,8 @@ class RunOutcome:
     log: RunLog | None = field(default=None, repr=False)
 
 
-# (session, scene, the ego planner's context) -> other external agents for the loop (the adversary)
-AgentFactory = Callable[[SumoSession, Scene, PlannerContext], tuple]
+# (session, scene, the ego planner's context, the run's observation builder) -> other agents for the loop
+AgentFactory = Callable[[SumoSession, Scene, PlannerContext, ObservationBuilder], tuple]
 
 
 def _slug(text: str) -> str:
@@ -60,9 +60,10 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
                                  route_lanes=scene.route_lanes, dt=session.config.step_length,
                                  vehicle=scene.params, seed=scn.seed)
         agent.reset(context)
-        others = agents(session, scene, context) if agents is not None else ()
-        obs_config = getattr(agent, "observation_config", ObservationConfig())  # a model's own sizes
-        builder = ObservationBuilder(scene.lanemap, obs_config, ego_params=scene.params)
+        # one builder for the run: the ego planner's sizes by default, the adversary asks with its model's
+        builder = ObservationBuilder(scene.lanemap, planner_observation_config(agent, ObservationConfig()),
+                                     ego_params=scene.params)
+        others = agents(session, scene, context, builder) if agents is not None else ()
         loop = ClosedLoop(session, scene.lanemap, ego, agent, builder,
                           scene.route_lanes, scene.route_edges, LoopConfig(duration=scn.duration, progress=progress, desc="closed loop"),
                           agents=others)

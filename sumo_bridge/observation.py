@@ -114,20 +114,31 @@ def observed_route(config: ObservationConfig, lanemap: LaneMap, xy: np.ndarray, 
 
 
 class ObservationBuilder:
+    """One per network and run: every observer (the ego's planner, the adversary's model) asks it, each
+    with its own sizes; the network's lanes are cut into segments once per segment sampling."""
+
     def __init__(self, lanemap: LaneMap, config: ObservationConfig = ObservationConfig(),
                  ego_params: VehicleParams = VehicleParams()):
         self.lanemap, self.config, self.ego_params = lanemap, config, ego_params
-        self.segments = LaneSegments.from_lanemap(lanemap, config.segment_length, config.lane_points)
+        self._segments: dict[tuple[float, int], LaneSegments] = {}
+
+    def segments_for(self, config: ObservationConfig) -> LaneSegments:
+        key = (config.segment_length, config.lane_points)
+        if key not in self._segments:
+            self._segments[key] = LaneSegments.from_lanemap(self.lanemap, *key)
+        return self._segments[key]
 
     def build(self, history: AgentHistory, ego_id: str, route_lanes: np.ndarray, step: int = -1,
               ego_state: np.ndarray | None = None, exclude: tuple[str, ...] = (),
-              first: tuple[str, ...] = ()) -> Observation:
-        """The observation of `ego_id` at `step` of the history (default: the latest).
+              first: tuple[str, ...] = (), config: ObservationConfig | None = None) -> Observation:
+        """The observation of `ego_id` at `step` of the history (default: the latest), in `config`'s sizes
+        (default: the builder's).
 
         `first`: vehicles listed ahead of the distance order (within the radius), so a model row can
         name them - the adversary is always row 1 of its joint sample.
         """
-        cfg = self.config
+        cfg = config or self.config
+        segments = self.segments_for(cfg)
         step = step % history.num_steps
         ego_col = history.column[ego_id]
         d = history.data
@@ -136,10 +147,10 @@ class ObservationBuilder:
         origin = np.array([ox, oy, hh])
         c, s = np.cos(hh), np.sin(hh)
 
-        agents, agent_mask, agent_ids = self._neighbors(history, step, ego_col, origin, c, s, exclude, first)
-        lanes, lane_mask, limits = self._lanes(np.arange(len(self.segments.lane)), cfg.num_lanes, origin, c, s)
-        route_seg = np.flatnonzero(np.isin(self.segments.lane, route_lanes))
-        route, route_mask, _ = self._lanes(route_seg, cfg.num_route_lanes, origin, c, s)
+        agents, agent_mask, agent_ids = self._neighbors(cfg, history, step, ego_col, origin, c, s, exclude, first)
+        lanes, lane_mask, limits = self._lanes(cfg, segments, np.arange(len(segments.lane)), cfg.num_lanes, origin, c, s)
+        route_seg = np.flatnonzero(np.isin(segments.lane, route_lanes))
+        route, route_mask, _ = self._lanes(cfg, segments, route_seg, cfg.num_route_lanes, origin, c, s)
         if ego_state is None:
             ego_state = self._ego_state_from_history(history, step, ego_col)
         return Observation(
@@ -149,8 +160,7 @@ class ObservationBuilder:
             static_objects=np.zeros((cfg.num_static, STATIC_FEATURES)), static_mask=np.zeros(cfg.num_static, bool),
             ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg)
 
-    def _neighbors(self, history, step, ego_col, origin, c, s, exclude, first=()):
-        cfg = self.config
+    def _neighbors(self, cfg, history, step, ego_col, origin, c, s, exclude, first=()):
         d = history.data
         cols = history.present(step)
         cols = cols[cols != ego_col]
@@ -182,8 +192,8 @@ class ObservationBuilder:
         mask[:n] = True
         return out, mask, [history.ids[k] for k in cols]
 
-    def _lanes(self, candidates: np.ndarray, limit: int, origin, c, s):
-        cfg, seg = self.config, self.segments
+    @staticmethod
+    def _lanes(cfg, seg, candidates: np.ndarray, limit: int, origin, c, s):
         out = np.zeros((limit, cfg.lane_points, LANE_FEATURES))
         speed = np.zeros(limit)
         mask = np.zeros(limit, bool)

@@ -9,7 +9,7 @@ import numpy as np
 
 from networks.lanemap import LaneMap
 
-from .observation import Observation
+from .observation import Observation, ObservationConfig
 from .trajectory import Trajectory
 from .vehicle import VehicleParams
 
@@ -31,11 +31,30 @@ class PlannerContext:
 
 @runtime_checkable
 class Planner(Protocol):
+    """What the bridge calls. Two optional members, read only when present:
+
+    - `observation_config: ObservationConfig` - the sizes the planner's model was trained with (the
+      observation builder uses them instead of the defaults);
+    - `neighbor_predictions: np.ndarray | None` - [M, H, >=2] ego-frame positions the last plan predicted
+      for the observation's neighbours, recorded in the run log as `neighbor_pred`.
+    """
+
     def reset(self, context: PlannerContext) -> None:
         """Called once per run before the first plan."""
 
     def plan(self, observation: Observation) -> Trajectory:
         """Return the rear-axle trajectory from now on (8 s at 0.1 s in the ego frame by default)."""
+
+
+def planner_observation_config(planner: object, default: ObservationConfig) -> ObservationConfig:
+    """The planner's own observation sizes (its optional `observation_config`), else `default`."""
+    config = getattr(planner, "observation_config", None)
+    return config if isinstance(config, ObservationConfig) else default
+
+
+def plan_points(dt: float, horizon: float = PLAN_HORIZON_S) -> int:
+    """Points of a plan recorded at the step `dt` over `horizon`, t = 0 included."""
+    return int(round(horizon / dt)) + 1
 
 
 def braking_fallback(speed: float, decel: float = 4.0, dt: float = 0.1, horizon: float = PLAN_HORIZON_S) -> Trajectory:

@@ -17,7 +17,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from .kinematics import BicycleState, bicycle_step, clip_inputs
+from .kinematics import BicycleState, clip_inputs
 from .trajectory import Trajectory
 from .vehicle import VehicleParams
 
@@ -304,14 +304,3 @@ class LQRTracker:
         # Keep the command what the plant executes: the steering angle saturates at +-max_steer.
         lo, hi = (-p.max_steer - state.steer) / self.dt, (p.max_steer - state.steer) / self.dt
         return accel, min(max(steer_rate, lo), hi)
-
-
-def track_step(
-    tracker: LQRTracker, state: BicycleState, ref: Trajectory, params: VehicleParams, dt: float
-) -> BicycleState:
-    """One closed-loop step: the tracker's command applied to the bicycle model for `dt`.
-
-    `ref` must count time from `state`'s instant; when a plan is reused across steps, shift its `t` back.
-    """
-    accel, steer_rate = tracker.control(state, ref)
-    return bicycle_step(state, accel, steer_rate, dt, params)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from sumo_bridge.kinematics import BicycleState, bicycle_step
-from sumo_bridge.tracker import LQRTracker, track_step
+from sumo_bridge.controlled import ControlledVehicle
+from sumo_bridge.tracker import LQRTracker
 from sumo_bridge.trajectory import Trajectory
 from sumo_bridge.vehicle import VehicleParams
 
@@ -145,8 +146,9 @@ def test_follows_a_stop_without_reversing_or_oscillating():
 def test_stopped_vehicle_stays_put_on_a_jittery_stopped_plan():
     rng = np.random.default_rng(0)
     tracker = LQRTracker(P)
-    state = BicycleState(10.0, 5.0, 0.3, 0.0, 0.0)
+    vehicle = ControlledVehicle(None, BicycleState(10.0, 5.0, 0.3, 0.0, 0.0), DT, params=P)
     for _ in range(100):
+        state = vehicle.state
         n = len(HORIZON)
         ref = Trajectory(
             t=HORIZON, x=10.0 + rng.normal(0, 0.02, n), y=5.0 + rng.normal(0, 0.02, n),
@@ -154,7 +156,7 @@ def test_stopped_vehicle_stays_put_on_a_jittery_stopped_plan():
         )
         accel, _ = tracker.control(state, ref)
         assert accel == 0.0
-        state = track_step(tracker, state, ref, P, DT)
+        state = vehicle.advance(ref)
     assert state.speed == 0.0 and (state.x, state.y) == (10.0, 5.0)
 
 

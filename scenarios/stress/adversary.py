@@ -20,45 +20,44 @@ from networks.lanemap import LaneMap
 from planners.diffusion.planner import row_trajectory
 from planners.diffusion.stitch import stitch
 from planners.guidance.planner import GuidedDiffusionPlanner
-from sumo_bridge.engine import PLAN_POINTS
+from sumo_bridge.controlled import ControlledVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.geometry import box_corners, boxes_overlap
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder, observed_route
-from sumo_bridge.planner import PlannerContext, braking_fallback
+from sumo_bridge.planner import PlannerContext, braking_fallback, plan_points
 from sumo_bridge.states import VehicleStates
-from sumo_bridge.tracked import TrackedVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.trajectory import Trajectory
 
 VIEW_SHARE = 0.9  # take the vehicle over once it is this deep inside the observation radius
 
 
 class Adversary:
-    """An ExternalAgent for sumo_bridge.engine.ClosedLoop."""
+    """An Agent for sumo_bridge.engine.ClosedLoop; it observes the ego through the run's one builder."""
 
     def __init__(self, session, lanemap: LaneMap, vehicle_id: str, ego_id: str, model: GuidedDiffusionPlanner,
-                 context: PlannerContext, replan_every: int = 2):
+                 context: PlannerContext, builder: ObservationBuilder, replan_every: int = 2):
         self.session, self.lanemap, self.ego_id, self.model = session, lanemap, ego_id, model
         self.target = vehicle_id
         self.vehicle_id: str | None = None  # set once it drives
         self.route_lanes = np.asarray(context.route_lanes)
         self.dt, self.replan_every = context.dt, max(1, int(replan_every))
-        self.builder = ObservationBuilder(lanemap, model.observation_config, ego_params=context.vehicle)
+        self.builder, self.config = builder, model.observation_config
         model.reset(context)
         self.events: list[dict] = []
         self.plans: dict[int, np.ndarray] = {}  # step -> [H, 3] world box-centre plan
         self.plan_s = 0.0
         self.num_plans = 0
-        self._tracked: TrackedVehicle | None = None
+        self._tracked: ControlledVehicle | None = None
         self.released = False  # handed back to SUMO: for good
         self._released_step: int | None = None
         self._ref: Trajectory | None = None
         self._ref_step = 0
 
-    # ---- ExternalAgent -------------------------------------------------------------------
+    # ---- Agent -----------------------------------------------------------------------------
     def overwrite(self, states: VehicleStates) -> None:
-        if self._tracked is not None and self.vehicle_id in states.ids:
-            self._tracked.write_into(states, states.row(self.vehicle_id))
+        if self._tracked is not None:
+            self._tracked.write_into(states)
 
     def act(self, k: int, states: VehicleStates, history: AgentHistory) -> None:
         if self.released:
@@ -85,13 +84,14 @@ class Adversary:
     def extras(self, steps: int) -> dict[str, np.ndarray]:
         if not self.plans:
             return {}
-        out = np.full((steps, PLAN_POINTS, 3), np.nan)
+        points = plan_points(self.dt)
+        out = np.full((steps, points, 3), np.nan)
         last = None
         end = steps if self._released_step is None else min(steps, self._released_step)
         for k in range(end):  # the plan in force at every step until the release (re-made every replan_every steps)
             last = self.plans.get(k, last)
             if last is not None:
-                n = min(len(last), PLAN_POINTS)
+                n = min(len(last), points)
                 out[k, :n] = last[:n]
         return {"adv_plan": out}
 
@@ -99,7 +99,7 @@ class Adversary:
     def _in_view(self, states: VehicleStates) -> bool:
         e, a = states.row(self.ego_id), states.row(self.target)
         dist = np.hypot(states.x[a] - states.x[e], states.y[a] - states.y[e])
-        return bool(dist <= VIEW_SHARE * self.builder.config.radius)
+        return bool(dist <= VIEW_SHARE * self.config.radius)
 
     def _touches_ego(self, states: VehicleStates) -> bool:
         if self.ego_id not in states.ids:
@@ -123,8 +123,7 @@ class Adversary:
         ext = ExternalVehicle(api, vid, route_id, api.vehicle.getTypeID(vid), params, self.lanemap)
         ext.detach(vid)
         api.vehicle.setColor(vid, (220, 30, 30, 255))
-        self._tracked = TrackedVehicle.from_center(ext, float(states.x[r]), float(states.y[r]),
-                                                   float(states.heading[r]), float(states.speed[r]), self.dt)
+        self._tracked = ControlledVehicle.take_over(ext, states, self.dt)
         self.vehicle_id = vid
         self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_takeover", "vehicle": vid,
                             "speed": float(states.speed[r])})
@@ -137,9 +136,9 @@ class Adversary:
             ego_col = history.column[self.ego_id]
             now = history.num_steps - 1
             xy = np.array([history.data["x"][now, ego_col], history.data["y"][now, ego_col]])
-            route = observed_route(self.builder.config, self.lanemap, xy, np.array([history.data["heading"][now, ego_col]]),
+            route = observed_route(self.config, self.lanemap, xy, np.array([history.data["heading"][now, ego_col]]),
                                    self.route_lanes)
-            obs = self.builder.build(history, self.ego_id, route, first=(self.vehicle_id,))
+            obs = self.builder.build(history, self.ego_id, route, first=(self.vehicle_id,), config=self.config)
             if not obs.neighbor_ids or obs.neighbor_ids[0] != self.vehicle_id:
                 return None
             x = self.model.sample(obs)

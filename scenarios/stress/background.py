@@ -17,7 +17,7 @@ from sumo_bridge.states import VehicleStates
 
 
 class ReplayedBackground:
-    """An ExternalAgent that places every recorded background vehicle at its recorded pose."""
+    """An Agent (sumo_bridge.engine) that places every recorded background vehicle at its recorded pose."""
 
     vehicle_id = None  # drives no single vehicle of its own
 

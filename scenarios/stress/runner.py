@@ -46,12 +46,12 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
     background beside the ego (a fresh guidance spec per run: energies keep trigger state)."""
     a = scn.adversary
 
-    def make(session, scene: Scene, context: PlannerContext) -> tuple:
+    def make(session, scene: Scene, context: PlannerContext, builder) -> tuple:
         agents: list = []
         if vehicle is not None:
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
-            agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, a.replan_every))
+            agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, builder, a.replan_every))
         if recording is not None:
             adversary = agents[0] if agents else None
             agents.append(ReplayedBackground(session, recording,
