@@ -19,6 +19,7 @@ from .observation import ObservationBuilder, observed_route
 from .planner import Planner, braking_fallback, plan_points, planner_observation_config
 from .states import VehicleStates
 from .trajectory import Trajectory
+from .vehicle import rear_axle_to_center
 
 
 class PlannedVehicle:
@@ -32,7 +33,7 @@ class PlannedVehicle:
         self.dt, self.replan_every, self.timings = vehicle.dt, max(1, int(replan_every)), timings
         self.config = planner_observation_config(planner, builder.config)
         self.events: list[dict] = []
-        self.plans = np.full((steps, plan_points(self.dt), 3), np.nan)  # [T, H, 3] rear axle, world, t = 0 first
+        self.plans = np.full((steps, plan_points(self.dt), 3), np.nan)  # RunLog.ego_plan
         self.steer = np.zeros(steps)
         self._predictions: dict[int, np.ndarray] = {}  # step -> [M, H, 2] world frame, from planners that predict
         self._ref: Trajectory | None = None
@@ -47,7 +48,7 @@ class PlannedVehicle:
             ego_state = np.array([st.speed, v.accel, yaw_rate(st, v.params), st.steer])
             self._ref = self._plan(ego_state, k, history)
         tic = time.perf_counter()
-        self.plans[k] = _resample(self._ref, self.dt, self.plans.shape[1])
+        self.plans[k] = _resample(self._ref, self.dt, self.plans.shape[1], v.params)
         v.follow(self._ref, (k % self.replan_every) * self.dt)
         self.steer[k] = v.state.steer
         if self.timings is not None:
@@ -90,13 +91,15 @@ class PlannedVehicle:
         return traj.to_world(*obs.origin)
 
 
-def _resample(traj: Trajectory, dt: float, points: int) -> np.ndarray:
-    """[points, 3] of the world-frame plan at dt spacing (NaN beyond its end)."""
+def _resample(traj: Trajectory, dt: float, points: int, params) -> np.ndarray:
+    """[points, 3] box-centre x, y, heading of the world-frame rear-axle plan at dt spacing from t = 0
+    (NaN beyond its end): the layout of every plan in the run log."""
     t = np.arange(points) * dt
     out = np.full((points, 3), np.nan)
     inside = t <= traj.t[-1] + 1e-9
-    out[inside, 0] = np.interp(t[inside], traj.t, traj.x)
-    out[inside, 1] = np.interp(t[inside], traj.t, traj.y)
+    x = np.interp(t[inside], traj.t, traj.x)
+    y = np.interp(t[inside], traj.t, traj.y)
     out[inside, 2] = np.interp(t[inside], traj.t, np.unwrap(traj.heading))
+    out[inside, 0], out[inside, 1] = rear_axle_to_center(x, y, out[inside, 2], params)
     return out
 

@@ -18,6 +18,9 @@ class RunLog:
     """States of every agent every step (box centres, world frame, NaN where an agent is absent).
 
     Shapes: T steps, N agents (every vehicle seen during the run, ghosts excluded), H plan points.
+    Every plan (`ego_plan`, extras `adv_plan`) has one layout: the plan in force at step k as box-centre
+    world x, y, heading at the step dt from t = 0 (row 0 is the vehicle's pose at step k), NaN beyond
+    the plan's end.
     """
 
     dt: float
@@ -31,7 +34,7 @@ class RunLog:
     heading: np.ndarray  # [T, N] rad, 0 = east, counter-clockwise
     speed: np.ndarray  # [T, N] m/s
     accel: np.ndarray  # [T, N] m/s^2 (longitudinal)
-    ego_plan: np.ndarray  # [T, H, 3] planned rear-axle x, y, heading in the world frame (NaN: none)
+    ego_plan: np.ndarray  # [T, H, 3] the ego's plan in force at each step (layout above; NaN: none)
     ego_steer: np.ndarray  # [T] front-wheel angle, rad
     ego_params: VehicleParams = field(default_factory=VehicleParams)
     events: list[dict] = field(default_factory=list)  # {"t": s, "kind": str, ...}, JSON-serialisable

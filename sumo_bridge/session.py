@@ -95,7 +95,10 @@ class SumoSession:
         self.api.simulationStep()
 
     def read_states(self) -> VehicleStates:
-        """Every (non-ghost) vehicle's box-centre state in one pass."""
+        """Every (non-ghost) vehicle's box-centre state: four libsumo getters per vehicle, sizes read once.
+
+        Measured against subscriptions (179 vehicles): getAllSubscriptionResults alone costs ~2x these
+        getters (it builds a dict per vehicle), per-vehicle getSubscriptionResults saves ~10 %."""
         v = self.api.vehicle
         ids = [i for i in v.getIDList() if not i.startswith(GHOST_PREFIX)]
         n = len(ids)

@@ -39,7 +39,8 @@ def test_run_directory_contents(idm_run):
     e = log.ego_index
     assert log.role[e] == ROLE_EGO and np.isfinite(log.x[:, e]).all()
     assert np.isfinite(log.ego_plan[5]).all()  # plans recorded in the world frame
-    assert np.hypot(*(log.ego_plan[5, 0, :2] - [log.x[5, e], log.y[5, e]])) < 3.0
+    # the run log's plan layout: box centres from t = 0, so row 0 is the ego's own pose (was the rear axle)
+    np.testing.assert_allclose(log.ego_plan[5, 0], [log.x[5, e], log.y[5, e], log.heading[5, e]], atol=1e-6)
     # the FCD output parses with sumolib and holds every vehicle of the run
     fcd_ids = {v.id for step in sumolib.xml.parse(str(run / "fcd.xml"), "timestep") for v in (step.vehicle or [])}
     assert set(log.agent_ids) <= fcd_ids

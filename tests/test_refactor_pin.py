@@ -18,7 +18,10 @@ PINNED = {
     "ego_end": [540.8754159430762, -5.205149200885563, 22.426370114714178],
     "adv_end": [561.2214263580481, -7.3762100939912525, 30.065016884004347],
     "noadv_ego_end": [541.4973102908755, -5.184640468655423],
-    "adv_plan_sum": 1034169.1719577599, "ego_plan_sum": 974295.4789232935, "bg_sum": 2672939.486087675,
+    # the plan sums changed once, by the one plan layout of the run log (box centres from t = 0; the ego's were
+    # rear-axle, the adversary's lacked t = 0): 974295.4789232935 and 1034169.1719577599 before; see
+    # test_closed_loop.test_run_directory_contents and test_stress.test_cut_in_moves_the_adversary_into_the_ego_lane
+    "adv_plan_sum": 1044624.4435178235, "ego_plan_sum": 976651.8298913836, "bg_sum": 2672939.486087675,
 }
 
 

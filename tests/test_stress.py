@@ -45,6 +45,9 @@ def test_cut_in_moves_the_adversary_into_the_ego_lane(cut_in):
     kinds = [ev["kind"] for ev in result["events"]]
     assert "adversary_takeover" in kinds
     assert log.extras["adv_plan"].shape[:2] == (log.num_steps, 81)
+    k = int(round(next(ev["t"] for ev in result["events"] if ev["kind"] == "adversary_takeover") / log.dt))
+    # the run log's plan layout: box centres from t = 0, row 0 the adversary's pose when it planned
+    np.testing.assert_allclose(log.extras["adv_plan"][k, 0, :2], [log.x[k, a], log.y[k, a]], atol=1e-6)
     assert "realism" in record["adv"] and np.isfinite(record["adv"]["realism"]["mean"])
 
 

@@ -45,7 +45,7 @@ class Adversary:
         self.builder, self.config = builder, model.observation_config
         model.reset(context)
         self.events: list[dict] = []
-        self.plans: dict[int, np.ndarray] = {}  # step -> [H, 3] world box-centre plan
+        self.plans: dict[int, np.ndarray] = {}  # step -> [H, 3] world box-centre plan from t = 0
         self.plan_s = 0.0
         self.num_plans = 0
         self._tracked: ControlledVehicle | None = None
@@ -148,7 +148,7 @@ class Adversary:
             cur = obs.neighbor_agents_past[0, -1]
             start = (float(cur[0]), float(cur[1]), float(np.arctan2(cur[3], cur[2])))
             centres = row_trajectory(stitch(row, cur, self.dt), start).to_world(*obs.origin)
-            self.plans[k] = np.stack([centres.x, centres.y, centres.heading], -1)[1:]
+            self.plans[k] = np.stack([centres.x, centres.y, centres.heading], -1)  # RunLog plan layout
             plan = centers_to_rear_axle(centres, tracked.params)
         except Exception as err:  # never stop the run: brake in lane and record why
             self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_fault",
