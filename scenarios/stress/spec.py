@@ -34,6 +34,7 @@ from networks.errors import UserError
 from networks.presets import NET_SUFFIXES, PRESETS, check_net_file
 from planners.guidance.config import ENERGIES, GuidanceSpec, parse_guidance
 from scenarios.nominal import NominalScenario
+from sumo_bridge.session import SessionConfig
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 
 RULES = ("cut_in", "lead_brake", "combined", "intersection")
@@ -43,7 +44,7 @@ DEFAULT_SET = ("cut-in-straight", "lead-brake-straight", "combined-straight", "i
 TOP_LEVEL = ("name", "description", "background", "scene", "adversary", "guidance")
 GUIDANCE_KEYS = ("sampler", "energy", "dps", "dapse", "rows")
 ADVERSARY_ROW = 1
-STEP_S = 0.1  # simulation step: replan_every counts these
+STEP_S = SessionConfig.step_length  # the simulation step: replan_every counts these
 LIBRARY_PACKAGE = "scenarios.stress.library"
 
 # NominalScenario field -> value kind (checked by _typed); TOML has no null, so optional fields are left out
