@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .frames import out_of_frame
+
 _UNIT = np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]])  # front-left, rear-left, rear-right, front-right
 
 
@@ -12,7 +14,7 @@ def box_corners(x, y, heading, length, width) -> np.ndarray:
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
     lx = _UNIT[:, 0] * length[..., None]
     ly = _UNIT[:, 1] * width[..., None]
-    return np.stack([x[..., None] + c * lx - s * ly, y[..., None] + s * lx + c * ly], axis=-1)
+    return np.stack(out_of_frame(lx, ly, x[..., None], y[..., None], c, s), axis=-1)
 
 
 def _axes(corners: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import numpy as np
 from networks.lanemap import LaneMap
 from networks.routes import intended_lanes
 
+from .frames import into_frame, points_out_of, rotate_into, vectors_into
 from .history import AgentHistory
 from .vehicle import VehicleParams, center_to_rear_axle
 
@@ -65,9 +66,7 @@ class Observation:
 
     def to_world(self, xy: np.ndarray) -> np.ndarray:
         """Ego-frame points [..., 2] -> world frame."""
-        c, s = np.cos(self.origin[2]), np.sin(self.origin[2])
-        return np.stack([self.origin[0] + c * xy[..., 0] - s * xy[..., 1],
-                         self.origin[1] + s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+        return points_out_of(xy, self.origin)
 
 
 @dataclass
@@ -94,10 +93,6 @@ class LaneSegments:
                 lanes.append(i)
                 limits.append(lm.speed_limit[i])
         return cls(np.array(pts), np.array(lefts), np.array(lanes), np.array(limits))
-
-
-def _rotate(xy: np.ndarray, c: float, s: float) -> np.ndarray:
-    return np.stack([c * xy[..., 0] + s * xy[..., 1], -s * xy[..., 0] + c * xy[..., 1]], axis=-1)
 
 
 def observed_route(config: ObservationConfig, lanemap: LaneMap, xy: np.ndarray, heading: np.ndarray,
@@ -179,9 +174,9 @@ class ObservationBuilder:
             for k, arr in w.items():
                 missing = ~np.isfinite(arr)
                 arr[missing] = np.broadcast_to(arr[first, np.arange(n)], arr.shape)[missing]
-            xy = _rotate(np.stack([w["x"] - origin[0], w["y"] - origin[1]], -1), c, s)
+            xy = np.stack(into_frame(w["x"], w["y"], origin[0], origin[1], c, s), -1)
             rel = w["heading"] - origin[2]
-            vel = _rotate(np.stack([w["speed"] * np.cos(w["heading"]), w["speed"] * np.sin(w["heading"])], -1), c, s)
+            vel = np.stack(rotate_into(w["speed"] * np.cos(w["heading"]), w["speed"] * np.sin(w["heading"]), c, s), -1)
             feats = np.concatenate([xy, np.cos(rel)[..., None], np.sin(rel)[..., None], vel,
                                     np.broadcast_to(history.width[cols], rel.shape)[..., None],
                                     np.broadcast_to(history.length[cols], rel.shape)[..., None],
@@ -203,9 +198,9 @@ class ObservationBuilder:
             keep = dist <= cfg.radius
             chosen = candidates[keep][np.argsort(dist[keep])][:limit]
             n = len(chosen)
-            xy = _rotate(seg.points[chosen] - origin[:2], c, s)
+            xy = vectors_into(seg.points[chosen] - origin[:2], c, s)
             direction = np.diff(xy, axis=1, append=xy[:, -1:] + (xy[:, -1:] - xy[:, -2:-1]))
-            left = _rotate(seg.left[chosen], c, s)
+            left = vectors_into(seg.left[chosen], c, s)
             out[:n, :, 0:2], out[:n, :, 2:4], out[:n, :, 4:6], out[:n, :, 6:8] = xy, direction, left, -left
             out[:n, :, 11] = 1.0  # traffic light unknown: no signal state yet
             speed[:n] = seg.speed_limit[chosen]

@@ -17,6 +17,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
+from .frames import rotate_into
 from .kinematics import BicycleState, clip_inputs
 from .trajectory import Trajectory
 from .vehicle import VehicleParams
@@ -265,11 +266,9 @@ class LQRTracker:
         p = self.params
         s, cx, cy, h_ref = self._project(ref, state.x, state.y)
         ch, sh = math.cos(h_ref), math.sin(h_ref)
-        dx, dy = state.x - cx, state.y - cy
-        e_y = -sh * dx + ch * dy
+        along, e_y = rotate_into(state.x - cx, state.y - cy, ch, sh)  # the vehicle in the reference point's frame
         v = state.speed
         kappa_now, kappa_next = self._curvature(ref, s, v)
-        along = ch * dx + sh * dy
         if (s <= 0.0 and along < 0.0) or (s >= ref.s[-1] and along > 0.0):
             # Behind the first point (a plan starting a step ahead, a vehicle lagging its plan) or past the
             # last: continue the path as an arc of the edge curvature. A straight continuation would read

@@ -6,6 +6,8 @@ from typing import Literal
 
 import numpy as np
 
+from .frames import into_frame, out_of_frame
+
 Frame = Literal["ego", "world"]
 
 
@@ -42,25 +44,25 @@ class Trajectory:
         """Express an ego-frame trajectory in the world frame given the ego rear-axle pose."""
         if self.frame == "world":
             return self
-        c, s = np.cos(origin_heading), np.sin(origin_heading)
+        x, y = out_of_frame(self.x, self.y, origin_x, origin_y, np.cos(origin_heading), np.sin(origin_heading))
         return Trajectory(
             t=self.t,
-            x=origin_x + c * self.x - s * self.y,
-            y=origin_y + s * self.x + c * self.y,
+            x=x,
+            y=y,
             heading=self.heading + origin_heading,
             frame="world",
             speed=self.speed,
         )
 
     def to_ego(self, origin_x: float, origin_y: float, origin_heading: float) -> "Trajectory":
+        """Express a world-frame trajectory in the ego frame of the given rear-axle pose."""
         if self.frame == "ego":
             return self
-        c, s = np.cos(origin_heading), np.sin(origin_heading)
-        dx, dy = self.x - origin_x, self.y - origin_y
+        x, y = into_frame(self.x, self.y, origin_x, origin_y, np.cos(origin_heading), np.sin(origin_heading))
         return Trajectory(
             t=self.t,
-            x=c * dx + s * dy,
-            y=-s * dx + c * dy,
+            x=x,
+            y=y,
             heading=self.heading - origin_heading,
             frame="ego",
             speed=self.speed,

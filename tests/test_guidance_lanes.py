@@ -14,7 +14,8 @@ from planners.guidance.dps import guidance_step
 from planners.guidance.dapse import PRESETS
 from planners.guidance.energies import DrivableArea, LaneChange
 from planners.guidance.energies.base import Scene
-from planners.guidance.geometry import scene_from_lanemap, world_to_ego
+from planners.guidance.geometry import scene_from_lanemap
+from sumo_bridge.frames import points_into
 
 torch.set_num_threads(1)
 
@@ -44,7 +45,7 @@ def test_lane_change_moves_adjacent_sample_into_ego_lane_on_a_curve():
     # an adversary driving along the adjacent lane, 10 m ahead, 20 m/s, 8 s
     s = s0 + 10.0 + 20.0 * 0.1 * np.arange(0, 81)
     wxy, wh = lm.to_xy(np.full(81, adj), s, np.zeros(81))
-    exy = world_to_ego(wxy, origin)
+    exy = points_into(wxy, origin)
     rel = wh - origin[2]
     A = 2
     traj = torch.zeros(1, A, 80, 4)
@@ -133,7 +134,7 @@ def test_dps_steps_bring_an_off_road_sample_back_on_a_curve():
     s = s0 + 20.0 * 0.1 * np.arange(0, 81)
     rightmost = int(lm.lanes_of(lm.edge_ids[lm.edge_of[ego_lane]])[0])
     wxy, wh = lm.to_xy(np.full(81, rightmost), s, np.full(81, -3.0))  # 3 m right of the rightmost lane: off-road
-    exy = world_to_ego(wxy, origin)
+    exy = points_into(wxy, origin)
     traj = torch.zeros(1, 1, 80, 4)
     traj[0, 0, :, :2] = torch.as_tensor(exy[1:], dtype=torch.float32)
     traj[0, 0, :, 2] = 1.0

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sumo_bridge.frames import into_frame
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import Observation, ObservationBuilder, observed_route
 from sumo_bridge.vehicle import VehicleParams, center_to_rear_axle
@@ -17,10 +18,9 @@ OBS_KEYS = ("neighbor_agents_past", "neighbor_mask", "lanes", "lanes_speed_limit
 
 def to_frame(x, y, heading, origin: np.ndarray) -> np.ndarray:
     """World poses -> [..., 4] (x, y, cos, sin) in the frame of origin (x, y, heading)."""
-    c, s = np.cos(origin[2]), np.sin(origin[2])
-    dx, dy = x - origin[0], y - origin[1]
+    fx, fy = into_frame(x, y, origin[0], origin[1], np.cos(origin[2]), np.sin(origin[2]))
     rel = heading - origin[2]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, np.cos(rel), np.sin(rel)], axis=-1)
+    return np.stack([fx, fy, np.cos(rel), np.sin(rel)], axis=-1)
 
 
 def joint_state(history: AgentHistory, obs: Observation, ego_id: str, step: int, future: int, n_pred: int,

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import torch
 
+from sumo_bridge.frames import rotate_into
+
 POINT_SLICES = {"neighbor_agents_past": [(0, 2)], "lanes": [(0, 2)], "route_lanes": [(0, 2)],
                 "static_objects": [(0, 2)], "current": [(0, 2)], "future": [(0, 2)]}
 VECTOR_SLICES = {"neighbor_agents_past": [(2, 4), (4, 6)], "lanes": [(2, 4), (4, 6), (6, 8)],
@@ -18,7 +20,8 @@ MASKS = {"neighbor_agents_past": "neighbor_mask", "lanes": "lane_mask", "route_l
 
 
 def _rotate(v: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    return torch.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], dim=-1)
+    """Vectors [..., 2] into the perturbed frame (cosine c, sine s of the yaw perturbation)."""
+    return torch.stack(rotate_into(v[..., 0], v[..., 1], c, s), dim=-1)
 
 
 def perturb(b: dict[str, torch.Tensor], p: float = 0.5, max_dy: float = 0.75, max_dyaw: float = 0.35,

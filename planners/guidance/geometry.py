@@ -14,21 +14,9 @@ import numpy as np
 import torch
 
 from networks.lanemap import LaneMap
+from sumo_bridge.frames import affine_into, points_into
 
 EPS = 1e-9
-
-
-def world_to_ego(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    c, s = np.cos(origin[2]), np.sin(origin[2])
-    d = np.asarray(xy, float) - origin[:2]
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-
-
-def ego_to_world_torch(xy: torch.Tensor, origin) -> torch.Tensor:
-    """Ego-frame points [..., 2] -> world frame, differentiably (for energies written in world terms)."""
-    o = torch.as_tensor(np.asarray(origin, float), dtype=xy.dtype)
-    c, s = torch.cos(o[2]), torch.sin(o[2])
-    return torch.stack([o[0] + c * xy[..., 0] - s * xy[..., 1], o[1] + s * xy[..., 0] + c * xy[..., 1]], -1)
 
 
 @dataclass
@@ -143,10 +131,7 @@ def road_edges(area, radius: float, spacing: float = 2.0, dtype=torch.float32, o
     from shapely.geometry import box
 
     if origin is not None:
-        c, s_ = np.cos(origin[2]), np.sin(origin[2])
-        # world -> ego: rotate by -heading about the origin
-        area = shapely.affinity.affine_transform(area, [c, s_, -s_, c, -(c * origin[0] + s_ * origin[1]),
-                                                         s_ * origin[0] - c * origin[1]])
+        area = shapely.affinity.affine_transform(area, affine_into(origin))
     clipped = area.intersection(box(-radius, -radius, radius, radius))
     lines = []
     for ring in shapely.get_parts(shapely.boundary(clipped)):
@@ -219,7 +204,7 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     lanes = lm.lanes_near(origin[:2], radius)
     lines, hw = [], []
     for i in lanes:
-        pts = world_to_ego(_resample(lm.centerline(int(i)), spacing), origin)
+        pts = points_into(_resample(lm.centerline(int(i)), spacing), origin)
         for part in _clip_window(pts, radius):
             if len(part) >= 2:
                 lines.append(part)
@@ -235,7 +220,7 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
         total += float(lm.length[back[0]])
     chain = back[:-1] + path
     pts = np.concatenate([lm.centerline(i) for i in chain])
-    ego_line = world_to_ego(_resample(pts, spacing), origin)
+    ego_line = points_into(_resample(pts, spacing), origin)
     ego_line = _clip_window(ego_line, max(radius, ahead))[0] if len(_clip_window(ego_line, max(radius, ahead))) else ego_line
     edges = road_edges(lm.drivable_area, max(radius, ahead), spacing, origin=np.asarray(origin, float))
     return SceneMap(Polylines.from_list(lines, hw), Polylines.from_list([ego_line], [0.5 * lm.width[ego]]), edges)

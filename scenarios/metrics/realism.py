@@ -29,6 +29,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from networks.errors import UserError
+from sumo_bridge.frames import rotate_into
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND, RunLog
 
 from ._common import agent_valid
@@ -82,9 +83,7 @@ def signals(log: RunLog, agents: np.ndarray) -> dict[str, np.ndarray]:
     x, y, h = take(log.x), take(log.y), take(log.heading)
     vx, vy = np.diff(x, axis=0) / SAMPLE_DT, np.diff(y, axis=0) / SAMPLE_DT  # [M-1, A], between samples
     ax, ay = np.diff(vx, axis=0) / SAMPLE_DT, np.diff(vy, axis=0) / SAMPLE_DT  # [M-2, A], at samples 1..M-2
-    hc, hs = np.cos(h[1:-1]), np.sin(h[1:-1])
-    acc_lon = ax * hc + ay * hs
-    acc_lat = -ax * hs + ay * hc
+    acc_lon, acc_lat = rotate_into(ax, ay, np.cos(h[1:-1]), np.sin(h[1:-1]))  # in the heading's frame
     out = {"acc_lon": acc_lon, "acc_lat": acc_lat, "jerk": np.diff(acc_lon, axis=0) / SAMPLE_DT,
            "speed": np.hypot(vx, vy)}
     return {name: v[np.isfinite(v)].ravel() for name, v in out.items()}
