@@ -18,6 +18,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 from networks.errors import UserError
+from networks.lanewalk import walk
 from networks.polylines import SegmentTable, best_per_point
 
 SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local
@@ -381,16 +382,9 @@ class LaneMap:
 
     def route_path(self, start_lane: int, min_length: float) -> list[int]:
         """Lanes from start_lane following successors (straightest, then same lane index) until
-        their summed length reaches min_length or the network ends. Internal lanes are included."""
-        path, total, cur = [int(start_lane)], float(self.length[start_lane]), int(start_lane)
-        while total < min_length and len(path) < 100_000:
-            options = self.successors[cur]
-            if options.size == 0:
-                break
-            cur = int(options[np.argmin([self.continuation_cost(cur, int(c)) for c in options])])
-            path.append(cur)
-            total += float(self.length[cur])
-        return path
+        their summed length (start_lane's included) reaches min_length or the network ends. Internal lanes
+        are included."""
+        return walk(self, start_lane, min_length, count_start=True)
 
     def continuation_cost(self, cur: int, nxt: int) -> float:
         """Turn angle from cur into nxt plus a small cost per lane-index change on the next normal lane."""

@@ -7,6 +7,7 @@ import numpy as np
 
 from .errors import UserError
 from .lanemap import LaneMap
+from .lanewalk import walk
 
 
 def edge_graph(lm: LaneMap) -> dict[int, set[int]]:
@@ -102,21 +103,7 @@ def lane_sequence(lm: LaneMap, lane: int, allowed: set[int], ahead_m: float = 20
     allowed successor (lane drop, acceleration lane) it moves to the neighbour lane that goes on,
     the way a driver must.
     """
-    seq, total, cur = [int(lane)], 0.0, int(lane)
-    while total < ahead_m and len(seq) < 200:
-        nxt = [int(j) for j in lm.successors[cur] if int(j) in allowed]
-        if not nxt:
-            side = [int(j) for j in (lm.left[cur], lm.right[cur]) if j >= 0 and int(j) in allowed
-                    and int(j) not in seq and any(int(k) in allowed for k in lm.successors[int(j)])]
-            if not side:
-                break
-            nxt = side
-        else:
-            nxt = [min(nxt, key=lambda j: lm.continuation_cost(cur, j))]
-        cur = nxt[0]
-        seq.append(cur)
-        total += float(lm.length[cur])
-    return seq
+    return walk(lm, lane, ahead_m, allowed=allowed, change_lanes=True, max_lanes=200)
 
 
 def intended_lanes(lm: LaneMap, visited: np.ndarray, allowed: np.ndarray, ahead_m: float = 200.0) -> np.ndarray:

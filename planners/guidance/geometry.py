@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from networks.lanemap import LaneMap
+from networks.lanewalk import walk
 from sumo_bridge.frames import affine_into, points_into
 
 EPS = 1e-9
@@ -213,11 +214,7 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     if ego < 0:
         ego = int(lanes[0]) if len(lanes) else 0
     path = lm.route_path(ego, ahead)
-    back = [ego]
-    total = 0.0
-    while total < behind and lm.predecessors[back[0]].size:
-        back.insert(0, int(lm.predecessors[back[0]][0]))
-        total += float(lm.length[back[0]])
+    back = walk(lm, ego, behind, forward=False, straightest=False)[::-1]  # first predecessors, ego last
     chain = back[:-1] + path
     pts = np.concatenate([lm.centerline(i) for i in chain])
     ego_line = points_into(_resample(pts, spacing), origin)

@@ -32,6 +32,7 @@ import numpy as np
 
 from networks.errors import UserError
 from networks.lanemap import LaneMap
+from networks.lanewalk import walk
 from networks.polyline import Polyline
 from sumo_bridge.session import GHOST_PREFIX
 from sumo_bridge.states import VehicleStates
@@ -76,20 +77,8 @@ def _path(lm: LaneMap, lanes: list[int]) -> _Path:
 
 
 def _chain(lm: LaneMap, lane: int, allowed: set[int], length: float, forward: bool) -> list[int]:
-    """Lanes after (or before) `lane` within `allowed`, straightest first, until `length` m are covered."""
-    out: list[int] = []
-    seen, total, cur = {lane}, 0.0, lane
-    while total < length:
-        nxt = [int(j) for j in (lm.successors[cur] if forward else lm.predecessors[cur]) if int(j) in allowed]
-        nxt = [j for j in nxt if j not in seen]
-        if not nxt:
-            break
-        c = cur
-        cur = min(nxt, key=(lambda j: lm.continuation_cost(c, j)) if forward else (lambda j: lm.continuation_cost(j, c)))
-        seen.add(cur)
-        out.append(cur)
-        total += float(lm.length[cur])
-    return out
+    """Lanes after (or before) `lane` within `allowed`, straightest first, each once, until `length` m are covered."""
+    return walk(lm, lane, length, forward=forward, allowed=allowed, revisit=False)[1:]
 
 
 def _cut(p: _Path, s0: np.ndarray | float, s1: np.ndarray | float):
