@@ -3,7 +3,8 @@
 # computed by different metric code are never compared unknowingly.
 METRICS_VERSION = 1
 
-from .adversary import AdversaryCollisionResult, adversary_collisions, adversary_index, agent_overlaps
+from ._common import overlaps
+from .adversary import AdversaryCollisionResult, adversary_collisions, adversary_index
 from .collisions import Collision, CollisionResult, classify_collision, is_at_fault, no_at_fault_collisions
 from .comfort import BOUNDS as COMFORT_BOUNDS
 from .comfort import ComfortResult, comfort, comfort_signals
@@ -28,7 +29,7 @@ __all__ = [
     "speed_limit_compliance", "lane_speed_limits", "SpeedLimitResult",
     "comfort", "comfort_signals", "ComfortResult", "COMFORT_BOUNDS",
     "ego_occupancy", "EgoOccupancy",
-    "adversary_collisions", "adversary_index", "agent_overlaps", "AdversaryCollisionResult",
+    "adversary_collisions", "adversary_index", "overlaps", "AdversaryCollisionResult",
     "realism_signals", "realism_histograms", "realism_deviation", "reference_histograms", "adversary_realism",
     "adversary_histograms", "pooled_deviation",
 ]

@@ -49,25 +49,29 @@ def bearings_from_rear_axle(log: RunLog) -> np.ndarray:
     return wrap_angle(ang)
 
 
-def ego_overlaps(log: RunLog) -> np.ndarray:
-    """[T, N] bool: does agent j's box overlap the ego's box at frame t (ego column False, absent agents False)."""
+def overlaps(log: RunLog, agent: int, corners: np.ndarray | None = None) -> np.ndarray:
+    """[T, N] bool: does agent j's box overlap `agent`'s box at frame t (column `agent` False, absent agents
+    False). `corners`: precomputed `all_corners(log)`. Only agents within the sum of bounding-circle radii
+    are tested: most pairs are far apart, and the separating-axis test is the cost."""
     T, N = log.x.shape
-    e = log.ego_index
+    a = agent
     out = np.zeros((T, N), bool)
+    corners = all_corners(log) if corners is None else corners
     valid = agent_valid(log)
-    ego_ok = ego_valid(log)
-    corners = all_corners(log)
-    # Agents that cannot touch the ego this frame are skipped (bounding-circle test).
     radius = 0.5 * np.hypot(log.length, log.width)
     with np.errstate(invalid="ignore"):
-        dist = np.hypot(log.x - log.x[:, e : e + 1], log.y - log.y[:, e : e + 1])
-        near = valid & (dist <= radius[None, :] + radius[e] + 1e-6)
-    near[:, e] = False
-    near &= ego_ok[:, None]
+        dist = np.hypot(log.x - log.x[:, a : a + 1], log.y - log.y[:, a : a + 1])
+        near = valid & valid[:, a : a + 1] & (dist <= radius[None, :] + radius[a] + 1e-6)
+    near[:, a] = False
     for t in np.flatnonzero(near.any(1)):
         js = np.flatnonzero(near[t])
-        out[t, js] = boxes_overlap(corners[t, e][None], corners[t, js])[0]
+        out[t, js] = boxes_overlap(corners[t, a][None], corners[t, js])[0]
     return out
+
+
+def ego_overlaps(log: RunLog) -> np.ndarray:
+    """[T, N] bool: `overlaps` of the ego's box (the metrics' common case)."""
+    return overlaps(log, log.ego_index)
 
 
 def first_overlap_frames(log: RunLog, overlaps: np.ndarray | None = None) -> np.ndarray:

@@ -25,10 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from sumo_bridge.geometry import boxes_overlap
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND, ROLE_EGO, RunLog
 
-from ._common import ToDict, agent_valid, all_corners, bearings_from_rear_axle, wrap_angle
+from ._common import ToDict, all_corners, bearings_from_rear_axle, overlaps, wrap_angle
 from .collisions import AT_FAULT_TYPES, BEHIND_ANGLE, classify_collision
 
 _ROLE_NAMES = {ROLE_EGO: "ego", ROLE_ADVERSARY: "adversary", ROLE_BACKGROUND: "background"}
@@ -53,24 +52,6 @@ def adversary_index(log: RunLog) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
-def agent_overlaps(log: RunLog, a: int, corners: np.ndarray | None = None) -> np.ndarray:
-    """[T, N] bool: does agent j's box overlap agent a's box at frame t (column a False, absent agents False).
-    Only agents within the sum of bounding-circle radii are tested."""
-    T, N = log.x.shape
-    out = np.zeros((T, N), bool)
-    corners = all_corners(log) if corners is None else corners
-    valid = agent_valid(log)
-    radius = 0.5 * np.hypot(log.length, log.width)
-    with np.errstate(invalid="ignore"):
-        dist = np.hypot(log.x - log.x[:, a : a + 1], log.y - log.y[:, a : a + 1])
-        near = valid & valid[:, a : a + 1] & (dist <= radius[None, :] + radius[a] + 1e-6)
-    near[:, a] = False
-    for t in np.flatnonzero(near.any(1)):
-        js = np.flatnonzero(near[t])
-        out[t, js] = boxes_overlap(corners[t, a][None], corners[t, js])[0]
-    return out
-
-
 def _bearings_from(log: RunLog, a: int) -> np.ndarray:
     """[T, N] angle of each agent's centre seen from agent a's rear axle, relative to a's heading."""
     offset = log.ego_params.center_offset * float(log.length[a]) / log.ego_params.length
@@ -92,7 +73,7 @@ def adversary_collisions(log: RunLog, released: int | None = None) -> AdversaryC
         return AdversaryCollisionResult(at_fault=False, collisions=[], adversary=None)
     e = log.ego_index
     corners = all_corners(log)
-    ov = agent_overlaps(log, a, corners)
+    ov = overlaps(log, a, corners)
     first = np.where(ov.any(0), ov.argmax(0), -1)
     adv_bearing = _bearings_from(log, a)
     ego_bearing = bearings_from_rear_axle(log)
