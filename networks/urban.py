@@ -56,11 +56,6 @@ def validate(p: UrbanGridParams) -> None:
     _check(0.0 <= p.attach_length <= 2000.0, f"attach_length={p.attach_length!r}, expected 0..2000 m")
 
 
-def junction_ids(p: UrbanGridParams) -> list[str]:
-    """netgenerate's grid junction ids: column letter + row index."""
-    return [f"{string.ascii_uppercase[c]}{r}" for c in range(p.columns) for r in range(p.rows)]
-
-
 def signalised_junctions(p: UrbanGridParams) -> list[str]:
     """The checkerboard half of the grid junctions that gets traffic lights."""
     return [f"{string.ascii_uppercase[c]}{r}" for c in range(p.columns) for r in range(p.rows) if (c + r) % 2 == 0]

@@ -34,12 +34,3 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     pb = np.einsum("mkd,nmad->nmak", b, axes)
     separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
     return ~separated.any(-1)
-
-
-def points_in_box(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """[P] bool: which of points [P, 2] lie inside the box with corners [4, 2]."""
-    o = corners[1]
-    u, v = corners[0] - o, corners[2] - o
-    d = np.asarray(points, float) - o
-    pu, pv = d @ u / (u @ u), d @ v / (v @ v)
-    return (pu >= 0) & (pu <= 1) & (pv >= 0) & (pv <= 1)

@@ -52,15 +52,6 @@ class Layer:
     def str_col(self, name: str) -> list[str]:
         return ["" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v) for v in self.cols[name]]
 
-    def subset(self, keep: np.ndarray) -> Layer:
-        """The rows where ``keep`` (bool mask) is true."""
-        return Layer(
-            self.name,
-            self.fids[keep],
-            None if self.geom is None else self.geom[keep],
-            {k: v[keep] for k, v in self.cols.items()},
-        )
-
 
 @dataclass(eq=False)
 class RawMap:

@@ -1,7 +1,6 @@
 """One entry point for guided sampling of the diffusion model: none, DPS or DAPSE, on a batch of one scene."""
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from planners.diffusion import solver
@@ -70,7 +69,3 @@ def guided_sample(spec: GuidanceSpec, model: DiffusionModel, b: dict, scene: Sce
                              order=getattr(spec.energy, "order", 0))
             x = recompute_headings(x, scene, rows)
     return traj_from_model(x)
-
-
-def to_numpy_rows(x: torch.Tensor) -> np.ndarray:
-    return x.detach().double().numpy()

@@ -87,10 +87,6 @@ class FrameRenderer:
 
     # --- per frame -------------------------------------------------------------------------
 
-    @property
-    def num_frames(self) -> int:
-        return self.view.log.num_steps
-
     def set_camera(self, k: int) -> None:
         x0, x1, y0, y1 = self.limits[k]
         self.ax.set_xlim(x0, x1)

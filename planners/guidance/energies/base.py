@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
 import torch
 
 from ..geometry import SceneMap
@@ -177,9 +176,3 @@ def coverage_circles(traj: torch.Tensor, scene: Scene, rows, n: int = 3,
     centres = centre[..., None, :] + offs[None, :, None, :, None] * h[..., None, :]
     radius = torch.sqrt(W ** 2 + (L / n) ** 2) / 2.0 - 0.2
     return centres, radius
-
-
-def as_rows(rows) -> tuple[int, ...]:
-    if isinstance(rows, (int, np.integer)):
-        return (int(rows),)
-    return tuple(int(r) for r in rows)

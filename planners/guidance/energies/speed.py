@@ -19,10 +19,6 @@ def speed_band(pos: torch.Tensor, v_low: float, v_high: float, dt: float, start:
     return (torch.relu(v - v_high) ** 2 + torch.relu(v_low - v) ** 2).mean(-1)
 
 
-def step_speeds(pos: torch.Tensor, dt: float) -> torch.Tensor:
-    return smooth_norm(step_velocity(pos, dt))
-
-
 @dataclass
 class TargetSpeed(Stateless):
     v_low: float
