@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .frames import out_of_frame
+
 _UNIT = np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]])  # front-left, rear-left, rear-right, front-right
 
 
@@ -12,7 +14,7 @@ def box_corners(x, y, heading, length, width) -> np.ndarray:
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
     lx = _UNIT[:, 0] * length[..., None]
     ly = _UNIT[:, 1] * width[..., None]
-    return np.stack([x[..., None] + c * lx - s * ly, y[..., None] + s * lx + c * ly], axis=-1)
+    return np.stack(out_of_frame(lx, ly, x[..., None], y[..., None], c, s), axis=-1)
 
 
 def _axes(corners: np.ndarray) -> np.ndarray:
@@ -32,12 +34,3 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     pb = np.einsum("mkd,nmad->nmak", b, axes)
     separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
     return ~separated.any(-1)
-
-
-def points_in_box(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """[P] bool: which of points [P, 2] lie inside the box with corners [4, 2]."""
-    o = corners[1]
-    u, v = corners[0] - o, corners[2] - o
-    d = np.asarray(points, float) - o
-    pu, pv = d @ u / (u @ u), d @ v / (v @ v)
-    return (pu >= 0) & (pu <= 1) & (pv >= 0) & (pv <= 1)
