@@ -10,7 +10,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from scenarios.batch.store import done_count
+
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = """

@@ -11,6 +11,8 @@ import pytest
 from scenarios.batch import BatchOptions, ResultStore, load_grid, run_batch
 from scenarios.batch.report import build_report
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 TINY = """
 name = "tiny"
 [grid]

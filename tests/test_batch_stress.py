@@ -16,6 +16,8 @@ from scenarios.stress.spec import library_names, load_scenario
 from scenarios.stress.table import load_records
 from sumo_bridge_cli.main import main
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 EMPTY_SCENE = """
 name = "empty-lead"
 [scene]

@@ -17,6 +17,8 @@ from sumo_bridge.geometry import box_corners, boxes_overlap
 from sumo_bridge.session import SessionConfig, SumoSession
 from sumo_bridge.vehicle import VehicleParams
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 
 def _routes(path, edges):
     path.write_text(f"""<routes>

@@ -11,6 +11,8 @@ from scenarios.nominal import NominalScenario
 from scenarios.runner import run_nominal
 from sumo_bridge.runlog import ROLE_EGO, RunLog
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 
 @pytest.fixture(scope="module")
 def idm_run(tmp_path_factory):

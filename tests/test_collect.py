@@ -8,6 +8,8 @@ from planners.data.collect import collect
 from planners.data.recipe import Recipe
 from planners.data.shards import load_shards, read_manifest
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 TINY = dict(sims=2, record_s=12.0, warmup_s=4.0, egos_per_time=3, urban_share=0.0)
 
 

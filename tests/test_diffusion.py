@@ -20,6 +20,8 @@ from planners.diffusion.train import TrainConfig, train
 from tests.test_collect import TINY, tiny_data  # noqa: F401  (module fixture reused)
 from planners.data.shards import load_shards
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 SMALL = dict(dim=32, heads=2, mixer_depth=1, fusion_depth=1, decoder_depth=2, ssds_dual=1)
 
 

@@ -10,6 +10,8 @@ from scenarios.nominal import NominalScenario
 from scenarios.runner import run_nominal
 from sumo_bridge.runlog import RunLog
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 
 @pytest.mark.parametrize("decoder", ["dit", "ssds"])
 def test_shipped_weights_load_with_their_model_card(decoder):

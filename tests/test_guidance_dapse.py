@@ -5,6 +5,7 @@ level samples p(x0 | x_t) of the tilted distribution exactly at Langevin converg
 """
 from __future__ import annotations
 
+import pytest
 import torch
 
 from planners.diffusion import sde
@@ -33,6 +34,7 @@ def r_exact(t):
     return (1 / S0 ** 2 + a * a / (s * s)) ** -0.5
 
 
+@pytest.mark.slow
 def test_dapse_matches_tilted_gaussian():
     cov = torch.linalg.inv(torch.eye(2, dtype=torch.float64) / S0 ** 2 + BETA * A)
     mean = cov @ (MU0 / S0 ** 2 + BETA * A @ C)

@@ -128,6 +128,7 @@ def test_malformed_toml_and_cli_exit_2(tmp_path, capsys):
     assert rc == 2 and "do not exist" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_dps_steps_bring_an_off_road_sample_back_on_a_curve():
     lm, ego_lane, adj, s0, origin = _curved_setup()
     smap = scene_from_lanemap(lm, origin)

@@ -20,6 +20,8 @@ from planners.guidance.geometry import scene_from_observation
 from planners.guidance.planner import GuidedDiffusionPlanner
 from planners.guidance.sampling import guided_sample, scene_from_raw
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 torch.set_num_threads(1)
 
 

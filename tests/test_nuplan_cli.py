@@ -9,6 +9,8 @@ from shapely.geometry import LineString
 from networks.nuplan.testmaps import LAS_VEGAS_ORIGIN, grid_city, straight, straight_builder
 from sumo_bridge_cli.main import main
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 OX, OY = LAS_VEGAS_ORIGIN
 
 

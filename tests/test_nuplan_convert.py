@@ -9,6 +9,8 @@ from networks.nuplan.fidelity import SHAPE_TOL
 from networks.nuplan.idmap import IdMap
 from networks.nuplan.testmaps import LAS_VEGAS_ORIGIN, TEST_MAPS
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 OX, OY = LAS_VEGAS_ORIGIN
 
 

@@ -11,6 +11,8 @@ from scenarios.render.camera import follow
 from sumo_bridge_cli.main import main
 from tests.render_helpers import make_run, with_adversary
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 S = DEFAULT_STYLE
 
 

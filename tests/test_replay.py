@@ -9,6 +9,8 @@ from sumo_bridge.runlog import RunLog
 from sumo_bridge_cli.main import main
 from tests.render_helpers import make_run, with_adversary
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):

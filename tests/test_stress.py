@@ -15,6 +15,8 @@ from scenarios.stress.spec import load_scenario
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 from sumo_bridge_cli.main import main
 
+pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
+
 
 def _adv_log(out, record) -> tuple[RunLog, dict]:
     run = out / record["adv"]["run"]
