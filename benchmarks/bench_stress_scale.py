@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -64,7 +65,13 @@ def run_engine(label: str, args: list[str], out: Path, hook: Path, tmp: Path) ->
     if proc.returncode != 0:
         sys.exit(f"{label} failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
     last = [ln for ln in proc.stdout.splitlines() if "jobs in the grid" in ln]
-    return {"label": label, "wall_s": wall, "starts": _starts(counter), "line": last[-1] if last else ""}
+    conn = sqlite3.connect(out / "results.sqlite")
+    try:
+        keys = conn.execute("SELECT COUNT(*) FROM scenes").fetchone()[0]
+    finally:
+        conn.close()
+    return {"label": label, "wall_s": wall, "starts": _starts(counter), "keys": keys,
+            "line": last[-1] if last else ""}
 
 
 def run_before(ref: str, duration: float, hook: Path, tmp: Path) -> dict | None:
@@ -115,7 +122,7 @@ def main() -> None:
         rows = [done[label] for label, _ in plan]
         before = run_before(args.before, args.duration, hook, tmp) if args.before else None
     print(f"{jobs} stress jobs ({len(SCENES)} scenes x {len(PLANNERS)} planners x {SEEDS} seeds, "
-          f"{args.duration:g} s each), {len(SCENES) * SEEDS} scene keys")
+          f"{args.duration:g} s each), {rows[0]['keys']} scene keys (scenes with equal nominal set-ups share one)")
     print(f"{'engine':<8} {'wall s':>8} {'speed-up':>9} {'SUMO starts':>12} {'per job':>8}")
     base = rows[0]["wall_s"]
     for r in rows:

@@ -21,9 +21,9 @@ from .registry import JobOutcome, kind_of, scene_of
 from .task import SCENE, RunRecord, RunTask
 
 HARD_TIMEOUT_GRACE_S = 15.0  # the engines kill a worker this long after the soft timeout
-# imported once per worker before its first task (the local pool's forkserver, Ray's worker set-up hook):
-# the bridge, the runner and the stress bench with torch and the guided model
-PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm", "scenarios.stress.runner"]
+# imported once per worker before its first task (the local pool's forkserver, Ray's worker set-up hook).
+# Not torch: with torch imported in the forkserver, two forked workers ran stress jobs ~25 % slower.
+PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm"]
 
 
 def preload() -> None:
