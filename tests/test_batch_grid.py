@@ -12,6 +12,7 @@ from scenarios.batch import load_grid
 from scenarios.batch.identity import config_hash
 from scenarios.batch.values import expand
 from scenarios.grids import example_grid
+from sumo_bridge_cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -172,12 +173,16 @@ def test_stress_identity_covers_the_parsed_scene_and_the_weights(tmp_path):
     assert same.hash == idm.hash and other.hash != idm.hash and other.scene_key == idm.scene_key
 
 
-def test_two_scenes_of_one_name_and_bad_scene_files_fail_before_running(tmp_path):
+def test_two_scenes_of_one_name_and_bad_scene_files_fail_before_running(tmp_path, capsys):
     (tmp_path / "scenes").mkdir()
     (tmp_path / "scenes" / "a.toml").write_text(SCENE)
     (tmp_path / "scenes" / "b.toml").write_text(SCENE)
     with pytest.raises(UserError, match="two scene files are named 'my-cut-in'"):
         load_grid(write(tmp_path, '[grid]\nscenarios = ["scenes/*.toml"]\n'))
     (tmp_path / "bad.toml").write_text(SCENE.replace("density = 11.0", "densty = 11.0"))
-    assert_refused(write(tmp_path, '[grid]\nscenarios = ["nominal", "bad.toml"]\n'), "densty")
-    assert_refused(write(tmp_path, '[grid]\nscenarios = ["no-such-scene"]\n'), "unknown stress scenario")
+    for text, message in (('[grid]\nscenarios = ["nominal", "bad.toml"]\n', "densty"),
+                          ('[grid]\nscenarios = ["no-such-scene"]\n', "unknown stress scenario")):
+        out = tmp_path / "out"
+        assert main(["batch", str(write(tmp_path, text)), "-o", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0] and not out.exists()

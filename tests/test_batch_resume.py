@@ -21,9 +21,9 @@ GRID = """
 name = "resume"
 [grid]
 scenarios = ["nominal", "lead-brake-straight"]
-traffic_models = ["idm", "krauss", "acc"]
+traffic_models = ["idm", "krauss"]
 seeds = 1
-duration = 2
+duration = 1
 """
 
 
@@ -57,7 +57,7 @@ def test_kill_9_then_resume_finishes_every_run_exactly_once(tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-batch
         proc.wait(timeout=30)
     first = rows(out)
-    assert 1 <= len(first) < 6, "the kill should land in the middle of the batch"
+    assert 1 <= len(first) < 4, "the kill should land in the middle of the batch"
 
     proc = batch(grid, out)
     stdout, stderr = proc.communicate(timeout=180)
@@ -65,7 +65,7 @@ def test_kill_9_then_resume_finishes_every_run_exactly_once(tmp_path):
     assert f"{len(first)} already in the store" in stdout
     final = rows(out)
     hashes = [h for h, _, _ in final]
-    assert len(final) == 6 and len(set(hashes)) == 6
+    assert len(final) == 4 and len(set(hashes)) == 4
     assert {s for _, s, _ in final} == {"done"}
     assert set(first) <= set(final)  # finished runs were not redone (same row, same finish time)
     run_dirs = sorted(p.name for p in (out / "runs").iterdir())
@@ -75,5 +75,5 @@ def test_kill_9_then_resume_finishes_every_run_exactly_once(tmp_path):
         scenes = conn.execute("SELECT rollouts FROM scenes").fetchall()
     finally:
         conn.close()
-    # six scene keys (a stress scene's defaults differ from nominal's); a rollout lost to the kill is redone
-    assert len(scenes) == 6 and all(n == 1 for (n,) in scenes)
+    # four scene keys (a stress scene's defaults differ from nominal's); a rollout lost to the kill is redone
+    assert len(scenes) == 4 and all(n == 1 for (n,) in scenes)

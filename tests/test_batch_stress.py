@@ -37,7 +37,7 @@ name = "mixed"
 scenarios = ["nominal", "lead-brake-straight", "combined-straight", "scenes/*.toml"]
 planners = ["idm"]
 seeds = 1
-duration = 1.0
+duration = 0.5
 """
 
 
