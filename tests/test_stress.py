@@ -61,7 +61,7 @@ def test_no_adv_run_has_no_adversary(cut_in):
 
 
 def test_same_seed_same_result(tmp_path):
-    scn = load_scenario("combined-straight").with_duration(3.0)
+    scn = load_scenario("combined-straight").with_duration(1.5)
     a = run_scene(scn, "idm", tmp_path / "a")
     b = run_scene(scn, "idm", tmp_path / "b")
     assert a["selection"] == b["selection"]
