@@ -94,6 +94,8 @@ BAD = [
     ("[grid]\nplanners = ['idm']\nguidance = ['missing.toml']\n", "guidance file"),
     ("[batch]\ntimeout_s = 0\n", "timeout_s"),
     ("[grid\n", "not valid TOML"),
+    ('name = "../../x"\n', "must be letters, digits"),
+    ("[grid]\nseeds = 100000000\n", "split the grid"),
 ]
 
 
@@ -186,3 +188,18 @@ def test_two_scenes_of_one_name_and_bad_scene_files_fail_before_running(tmp_path
         assert main(["batch", str(write(tmp_path, text)), "-o", str(out)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0] and not out.exists()
+
+
+def test_a_timeout_that_is_not_a_number_is_refused(tmp_path, capsys):
+    grid = write(tmp_path, "[grid]\nduration = 1\n")
+    for value in ("nan", "inf", "-3"):
+        assert main(["batch", str(grid), "-o", str(tmp_path / "out"), "--timeout", value]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--timeout" in err[0]
+    assert not (tmp_path / "out" / "results.sqlite").exists()
+
+
+def test_a_grid_named_by_its_file_gets_a_directory_name(tmp_path):
+    path = tmp_path / "my sweep (v2).toml"
+    path.write_text("[grid]\nduration = 1\n")
+    assert load_grid(path).name == "my-sweep-v2"

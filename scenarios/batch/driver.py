@@ -7,6 +7,7 @@ rows, so a batch killed at any point finishes the rest without redoing, duplicat
 """
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import sys
@@ -105,8 +106,8 @@ def _clean_partials(runs_dir: Path) -> None:
 def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
     if opts.workers is not None and opts.workers < 1:
         raise UserError(f"--workers must be >= 1, got {opts.workers}")
-    if opts.timeout_s is not None and opts.timeout_s <= 0:
-        raise UserError(f"--timeout must be positive, got {opts.timeout_s}")
+    if opts.timeout_s is not None and not (math.isfinite(opts.timeout_s) and opts.timeout_s > 0):
+        raise UserError(f"--timeout must be a positive number of seconds, got {opts.timeout_s}")
     out = Path(opts.out)
     try:
         lock = lock_batch_dir(out)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +40,7 @@ from .registry import NOMINAL_TIMEOUT, factor_names, normalise, scenario_kinds, 
 from .traffic import TrafficSpec, parse_traffic_models
 from .values import expand, fail
 
+NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # a grid name is a directory name, never a path
 HASH_VERSION = 1
 MAX_RUNS = 100_000
 TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
@@ -145,7 +147,13 @@ def parse_grid(data: dict, path: Path, text: str = "") -> Grid:
     if unknown:
         raise UserError(f"grid {path.name}: unknown key {unknown[0]!r} at the top level; "
                         f"expected {', '.join(TOP_LEVEL)} (factors go under [grid])")
-    name = str(data.get("name", path.stem.removesuffix(".grid")))
+    if "name" in data:
+        name = str(data["name"])
+        if not NAME.fullmatch(name):
+            raise fail("name", f"{name!r} must be letters, digits, '.', '_' or '-' (it names the default batch "
+                               "directory runs/<name>)")
+    else:  # the file's stem, made a directory name
+        name = re.sub(r"[^A-Za-z0-9_.-]+", "-", path.stem.removesuffix(".grid")).strip(".-")[:100] or "grid"
     timeout = _batch_options(data.get("batch", {}))
     ray = _ray_options(data.get("ray", {}))
     runs = expand_grid(_table(data.get("grid", {}), "[grid]"), path.parent)
@@ -211,6 +219,8 @@ def _seeds(raw: Any) -> list[int]:
     if isinstance(raw, int) and not isinstance(raw, bool):
         if raw < 1:
             raise fail("seeds", f"{raw} must be >= 1 (the first N seeds), a list or a range table")
+        if raw > MAX_RUNS:
+            raise fail("seeds", f"{raw} seeds make more than {MAX_RUNS} runs; split the grid")
         return list(range(raw))
     levels = expand("seeds", raw, integer=True)
     for v in levels:
