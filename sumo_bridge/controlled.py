@@ -74,9 +74,10 @@ class ControlledVehicle:
 
     def write_into(self, states) -> None:
         """Our state is the truth: SUMO's echo of the pushed pose is replaced by it, the row marked controlled."""
-        if self.id not in states.ids:
+        try:
+            row = states.row(self.id)
+        except ValueError:  # not in the simulation this step
             return
-        row = states.row(self.id)
         cx, cy = self.center()
         states.x[row], states.y[row] = cx, cy
         states.heading[row], states.speed[row], states.accel[row] = self.state.heading, self.state.speed, self.accel

@@ -11,7 +11,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 from .values import check_number, fail
 
@@ -31,7 +31,7 @@ class JobOutcome:
 
 
 # run(params, traffic, net_path, planner, out, rollout, guidance file) -> JobOutcome
-RunFn = Callable[[dict, dict, Path, str, Path, Any, "str | None"], JobOutcome]
+RunFn = Callable[[dict, dict, Path, str, Path, Any, Optional[str]], JobOutcome]
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,7 @@ def _stress(name: str, base_dir: Path, where: str, i: int) -> list:
         raise fail(f"{where}[{i}]", f"{err}; or {NOMINAL!r}") from None
 
 
-def kind_of(scenario: str, stress: dict | None) -> ScenarioKind:
+def kind_of(stress: dict | None) -> ScenarioKind:
     """The kind a worker runs: nominal, or the stress scene the task carries (scene files need not exist there)."""
     if stress is None:
         return nominal_kind()

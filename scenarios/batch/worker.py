@@ -171,7 +171,7 @@ def _job(task: RunTask, net_path: Path, out: Path, scene_dir: Path | None) -> Jo
     if scene_dir is None or not Rollout.exists(scene_dir):
         raise RuntimeError(f"the scene rollout {task.scene_key} is missing at {scene_dir}")
     rollout = Rollout.load(scene_dir)
-    kind = kind_of(task.scenario, task.stress)
+    kind = kind_of(task.stress)
     with tempfile.TemporaryDirectory(prefix="sumo-bridge-guidance-") as tmp:
         guidance = None
         if task.guidance is not None:  # shipped as text: a Ray node need not have the driver's file
