@@ -5,8 +5,24 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 
+from networks.bounds import SEED, Bound
 from networks.presets import DEFAULT_NETWORK
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
+
+
+# What each numeric scene field may be, wherever it comes from (flags, grids, scene files): a run of
+# 1e7 s allocates without bound, nan hangs SUMO; the highs are far beyond any sensible scene.
+SCENE_BOUNDS: dict[str, Bound] = {
+    "duration": Bound(0.0, 3600.0, above=True),  # s
+    "seed": SEED,
+    "density": Bound(0.0, 150.0),  # vehicles/km/lane: 150 is bumper to bumper
+    "flow": Bound(0.0, 5000.0),  # vehicles/h/lane: more than twice a lane's capacity
+    "ego_start": Bound(0.0, 1e6),  # m
+    "ego_lane": Bound(0, 63, integer=True),
+    "ego_speed": Bound(0.0, 100.0),  # m/s
+    "warmup": Bound(0.0, 3600.0),  # s
+    "side_traffic": Bound(0.0, 10.0),  # share of the main flow
+}
 
 
 @dataclass
@@ -27,6 +43,14 @@ class NominalScenario:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def check(self, where: str = "scene") -> "NominalScenario":
+        """Every numeric field within SCENE_BOUNDS (None allowed where the field is optional)."""
+        for key, bound in SCENE_BOUNDS.items():
+            value = getattr(self, key)
+            if value is not None:
+                bound.check(f"{where}: {key}", value)
+        return self
 
     def key(self) -> str:
         """Identity of the scene (not of the planner): the expert rollout is cached under it."""

@@ -21,6 +21,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from networks.errors import UserError
+from networks.files import check_xml, file_error, reading
 from networks.sumo_tools import find_tool, tool_env
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_EGO, RunLog
 
@@ -28,6 +29,7 @@ CONFIG, TYPES, VIEW, ADV_FCD = "replay.sumocfg", "replay.types.add.xml", "replay
 ADV_TYPE = "replay.adversary"
 COLOURS = {"ego": "21,96,255", "adversary": "224,22,43", "background": "110,106,125"}  # the renders' roles
 GHOST_PREFIX = "ghost."
+FCD, FCD_HINT = "FCD file", "re-run the scenario"
 
 
 @dataclass
@@ -62,17 +64,17 @@ def _records(path: str | Path, attrs: list[str]):
     order; a full DOM parse is ten times slower on a 5 MB file)."""
     import sumolib  # noqa: PLC0415
 
-    try:
+    with reading(path, FCD, FCD_HINT):
         yield from sumolib.xml.parse_fast_nested(str(path), "timestep", ["time"], "vehicle", attrs)
-    except (OSError, UnicodeDecodeError) as err:
-        raise UserError(f"cannot read the FCD file {path}: {err}") from err
 
 
 def parse_fcd(path: str | Path) -> tuple[np.ndarray, dict[str, str]]:
     """(timestep times [S], {vehicle id: vType}) of an FCD file, ghosts excluded; parsed with sumolib."""
     import sumolib  # noqa: PLC0415
 
-    times = [float(ts.time) for ts in sumolib.xml.parse_fast(str(path), "timestep", ["time"])]
+    check_xml(path, "fcd-export", FCD, FCD_HINT)  # the line parser below would take a truncated file as whole
+    with reading(path, FCD, FCD_HINT):
+        times = [float(ts.time) for ts in sumolib.xml.parse_fast(str(path), "timestep", ["time"])]
     types: dict[str, str] = {}
     for _, v in _records(path, ["id", "type"]):
         if not v.id.startswith(GHOST_PREFIX):
@@ -90,8 +92,9 @@ def _vtypes(run_dir: Path, log: RunLog, types: dict[str, str]) -> list[str]:
     by_id: dict[str, dict[str, str]] = {}
     routes = run_dir / "routes.rou.xml"
     if routes.is_file():
-        for vt in sumolib.xml.parse(str(routes), "vType"):
-            by_id[vt.id] = dict(vt.getAttributes())
+        with reading(routes, "route file", FCD_HINT):
+            for vt in sumolib.xml.parse(str(routes), "vType"):
+                by_id[vt.id] = dict(vt.getAttributes())
     index = {str(a): i for i, a in enumerate(log.agent_ids)}
     role_of_type: dict[str, str] = {}
     for vid, t in types.items():
@@ -114,11 +117,14 @@ def _adversary_fcd(src: Path, dst: Path, adv_ids: set[str]) -> None:
     """Copy the FCD, giving the adversary the recoloured clone type (one pass, line by line)."""
     pat = re.compile(r'(<vehicle id="([^"]+)".*?type=")([^"]*)(")')
     with open(src, encoding="utf-8") as fin, open(dst, "w", encoding="utf-8") as fout:
-        for line in fin:
-            m = pat.search(line)
-            if m and m.group(2) in adv_ids:
-                line = line[: m.start(3)] + ADV_TYPE + line[m.end(3):]
-            fout.write(line)
+        try:
+            for line in fin:
+                m = pat.search(line)
+                if m and m.group(2) in adv_ids:
+                    line = line[: m.start(3)] + ADV_TYPE + line[m.end(3):]
+                fout.write(line)
+        except UnicodeDecodeError as err:  # write errors stay OSErrors: the caller names the output folder
+            raise file_error(src, FCD, err, FCD_HINT) from None
 
 
 def _rel(path: Path, base: Path) -> str:
@@ -139,15 +145,15 @@ def write_replay(run_dir: str | Path, out_dir: str | Path | None = None) -> Repl
     net = Path(result.get("config", {}).get("net_path", ""))
     if not net.is_file():
         raise UserError(f"the run's network {net} is gone (it lives in the network cache); re-run to rebuild it")
+    log = read_log(run / "runlog.npz")[0]
+    times, types = parse_fcd(fcd)
+    if not len(times):
+        raise UserError(f"{fcd} holds no time steps")
     out = Path(out_dir) if out_dir is not None else run
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UserError(f"cannot write replay files to {out}: {err.strerror or err}") from err
-    log = read_log(run / "runlog.npz")[0]
-    times, types = parse_fcd(fcd)
-    if not len(times):
-        raise UserError(f"{fcd} holds no time steps")
     step = float(result.get("config", {}).get("step_length", log.dt))
     adv_ids = {str(a) for a in log.agent_ids[log.role == ROLE_ADVERSARY]}
     try:

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from networks.errors import UserError
+from networks.files import CORRUPT, expect, load_json, one_line
 from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.states import VehicleStates
@@ -23,6 +26,7 @@ from .scene import EGO_ID, Scene, insert_ego, start_session, write_demand
 
 ROLLOUT_VERSION = 2  # 2: runs end on the route's last edge, whatever its id (was the expert cache's version)
 LOG_FILE, NO_EGO_FILE = "rollout.npz", "no-ego.json"
+ROLLOUT_HINT = ""  # the batch driver removes and recomputes a corrupt rollout
 
 
 @dataclass
@@ -55,15 +59,35 @@ class Rollout:
 
     @classmethod
     def load(cls, directory: str | Path) -> "Rollout":
+        """The saved rollout; a corrupt one is a UserError naming its file (callers may recompute it)."""
         directory = Path(directory)
         if (directory / NO_EGO_FILE).is_file():
-            return cls(None, json.loads((directory / NO_EGO_FILE).read_text())["reason"])
-        return cls(RunLog.load(directory / LOG_FILE))
+            path = directory / NO_EGO_FILE
+            doc = load_json(path, "scene rollout", ROLLOUT_HINT)
+            expect(isinstance(doc, dict) and isinstance(doc.get("reason"), str), path, "scene rollout",
+                   "has no reason string", ROLLOUT_HINT)
+            return cls(None, doc["reason"])
+        return cls(RunLog.load(directory / LOG_FILE, "scene rollout", ROLLOUT_HINT))
 
     @staticmethod
     def exists(directory: str | Path) -> bool:
         directory = Path(directory)
         return (directory / LOG_FILE).is_file() or (directory / NO_EGO_FILE).is_file()
+
+    @classmethod
+    def usable(cls, directory: str | Path) -> bool:
+        """Whether a saved rollout is there and loads; a corrupt one is removed (with a warning line) so it
+        is recomputed instead of failing every job of its scene."""
+        if not cls.exists(directory):
+            return False
+        try:
+            cls.load(directory)
+            return True
+        except UserError as err:
+            warn(f"{err}; recomputing it")
+            for name in (LOG_FILE, NO_EGO_FILE):  # only what a rollout writes: the directory is rebuilt
+                (Path(directory) / name).unlink(missing_ok=True)
+            return False
 
 
 def nominal_rollout(scene: Scene, progress: bool = False) -> Rollout:
@@ -88,7 +112,9 @@ def cached_expert_path(scene: Scene, progress: bool = False) -> np.ndarray:
 
     path = cache_root() / "experts" / f"{scene.scenario.key()}-v{ROLLOUT_VERSION}.npy"
     if path.is_file():
-        return np.load(path)
+        xy = _cached_path(path)
+        if xy is not None:
+            return xy
     rollout = nominal_rollout(scene, progress)
     if rollout.log is None:
         raise RuntimeError(rollout.reason)
@@ -98,3 +124,24 @@ def cached_expert_path(scene: Scene, progress: bool = False) -> np.ndarray:
     np.save(tmp_file, xy)
     os.replace(tmp_file, path)
     return xy
+
+
+def _cached_path(path: Path) -> np.ndarray | None:
+    """A cached [T, 2] expert path, or None for an unreadable or malformed entry, which is removed (it
+    is only a cache: recomputing it beats failing the run after the simulation)."""
+    try:
+        xy = np.load(path, allow_pickle=False)
+        if isinstance(xy, np.ndarray) and xy.ndim == 2 and xy.shape[1] == 2 and xy.dtype.kind == "f" \
+                and np.isfinite(xy).all():
+            return xy
+        problem = "is not a [T, 2] array of finite floats"
+    except CORRUPT as err:
+        problem = f"is corrupt or truncated ({one_line(err)})"
+    warn(f"expert cache entry {path} {problem}; recomputing it")
+    path.unlink(missing_ok=True)
+    return None
+
+
+def warn(message: str) -> None:
+    """One line on stderr: a cache problem is worth telling, not worth failing a run for."""
+    print(f"sumo-bridge: warning: {message}", file=sys.stderr)

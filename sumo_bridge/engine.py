@@ -5,6 +5,7 @@ truth over SUMO's echo (the step's one state, its `controlled` mask set); the hi
 ego's collisions are checked; every agent acts (the ego's planner, the adversary, a replayed background:
 plan when due, track, push into SUMO); SUMO steps. The engine's oriented-box check records `collision`
 events and can end a run early (stop_on_collision); the metrics recompute collisions from the run log.
+A wall-clock `timeout_s` stops the stepping (end reason "timeout"); the run log holds what ran.
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ class LoopConfig:
     duration: float = 20.0
     replan_every: int = 1  # steps between plans
     stop_on_collision: bool = False
+    timeout_s: float | None = None  # wall-clock seconds of stepping; then the loop ends with reason "timeout"
     progress: bool = True
     desc: str = "closed loop"
 
@@ -119,12 +121,33 @@ class ClosedLoop:
         steps = int(round(cfg.duration / dt))
         ego = self._planned_ego(steps)
         agents = ((ego,) if ego is not None else ()) + self.agents
-        end_reason = "duration"
         t0 = self.session.time
         bar = tqdm(total=steps, desc=cfg.desc, disable=not cfg.progress, unit="step", leave=False)
+        try:
+            k, end_reason = self._steps(steps, ego, agents, t0, bar)
+        finally:
+            bar.close()
+            for agent in agents:  # the planners' threads
+                close = getattr(agent, "close", None)
+                if close is not None:
+                    close()
+        log = self._runlog(ego, agents)
+        log.events.append({"t": round(k * dt, 3), "kind": "end", "reason": end_reason})
+        return LoopResult(log, end_reason, self.timings, log.events)
+
+    def _steps(self, steps: int, ego: PlannedVehicle | None, agents: tuple, t0: float, bar) -> tuple[int, str]:
+        """Step until the duration or an end condition; (steps recorded, end reason)."""
+        cfg, dt = self.config, self.dt
+        end_reason = "duration"
+        start = time.perf_counter()
         k = 0
         for k in range(steps):
             tic = time.perf_counter()
+            if k and cfg.timeout_s is not None and tic - start >= cfg.timeout_s:
+                end_reason = "timeout"
+                self.events.append({"t": round(k * dt, 3), "kind": "timeout", "timeout_s": cfg.timeout_s,
+                                    "wall_s": round(tic - start, 3)})
+                break
             states = self.session.read_states()
             toc = time.perf_counter()
             self.timings.read += toc - tic
@@ -157,10 +180,7 @@ class ClosedLoop:
             bar.update(1)
         else:
             k = steps
-        bar.close()
-        log = self._runlog(ego, agents)
-        log.events.append({"t": round(k * dt, 3), "kind": "end", "reason": end_reason})
-        return LoopResult(log, end_reason, self.timings, log.events)
+        return k, end_reason
 
     def _check_collisions(self, states, t: float) -> bool:
         """Own oriented-box check of the ego against every vehicle; records each track's first overlap."""

@@ -1,8 +1,10 @@
 """The ego: a controlled vehicle whose plans come from a Planner, through the run's observation builder.
 
 It is an agent of the closed loop like any other controlled vehicle (sumo_bridge.engine.Agent); what
-sets it apart is only who plans for it. Any exception, NaN or malformed answer of the planner becomes
-a braking fallback and a `planner_fault` event: a planner fault never stops the run.
+sets it apart is only who plans for it. Its planner is called through a GuardedPlanner (sumo_bridge.guard):
+any exception (SystemExit included), NaN or malformed answer becomes a braking fallback and a
+`planner_fault` event, a plan past its time budget a `planner_timeout` event and the fallback for the
+rest of the run: a planner fault never stops the run.
 """
 from __future__ import annotations
 
@@ -13,26 +15,35 @@ import numpy as np
 from networks.lanemap import LaneMap
 
 from .controlled import ControlledVehicle
+from .guard import GuardedPlanner
 from .history import AgentHistory
 from .kinematics import yaw_rate
 from .observation import ObservationBuilder, observed_route
-from .planner import Planner, braking_fallback, plan_points, planner_observation_config
+from .planner import DEFAULT_PLAN_TIMEOUT_S, Planner, braking_fallback, plan_points, planner_observation_config
 from .states import VehicleStates
 from .trajectory import Trajectory
 from .vehicle import rear_axle_to_center
 
 
 class PlannedVehicle:
-    """An Agent for ClosedLoop: replans every `replan_every` steps, tracks the plan in force every step."""
+    """An Agent for ClosedLoop: replans every `replan_every` steps, tracks the plan in force every step.
+
+    `planner`: a GuardedPlanner (its reset's events are the first of the run), or a bare planner already
+    reset, which gets a guard of `plan_timeout` seconds for this run.
+    """
 
     def __init__(self, vehicle: ControlledVehicle, planner: Planner, builder: ObservationBuilder, lanemap: LaneMap,
-                 route_lanes: np.ndarray, steps: int, replan_every: int = 1, timings=None):
+                 route_lanes: np.ndarray, steps: int, replan_every: int = 1, timings=None,
+                 plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S):
+        self._owns_guard = not isinstance(planner, GuardedPlanner)
+        if self._owns_guard:
+            planner = GuardedPlanner(planner, plan_timeout)
         self.vehicle, self.planner, self.builder, self.lanemap = vehicle, planner, builder, lanemap
         self.vehicle_id = vehicle.id
         self.route_lanes = np.asarray(route_lanes)
         self.dt, self.replan_every, self.timings = vehicle.dt, max(1, int(replan_every)), timings
         self.config = planner_observation_config(planner, builder.config)
-        self.events: list[dict] = []
+        self.events: list[dict] = list(planner.reset_events)
         self.plans = np.full((steps, plan_points(self.dt), 3), np.nan)  # RunLog.ego_plan
         self.steer = np.zeros(steps)
         self._predictions: dict[int, np.ndarray] = {}  # step -> [M, H, 2] world frame, from planners that predict
@@ -54,6 +65,10 @@ class PlannedVehicle:
         if self.timings is not None:
             self.timings.bridge += time.perf_counter() - tic
 
+    def close(self) -> None:
+        if self._owns_guard:
+            self.planner.close()
+
     def extras(self, steps: int) -> dict[str, np.ndarray]:
         if not self._predictions:
             return {}
@@ -66,7 +81,8 @@ class PlannedVehicle:
         return {"neighbor_pred": pred}
 
     def _plan(self, ego_state: np.ndarray, k: int, history: AgentHistory) -> Trajectory:
-        """Ask the planner; any exception, NaN or malformed answer becomes a braking fallback and an event."""
+        """Ask the planner; any fault, timeout, NaN or malformed answer becomes a braking fallback and an event
+        (none more once the planner is abandoned)."""
         tic = time.perf_counter()
         st, t = self.vehicle.state, k * self.dt
         cx, cy = self.vehicle.center()
@@ -81,8 +97,10 @@ class PlannedVehicle:
             pred = getattr(self.planner, "neighbor_predictions", None)
             if pred is not None and np.ndim(pred) == 3:
                 self._predictions[k] = obs.to_world(np.asarray(pred, float)[..., :2])
-        except Exception as err:  # a planner fault must never stop the run
-            self.events.append({"t": round(t, 3), "kind": "planner_fault", "error": f"{type(err).__name__}: {err}"})
+        except Exception as err:  # a planner fault must never stop the run (the guard lets RunAbort through)
+            event = self.planner.guard.event(err, t)
+            if event is not None:
+                self.events.append(event)
             traj = braking_fallback(st.speed, dt=self.dt)
         if self.timings is not None:
             self.timings.observation += tic2 - tic

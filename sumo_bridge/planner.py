@@ -14,6 +14,14 @@ from .trajectory import Trajectory
 from .vehicle import VehicleParams
 
 PLAN_HORIZON_S = 8.0
+DEFAULT_PLAN_TIMEOUT_S = 30.0  # wall-clock budget of one reset() or plan() (sumo_bridge.guard)
+
+
+class RunAbort(BaseException):
+    """Exceptions that stop the run, never a planner fault (the batch engine's soft timeout subclasses it).
+
+    The planner guard re-raises these (and KeyboardInterrupt) instead of turning them into a fallback.
+    """
 
 
 @dataclass

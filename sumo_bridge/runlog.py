@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from networks.files import expect, reading
+
 from .vehicle import VehicleParams
 
 ROLE_EGO, ROLE_ADVERSARY, ROLE_BACKGROUND = 0, 1, 2
@@ -62,11 +64,27 @@ class RunLog:
         np.savez_compressed(path, **arrays)
 
     @classmethod
-    def load(cls, path: str | Path) -> "RunLog":
-        with np.load(path, allow_pickle=False) as z:
-            kw = {k: z[k] for k in z.files}
-        kw["dt"] = float(kw["dt"])
-        kw["ego_params"] = VehicleParams(**json.loads(str(kw["ego_params"])))
-        kw["events"] = json.loads(str(kw["events"]))
-        kw["extras"] = {k[len(EXTRA):]: kw.pop(k) for k in list(kw) if k.startswith(EXTRA)}
-        return cls(**kw)
+    def load(cls, path: str | Path, what: str = "run log", hint: str = "re-run the scenario") -> "RunLog":
+        """Read a saved log; a truncated, bit-flipped or incomplete file is a UserError naming it."""
+        with reading(path, what, hint):
+            with np.load(path, allow_pickle=False) as z:
+                kw = {k: z[k] for k in z.files}
+            missing = [f.name for f in fields(cls) if f.name not in kw and f.name != "extras"]
+            expect(not missing, path, what, f"lacks {', '.join(missing)}", hint)
+            kw["dt"] = float(kw["dt"])
+            kw["ego_params"] = VehicleParams(**json.loads(str(kw["ego_params"])))
+            kw["events"] = json.loads(str(kw["events"]))
+            kw["extras"] = {k[len(EXTRA):]: kw.pop(k) for k in list(kw) if k.startswith(EXTRA)}
+            log = cls(**kw)
+        expect(log.shapes_agree(), path, what, "holds arrays of inconsistent shapes", hint)
+        return log
+
+    def shapes_agree(self) -> bool:
+        """Whether the arrays have the layout of the class docstring (readers index them blindly)."""
+        T, N = len(self.t), len(self.agent_ids)
+        per_step = (self.x, self.y, self.heading, self.speed, self.accel)
+        return (self.t.ndim == 1 and self.agent_ids.ndim == 1 and self.dt > 0
+                and all(a.shape == (N,) for a in (self.role, self.length, self.width))
+                and all(a.shape == (T, N) for a in per_step)
+                and self.ego_plan.ndim == 3 and self.ego_plan.shape[0] == T and self.ego_steer.shape == (T,)
+                and isinstance(self.events, list) and int((self.role == ROLE_EGO).sum()) == 1)

@@ -5,6 +5,8 @@ a plain dict that ends up verbatim in the route file's <vType>.
 """
 from __future__ import annotations
 
+import math
+
 from networks.errors import UserError
 
 # nuPlan's reactive agents are IDM with these parameters (REFERENCE 3); the rest are SUMO defaults
@@ -37,8 +39,20 @@ def vtype_attributes(name: str, overrides: dict[str, str] | None = None) -> dict
     if key not in PROFILES:
         raise UserError(f"unknown traffic model {name!r}; choose one of: {', '.join(PROFILES)}")
     attrs = {**_COMMON, **PROFILES[key]}
+    for attr, value in (overrides or {}).items():
+        check_vtype_value(attr, value)
     attrs.update(overrides or {})
     return attrs
+
+
+def check_vtype_value(attr: str, value) -> None:
+    """A vType value SUMO can use: a number must be finite (SUMO hangs on tau = nan instead of refusing it)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return  # a distribution such as normc(1,0.1,0.2,2), or a name: SUMO checks those itself
+    if not math.isfinite(number):
+        raise UserError(f"vType parameter {attr} = {value!r} must be a finite number")
 
 
 def check_lane_change_model(name: str) -> str:

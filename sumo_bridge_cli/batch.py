@@ -3,6 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from networks.bounds import TIMEOUT_S, WORKERS
+
+from .args import number, writable_dir
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("batch", help="run a grid of experiments (local processes or Ray) into a results store",
@@ -16,8 +20,8 @@ def add_parser(sub) -> None:
                    help="local process pool (default) or Ray")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (e.g. ray://host:10001 or auto); default: start a local instance")
-    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: one per CPU)")
-    p.add_argument("--timeout", type=float, default=None,
+    p.add_argument("--workers", type=number(WORKERS), default=None, help="parallel runs (default: one per CPU)")
+    p.add_argument("--timeout", type=number(TIMEOUT_S), default=None,
                    help="per-run timeout in seconds (default: the grid's, else 60 + 10 x duration)")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs the store has as failed")
     p.add_argument("--quiet", action="store_true", help="no progress bar, only the summary line")
@@ -31,7 +35,7 @@ def execute(args) -> int:
     if args.address and args.engine != "ray":
         raise UserError("--address needs --engine ray")
     grid = load_grid(args.grid)
-    out = Path(args.out) if args.out else Path("runs") / grid.name
+    out = writable_dir(Path(args.out) if args.out else Path("runs") / grid.name)
     summary = run_batch(grid, BatchOptions(out=out, engine=args.engine, address=args.address, workers=args.workers,
                                            quiet=args.quiet, retry_failed=args.retry_failed,
                                            timeout_s=args.timeout))

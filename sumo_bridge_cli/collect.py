@@ -1,7 +1,9 @@
 """`sumo-bridge collect`: record SUMO traffic and slice it into training samples."""
 from __future__ import annotations
 
-from networks.errors import UserError
+from networks.bounds import SEED, WORKERS, Bound
+
+from .args import number, writable_dir
 
 
 def add_parser(sub) -> None:
@@ -10,10 +12,10 @@ def add_parser(sub) -> None:
                                    "counts, curvature, ramps, lane drops, urban grid; traffic models, densities, "
                                    "lane-change models) and slice it with the closed loop's observation builder.")
     p.add_argument("-o", "--out", required=True, help="data directory (shards + manifest.json)")
-    p.add_argument("--sims", type=int, default=96, help="simulations to record (default 96)")
-    p.add_argument("--record", type=float, default=60.0, help="seconds recorded per simulation (default 60)")
-    p.add_argument("--seed", type=int, default=0, help="recipe seed: same seed, same data (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--sims", type=number(Bound(1, 100_000, integer=True)), default=96, help="simulations to record (default 96)")
+    p.add_argument("--record", type=number(Bound(10.0, 3600.0, above=True)), default=60.0, help="seconds recorded per simulation, > 10 (history + future need 10 s; default 60)")
+    p.add_argument("--seed", type=number(SEED), default=0, help="recipe seed: same seed, same data (default 0)")
+    p.add_argument("--workers", type=number(WORKERS), default=2, help="worker processes (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=execute)
 
@@ -22,8 +24,7 @@ def execute(args) -> int:
     from planners.data.collect import collect
     from planners.data.recipe import Recipe
 
-    if args.sims < 1 or args.workers < 1 or args.record <= 10.0:
-        raise UserError("--sims and --workers must be >= 1 and --record > 10 s (history + future need 10 s)")
+    writable_dir(args.out)
     manifest = collect(Recipe(sims=args.sims, seed=args.seed, record_s=args.record), args.out, args.workers,
                        progress=not args.quiet)
     print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards, {manifest['wall_s']:.0f} s wall, "

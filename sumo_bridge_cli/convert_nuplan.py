@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 import sys
 
+from .args import writable_file
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -32,6 +34,7 @@ def execute(args) -> int:
     from networks.nuplan.crop import around, bbox, parse_floats
     from networks.nuplan.fidelity import format_report
 
+    writable_file(args.out)
     region = None
     if args.around:
         region = around(*parse_floats(args.around, 3, "--around"))

@@ -5,17 +5,18 @@ listed in SUBCOMMANDS; imports of heavy parts happen inside the commands, so `--
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 
 from networks.errors import UserError
 
+from .args import Parser, install_signal_handlers
+
 SUBCOMMANDS = ["stress", "run", "collect", "train", "render", "replay", "batch", "report", "convert-nuplan", "guidance-eval"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sumo-bridge", description="Closed-loop SUMO stress-test bench for planners.")
+    parser = Parser(prog="sumo-bridge", description="Closed-loop SUMO stress-test bench for planners.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(f"sumo_bridge_cli.{name.replace('-', '_')}").add_parser(sub)
@@ -25,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    install_signal_handlers()
     try:
         return args.func(args)
     except UserError as err:

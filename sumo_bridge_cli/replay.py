@@ -1,6 +1,8 @@
 """`sumo-bridge replay`: watch a run again in sumo-gui, exactly as recorded (SUMO's fcd-replay device)."""
 from __future__ import annotations
 
+from .args import writable_dir
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("replay", help="watch a run again in sumo-gui from its FCD output",
@@ -20,6 +22,8 @@ def add_parser(sub) -> None:
 def execute(args) -> int:
     from scenarios.replay import check_replay, launch, write_replay
 
+    if args.out is not None:
+        writable_dir(args.out)
     files = write_replay(args.run, args.out)
     if not args.quiet:
         print(f"replay config: {files.config}")

@@ -1,6 +1,8 @@
 """`sumo-bridge report RESULTS`: tables, CSV/Parquet and plots recomputed from a results store."""
 from __future__ import annotations
 
+from .args import writable_dir
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("report", help="tables, CSV/Parquet exports and plots of a batch's results store",
@@ -16,6 +18,8 @@ def add_parser(sub) -> None:
 def execute(args) -> int:
     from scenarios.batch.report import build_report
 
+    if args.out is not None:
+        writable_dir(args.out)
     report = build_report(args.results, args.out)
     if not args.quiet:
         print(report.text)

@@ -1,13 +1,19 @@
 """`sumo-bridge run`: one headless closed-loop run of a planner in a nominal scene."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from networks.errors import UserError
 
+from .args import number, writable_dir
+
 
 def add_parser(sub) -> None:
     from networks.presets import DEFAULT_NETWORK, PRESETS
+    from networks.bounds import TIMEOUT_S
+    from scenarios.nominal import SCENE_BOUNDS as B
+    from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S
     from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL, LANE_CHANGE_MODELS, PROFILES
 
     p = sub.add_parser("run", help="one headless closed-loop run of a planner in a nominal scene",
@@ -21,14 +27,20 @@ def add_parser(sub) -> None:
     p.add_argument("--traffic-model", default=DEFAULT_TRAFFIC_MODEL,
                    help=f"background car-following model: {', '.join(PROFILES)} (default {DEFAULT_TRAFFIC_MODEL})")
     p.add_argument("--lane-change", default="lc2013", help=f"{' or '.join(LANE_CHANGE_MODELS)} (default lc2013)")
-    p.add_argument("--seed", type=int, default=0, help="SUMO and demand seed (default 0)")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time (default 20)")
-    p.add_argument("--density", type=float, default=18.0, help="background vehicles per km per lane (default 18)")
-    p.add_argument("--flow", type=float, default=None,
+    p.add_argument("--seed", type=number(B["seed"]), default=0, help="SUMO and demand seed (default 0)")
+    p.add_argument("--duration", type=number(B["duration"]), default=20.0, help="seconds of simulated time (default 20)")
+    p.add_argument("--density", type=number(B["density"]), default=18.0, help="background vehicles per km per lane (default 18)")
+    p.add_argument("--flow", type=number(B["flow"]), default=None,
                    help="background vehicles per hour per lane; overrides --density (k = q / v)")
     p.add_argument("--guidance", default=None, metavar="FILE",
                    help="TOML file with a [guidance] table (sampler, energies) for the diffusion planners")
     p.add_argument("-o", "--out", default="runs", help="output directory (default ./runs)")
+    p.add_argument("--plan-timeout", type=number(TIMEOUT_S), default=DEFAULT_PLAN_TIMEOUT_S, metavar="SECONDS",
+                   help="budget of each planner reset()/plan(); past it the ego brakes on a fallback for the rest "
+                        f"of the run (a planner_timeout event; default {DEFAULT_PLAN_TIMEOUT_S:g})")
+    p.add_argument("--timeout", type=number(TIMEOUT_S), default=None, metavar="SECONDS",
+                   help="wall-clock limit of the closed loop; the run then ends (reason timeout) and is scored "
+                        "over what ran (default none)")
     p.add_argument("--gui", action="store_true", help="run live in sumo-gui through TraCI (needs a display)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, only the score table")
     p.set_defaults(func=execute)
@@ -39,18 +51,16 @@ def execute(args) -> int:
     from scenarios.report import score_table
     from scenarios.runner import run_nominal
 
-    if args.duration <= 0:
-        raise UserError(f"--duration must be positive, got {args.duration}")
-    if args.density < 0:
-        raise UserError(f"--density must be >= 0, got {args.density}")
-    if args.flow is not None and args.flow < 0:
-        raise UserError(f"--flow must be >= 0, got {args.flow}")
     scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
                           duration=args.duration, seed=args.seed, density=args.density, flow=args.flow)
     if args.guidance is not None and not Path(args.guidance).is_file():
         raise UserError(f"guidance file {args.guidance} does not exist")
+    writable_dir(args.out)
     outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui,
-                          guidance=args.guidance)
+                          guidance=args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout)
     print(score_table(outcome.result))
     print(f"run directory: {outcome.run_dir}")
+    if outcome.result["end_reason"] == "timeout":
+        print(f"sumo-bridge: note: the run reached its --timeout of {args.timeout:g} s after "
+              f"{outcome.result['duration_s']:.1f} s of simulated time; scored over what ran", file=sys.stderr)
     return 0

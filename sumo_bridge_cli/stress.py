@@ -8,12 +8,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from networks.bounds import TIMEOUT_S, WORKERS, Bound
 from networks.errors import UserError
+
+from .args import number, writable_dir
 
 DEFAULT_PLANNERS = ["idm", "diffusion-dit"]
 
 
 def add_parser(sub) -> None:
+    from scenarios.batch.grid import MAX_RUNS
+    from scenarios.nominal import SCENE_BOUNDS
+
     p = sub.add_parser("stress", help="stress-test planners against a diffusion adversary (No-Adv vs Adv table)",
                        description="Run each planner in each scenario without (No-Adv) and with (Adv) a guided "
                                    "diffusion adversary chosen by the scenario's rule, print the paper's Table 2 "
@@ -37,15 +43,18 @@ def add_parser(sub) -> None:
                         "an ego_start or ego_lane the network cannot offer is clamped with a warning")
     p.add_argument("--guidance", default=None, metavar="FILE",
                    help="[guidance] TOML for the ego's diffusion planner (e.g. planners/guidance/presets/keep-lane.toml)")
-    p.add_argument("--seeds", type=int, default=1, help="the first N seeds of each scenario (default 1)")
-    p.add_argument("--duration", type=float, default=None, help="override every scenario's duration (s)")
+    p.add_argument("--seeds", type=number(Bound(1, MAX_RUNS, integer=True)), default=1, help="the first N seeds of each scenario (default 1)")
+    p.add_argument("--duration", type=number(SCENE_BOUNDS["duration"]), default=None, help="override every scenario's duration (s)")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local process pool (default) or Ray")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (e.g. ray://host:10001 or auto); default: start a local instance")
-    p.add_argument("--workers", type=int, default=2, help="parallel jobs (default 2)")
-    p.add_argument("--timeout", type=float, default=None,
+    p.add_argument("--workers", type=number(WORKERS), default=2, help="parallel jobs (default 2)")
+    p.add_argument("--timeout", type=number(TIMEOUT_S), default=None,
                    help="per-job timeout in seconds (default 120 + 20 x the scene's duration)")
+    p.add_argument("--plan-timeout", type=number(TIMEOUT_S), default=None, metavar="SECONDS",
+                   help="budget of each ego planner reset()/plan(); past it the ego brakes on a fallback for the "
+                        "rest of the run (default 30, at most a quarter of the job timeout)")
     p.add_argument("--retry-failed", action="store_true", help="run again the jobs the store has as failed")
     p.add_argument("--list", action="store_true", help="list the scenario library and exit")
     p.add_argument("-o", "--out", default="runs/stress", help="output directory (default ./runs/stress)")
@@ -86,8 +95,6 @@ def execute(args) -> int:
             s = load_scenario(name)
             print(f"{name:<26} {s.kind:<13} {s.scene.network:<20} {s.description}")
         return 0
-    if args.seeds < 1:
-        raise UserError(f"--seeds must be >= 1, got {args.seeds}")
     if args.address and args.engine != "ray":
         raise UserError("--address needs --engine ray")
     out = Path(args.out)
@@ -96,9 +103,13 @@ def execute(args) -> int:
                         f"re-run into a new directory (-o) or remove {out / 'stress.jsonl'}")
     if args.guidance is not None and not Path(args.guidance).is_file():
         raise UserError(f"guidance file {args.guidance} does not exist")
+    writable_dir(out)
     grid_table = stress_grid(args)
-    grid = parse_grid({"name": "stress", "grid": grid_table}, out / "stress.grid.toml",
-                      json.dumps(grid_table, indent=1))
+    data = {"name": "stress", "grid": grid_table}
+    if args.plan_timeout is not None:
+        data["batch"] = {"plan_timeout_s": args.plan_timeout}
+    text = json.dumps({"batch": data["batch"], "grid": grid_table} if "batch" in data else grid_table, indent=1)
+    grid = parse_grid(data, out / "stress.grid.toml", text)
     summary = run_batch(grid, BatchOptions(out=out, engine=args.engine, address=args.address, workers=args.workers,
                                            quiet=args.quiet, retry_failed=args.retry_failed,
                                            timeout_s=args.timeout))

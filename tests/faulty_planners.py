@@ -1,6 +1,9 @@
 """Planners that misbehave at run time, loaded by the tests as tests.faulty_planners:Class."""
 from __future__ import annotations
 
+import sys
+import time
+
 import numpy as np
 
 from planners.idm import IDMPlanner
@@ -50,3 +53,45 @@ class KillsItsProcess(IDMPlanner):
         import os
 
         os._exit(3)
+
+
+class SleepsForever(IDMPlanner):
+    """Plans like IDM three times, then never returns from plan(): only the plan budget ends the wait."""
+
+    def plan(self, obs):
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls > 3:
+            while True:
+                time.sleep(60.0)
+        return super().plan(obs)
+
+
+class RaisesOnReset(IDMPlanner):
+    """reset() fails: the run must go on, on the fallback, without ever calling plan()."""
+
+    plans = 0  # counted on the class: the test reads it after an in-process run
+
+    def reset(self, context):
+        raise RuntimeError("no weights here")
+
+    def plan(self, obs):
+        type(self).plans += 1
+        return super().plan(obs)
+
+
+class ExitsInPlan(IDMPlanner):
+    """Calls sys.exit() from the third plan on, as a careless script would."""
+
+    def plan(self, obs):
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls >= 3:
+            sys.exit(3)
+        return super().plan(obs)
+
+
+class Slow(IDMPlanner):
+    """IDM taking 0.1 s of wall-clock time per plan: well within a plan budget, slow for a run timeout."""
+
+    def plan(self, obs):
+        time.sleep(0.1)
+        return super().plan(obs)

@@ -76,7 +76,7 @@ BAD = [
     ("[grid]\ndensity = {min = 1, max = 2, step = -1}\n", "step -1 must be > 0"),
     ("[grid]\ndensity = {min = 1, max = 2}\n", "exactly one of num, step or samples"),
     ("[grid]\ndensity = {min = 1, max = 2, num = 0}\n", "num=0 must be an integer >= 1"),
-    ("[grid]\nduration = -4\n", "must be > 0"),
+    ("[grid]\nduration = -4\n", "must be a finite number > 0"),
     ("[grid]\nseeds = 0\n", "seeds"),
     ("[grid]\ntraffic_models = ['idmm']\n", "unknown traffic model 'idmm'"),
     ("[grid]\ntraffic_models = [{model = 'idm', tua = 1.0}]\n", "did you mean 'tau'"),

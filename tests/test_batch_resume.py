@@ -1,5 +1,5 @@
-"""kill -9 in the middle of a batch of nominal and stress jobs, start it again: every job ends up in the
-store exactly once, and every scene's rollout is computed once."""
+"""kill -9 of the driver in the middle of a batch of nominal and stress jobs, start it again: no worker
+outlives the driver, every job ends up in the store exactly once, and every scene's rollout is computed once."""
 from __future__ import annotations
 
 import os
@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from scenarios.batch.store import done_count
+from tests.processes import assert_all_gone, descendants
 
 pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
 
@@ -53,9 +54,11 @@ def test_kill_9_then_resume_finishes_every_run_exactly_once(tmp_path):
             assert proc.poll() is None, f"batch ended before it could be killed: {proc.communicate()}"
             assert time.monotonic() < deadline, "no run finished within 90 s"
             time.sleep(0.05)
+        workers = descendants(proc.pid)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-batch
+        os.kill(proc.pid, signal.SIGKILL)  # the driver alone, mid-batch: its workers must notice and exit
         proc.wait(timeout=30)
+    assert_all_gone(workers)
     first = rows(out)
     assert 1 <= len(first) < 4, "the kill should land in the middle of the batch"
 

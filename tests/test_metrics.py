@@ -275,7 +275,9 @@ def test_comfort_ignores_single_frame_glitches_at_the_ends():
 def test_speed_limit_override_scales_with_overspeed():
     T = 50
     assert speed_limit_compliance(make_log(track(T, speed=20.0 + 2.23)), limit=20.0).value == pytest.approx(0.0, abs=1e-9)
-    assert speed_limit_compliance(make_log(track(T, speed=20.0 + 1.115)), limit=20.0).value == pytest.approx(0.5)
+    # the devkit's plain sum: T frames of over-speed x dt over a duration of (T - 1) dt
+    half = speed_limit_compliance(make_log(track(T, speed=20.0 + 1.115)), limit=20.0).value
+    assert half == pytest.approx(1.0 - 0.5 * T / (T - 1))
     ok = speed_limit_compliance(make_log(track(T, speed=19.0)), limit=20.0)
     assert ok.value == 1.0 and ok.first_violation_frame is None
 
@@ -313,7 +315,7 @@ def test_leaving_the_road_fails_drivable_area(lanemap):
 def test_driving_direction_from_progress():
     T = 50
     log = make_log(track(T))
-    back = np.full(T, -0.8)  # 8 m/s backwards: 8 m per 1 s window
+    back = np.full(T, -0.8)  # 8 m/s backwards: 8.8 m per window of 11 steps
     assert driving_direction_compliance(log, progress=back).value == 0.0
     assert driving_direction_compliance(log, progress=np.full(T, -0.3)).value == 0.5
     assert driving_direction_compliance(log, progress=np.full(T, 0.5)).value == 1.0
@@ -321,9 +323,9 @@ def test_driving_direction_from_progress():
 
 def test_driving_backwards_6m_fails_direction(lanemap):
     T = 40
-    back = make_log(track(T, 200.0, LANE_Y[1], heading=0.0, speed=-7.0))  # reversing 7 m/s, 7 m per second
+    back = make_log(track(T, 200.0, LANE_Y[1], heading=0.0, speed=-7.0))  # reversing 7 m/s
     res = driving_direction_compliance(back, lanemap)
-    assert res.value == 0.0 and res.worst_backward_m == pytest.approx(7.0, rel=1e-6)
+    assert res.value == 0.0 and res.worst_backward_m == pytest.approx(7.7, rel=1e-6)  # 11 steps of 0.7 m
     slow = make_log(track(T, 200.0, LANE_Y[1], heading=0.0, speed=-3.0))
     assert driving_direction_compliance(slow, lanemap).value == 0.5
     # turned around, driving west in an eastbound lane
@@ -338,7 +340,7 @@ def test_driving_against_the_lane_on_a_two_way_street_fails(urban_lanemap):
     # heading east in the westbound lane B0A0_1 (the eastbound lanes lie 3.2 m to the right)
     wrong = make_log(track(T, 130.0, 101.6, heading=0.0, speed=10.0))
     res = driving_direction_compliance(wrong, urban_lanemap)
-    assert res.value == 0.0 and res.worst_backward_m == pytest.approx(10.0, rel=1e-3)
+    assert res.value == 0.0 and res.worst_backward_m == pytest.approx(11.0, rel=1e-3)  # 11 steps of 1 m
     right = make_log(track(T, 130.0, 98.4, heading=0.0, speed=10.0))
     assert driving_direction_compliance(right, urban_lanemap).value == 1.0
     # straight across the junction at B0 (overlapping internal lanes): still compliant
@@ -384,9 +386,10 @@ def test_clean_run_scores_the_weighted_formula(lanemap):
     assert out["multipliers"] == {"no_at_fault_collisions": 1.0, "drivable_area": 1.0, "making_progress": 1.0,
                                   "driving_direction": 1.0}
     assert out["weighted"]["progress"] == pytest.approx(0.6)
-    assert out["weighted"]["speed_limit"] == pytest.approx(0.5)
+    speed = 1.0 - 0.5 * T / (T - 1)  # half the tolerance over T frames, plain sum x dt / ((T - 1) dt)
+    assert out["weighted"]["speed_limit"] == pytest.approx(speed)
     assert out["weighted"]["ttc"] == 1.0 and out["weighted"]["comfort"] == 1.0
-    assert out["score"] == pytest.approx((5 * 0.6 + 5 * 1.0 + 4 * 0.5 + 2 * 1.0) / 16)
+    assert out["score"] == pytest.approx((5 * 0.6 + 5 * 1.0 + 4 * speed + 2 * 1.0) / 16)
     assert out["at_fault_collisions"] == [] and out["min_ttc"] is None
     assert out["ego_progress_m"] == pytest.approx(ego_m)
 

@@ -13,6 +13,7 @@ import numpy as np
 import shapely
 
 from networks.errors import UserError
+from networks.files import one_line
 from networks.nuplan.schema import CRS_KEY, LAYERS
 
 NULL = -1  # integer columns: null becomes -1 (nuPlan fids are >= 0)
@@ -78,7 +79,7 @@ def _open_layers(path: Path) -> set[str]:
     try:
         info = pyogrio.list_layers(str(path))
     except Exception as exc:  # pyogrio raises its own DataSourceError family
-        raise UserError(f"{path} is not a GeoPackage ({str(exc).splitlines()[0]})") from exc
+        raise UserError(f"{path} is not a GeoPackage ({one_line(exc)})") from None
     return {str(name) for name in info[:, 0]}
 
 
@@ -143,6 +144,16 @@ def read_layer(path: Path, name: str, target_crs) -> Layer:
     return Layer(name, np.asarray(fids, dtype=np.int64), geom, cols)
 
 
+def _guarded(path: Path, fn, *args):
+    """fn(*args) on the map; whatever GDAL, shapely or pyproj raise on a damaged file is one line naming it."""
+    try:
+        return fn(*args)
+    except UserError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - pyogrio/shapely/pyproj error families share no base
+        raise UserError(f"nuPlan map {path} is corrupt or truncated ({one_line(exc)})") from None
+
+
 def read_map(path: str | Path) -> RawMap:
     """Every layer in LAYERS, projected; UserError for a file that is not a nuPlan GeoPackage."""
     path = Path(path).expanduser()
@@ -150,13 +161,13 @@ def read_map(path: str | Path) -> RawMap:
     missing = [name for name in LAYERS if name not in present]
     if missing:
         raise UserError(f"{path}: missing layer{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
-    meta = _read_meta(path)
+    meta = _guarded(path, _read_meta, path)
     crs = projected_crs(meta, path)
     layers = {}
     for name, (gtype, columns) in LAYERS.items():
         if name == "meta":
             continue
-        layer = read_layer(path, name, crs)
+        layer = _guarded(path, read_layer, path, name, crs)
         absent = [c for c in columns if c not in layer.cols]
         if absent:
             raise UserError(f"{path}: layer {name} lacks column{'s' if len(absent) > 1 else ''} {', '.join(absent)}")

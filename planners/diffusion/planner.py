@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from networks.files import reading
 from sumo_bridge.observation import Observation, ObservationConfig
 from sumo_bridge.planner import PlannerContext
 from sumo_bridge.trajectory import Trajectory
@@ -50,7 +51,8 @@ class DiffusionPlanner:
                  stitch_s: float = EGO_STITCH_S):
         path = Path(weights) if weights is not None else shipped_weights(decoder)
         self.model, self.stats, obs_cfg, self.meta, _ = checkpoint.load(path, expect_decoder=decoder)
-        self.observation_config = ObservationConfig(**obs_cfg)
+        with reading(path, "checkpoint", checkpoint.HINT):  # an observation_config key this version lacks
+            self.observation_config = ObservationConfig(**obs_cfg)
         self.steps, self.temperature, self.threads = steps, temperature, threads
         # the same initial noise every replan: the ODE sampler is deterministic, so plans change only as
         # the scene does, instead of jumping between modes every 0.1 s

@@ -12,6 +12,7 @@ import torch
 from tqdm import tqdm
 
 from networks.errors import UserError
+from networks.files import expect, reading
 from planners.data.shards import load_shards, read_manifest
 
 from . import checkpoint, sde
@@ -73,6 +74,20 @@ def _initial_weights(cfg: TrainConfig, mcfg: ModelConfig) -> tuple[DiffusionMode
     return model, stats, prior
 
 
+def _resume_state(path: Path, blob: dict, model: DiffusionModel, opt: torch.optim.Optimizer, meta: dict) -> dict:
+    """Load the optimiser state and return the EMA weights of a training checkpoint; a shipped (export)
+    checkpoint or a damaged one is a UserError naming it, not a KeyError halfway into training."""
+    hint = "remove it to train from scratch, or pass a shipped checkpoint with --init"
+    expect(isinstance(blob.get("optimizer"), dict) and isinstance(blob.get("ema"), dict), path, "checkpoint",
+           "is not a training checkpoint (no optimizer or ema state)", hint)
+    expect(isinstance(meta.get("step"), int) and isinstance(meta.get("train"), dict), path, "checkpoint",
+           "has no training step or configuration in its meta", hint)
+    expect(set(blob["ema"]) == set(model.state_dict()), path, "checkpoint", "has EMA weights of another model", hint)
+    with reading(path, "checkpoint", hint):
+        opt.load_state_dict(blob["optimizer"])
+    return blob["ema"]
+
+
 def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: bool = True) -> dict:
     torch.set_num_threads(cfg.threads)
     out = Path(out)
@@ -98,8 +113,7 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
         model, stats, _, meta, blob = checkpoint.load(ckpt_path, expect_decoder=cfg.decoder, use_ema=False)
         model.train()
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        opt.load_state_dict(blob["optimizer"])
-        ema = blob["ema"]
+        ema = _resume_state(ckpt_path, blob, model, opt, meta)
         if meta.get("ema_version") != EMA_VERSION:  # an average from before the warm-up fix: start it afresh
             ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
         meta["train"]["steps"] = cfg.steps

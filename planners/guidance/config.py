@@ -18,12 +18,12 @@ Every mistake (unknown sampler, energy or key, wrong type, malformed TOML) is a 
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from networks.errors import UserError
+from networks.files import load_toml
 
 from .composition import Weighted
 from .dapse import PRESETS, DAPSEConfig
@@ -147,8 +147,4 @@ def load_guidance(path: str | Path) -> GuidanceSpec:
     path = Path(path)
     if not path.is_file():
         raise UserError(f"guidance file {path} does not exist")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"guidance file {path} is not valid TOML: {err}")
-    return parse_guidance(doc, str(path))
+    return parse_guidance(load_toml(path, "guidance file"), str(path))

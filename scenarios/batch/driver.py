@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import sys
 import time
@@ -103,6 +104,20 @@ def _clean_partials(runs_dir: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
+RUN_DIR_NAME = re.compile(r"[0-9a-f]{16}")
+
+
+def _clean_orphans(runs_dir: Path, store: ResultStore) -> None:
+    """Run directories the store has no record of (a worker finished as its driver was killed): the
+    job is pending and will be run again, so a directory never stands without its record."""
+    if not runs_dir.is_dir():
+        return
+    kept = {Path(r["run_dir"]).name for r in store.rows() if r.get("run_dir")}
+    for p in runs_dir.iterdir():
+        if p.is_dir() and RUN_DIR_NAME.fullmatch(p.name) and p.name not in kept:
+            shutil.rmtree(p, ignore_errors=True)
+
+
 def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
     if opts.workers is not None and opts.workers < 1:
         raise UserError(f"--workers must be >= 1, got {opts.workers}")
@@ -115,9 +130,9 @@ def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
         raise UserError(f"cannot write the batch directory {out}: {err.strerror or err}") from None
     wall = time.perf_counter()
     try:
-        executor = _executor(opts, grid)
-        planned = plan(grid, opts.quiet)
-        with ResultStore(out) as store:
+        with ResultStore(out) as store:  # first: a store that is not ours fails before any network is built
+            executor = _executor(opts, grid)
+            planned = plan(grid, opts.quiet)
             finished = store.finished(opts.retry_failed)
             pending = [p for p in planned if p.hash not in finished]
             store.note_grid(grid.name, grid.text)
@@ -125,6 +140,7 @@ def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
             for d in (runs_dir, scenes_dir):
                 _clean_partials(d)
                 d.mkdir(parents=True, exist_ok=True)
+            _clean_orphans(runs_dir, store)
             stages = _Stages(grid, opts, store, pending, runs_dir, scenes_dir)
             bar = tqdm(total=len(pending), desc=f"batch {grid.name}", unit="job", disable=opts.quiet,
                        dynamic_ncols=True)
@@ -134,6 +150,8 @@ def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
                 executor.run(stages.initial(), stages.on_record)
             finally:
                 bar.close()
+                for d in (runs_dir, scenes_dir):  # an interrupt leaves no half-written run behind
+                    _clean_partials(d)
         c = stages.counts
         return BatchSummary(len(planned), len(planned) - len(pending), c["done"] + c["skipped"], c["failed"],
                             time.perf_counter() - wall, out / "results.sqlite", c["rollouts"], c["skipped"])
@@ -151,12 +169,14 @@ class _Stages:
         self.counts = {"done": 0, "skipped": 0, "failed": 0, "rollouts": 0}
         self.bar = None
         known = store.scenes(opts.retry_failed)
-        self.ready = {k for k, s in known.items() if s["status"] == "done" and s["path"] and Rollout.exists(s["path"])}
         self.failed = {k: s for k, s in known.items() if s["status"] == "failed"}
         self.scenes: dict[str, PlannedRun] = {}  # scene key -> the first job that needs it
         self.waiting: dict[str, list[RunTask]] = {}
         for p in pending:
             self.scenes.setdefault(p.scene_key, p)
+        # a rollout that no longer loads (truncated, bit-flipped) is removed and computed again
+        self.ready = {k for k, s in known.items() if s["status"] == "done" and s["path"] and k in self.scenes
+                      and Rollout.usable(s["path"])}
 
     def scene_dir(self, key: str) -> Path:
         return self.scenes_dir / key[:16]
@@ -228,4 +248,6 @@ class _Stages:
                        timeout_s=self._timeout(p), net_path=str(p.net.path), run_dir=str(self.runs_dir / p.hash[:16]),
                        scene_key=p.scene_key, scene_dir=str(self.scene_dir(p.scene_key)),
                        stress=p.spec.stress.to_dict() if p.spec.stress is not None else None,
-                       guidance=(Path(g).name, Path(g).read_text()) if g else None)
+                       guidance=(Path(g).name, Path(g).read_text()) if g else None,
+                       plan_timeout_s=p.spec.plan_budget(self._timeout(p)),
+                       adversary_timeout_s=p.spec.plan_budget(self._timeout(p), default=True))

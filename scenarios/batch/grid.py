@@ -3,6 +3,7 @@
     name = "tm-sweep"                 # optional, default: the file's stem
     [batch]
     timeout_s = 120                   # per job; default 60 s + 10 x the simulated duration (stress: 120 + 20 x)
+    plan_timeout_s = 5                # per planner call (reset, plan); default 30 s, capped by the job's timeout
     [grid]
     scenarios = ["nominal", "combined-*", "my_scenes/*.toml"]  # nominal, stress library names, globs, files
     guidance = ["none", "keep-lane.toml"]  # [guidance] files steering a diffusion ego (other planners: none)
@@ -20,6 +21,7 @@ bad grid fails with one line before any run starts.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 import re
@@ -29,7 +31,9 @@ from pathlib import Path
 from typing import Any
 
 from networks.errors import UserError
+from networks.files import read_text, reading
 from networks.presets import DEFAULT_NETWORK
+from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
 
 from scenarios.rollout import ROLLOUT_VERSION
@@ -45,6 +49,8 @@ HASH_VERSION = 1
 MAX_RUNS = 100_000
 TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
 STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds", "guidance")
+BATCH_KEYS = ("timeout_s", "plan_timeout_s")
+STRESS_MODELS = 3  # guarded models in a stress job: the ego in its No-Adv and Adv runs, the adversary
 
 
 @dataclass(frozen=True)
@@ -59,6 +65,7 @@ class RunSpec:
     guidance: str | None = None  # [guidance] TOML steering a diffusion ego
     stress: Any = field(default=None, compare=False)  # the StressScenario of a stress kind
     timeout: tuple[float, float] = NOMINAL_TIMEOUT
+    plan_timeout_s: float | None = None  # [batch] plan_timeout_s (None: the default, see plan_budget)
 
     def factors(self) -> dict[str, Any]:
         """Flat factor columns for the store and the reports."""
@@ -82,6 +89,8 @@ class RunSpec:
         weights = self.checkpoints()
         if weights:
             cfg["checkpoints"] = weights
+        if self.plan_timeout_s is not None:  # it can change a result (a plan past it is the fallback)
+            cfg["plan_timeout_s"] = self.plan_timeout_s
         return cfg
 
     def traffic_config(self) -> dict:
@@ -108,6 +117,16 @@ class RunSpec:
         base, per_s = self.timeout
         return base + per_s * float(self.params.get("duration") or 20.0)
 
+    def plan_budget(self, job_timeout: float, default: bool = False) -> float:
+        """Seconds per call into the ego planner: the grid's plan_timeout_s, else (and with default=True:
+        the adversary's budget, never the grid's) DEFAULT_PLAN_TIMEOUT_S capped at job_timeout / (models + 1),
+        so that each guarded model of the job (1; a stress job 3) can time out once and the job still
+        finish as a job, not as a timeout. The default job timeouts never cap it."""
+        if self.plan_timeout_s is not None and not default:
+            return self.plan_timeout_s
+        models = STRESS_MODELS if self.stress is not None else 1
+        return min(DEFAULT_PLAN_TIMEOUT_S, job_timeout / (models + 1))
+
 
 @dataclass
 class RayOptions:
@@ -124,6 +143,7 @@ class Grid:
     runs: list[RunSpec]
     timeout_s: float | None = None
     ray: RayOptions = field(default_factory=RayOptions)
+    plan_timeout_s: float | None = None
 
     def run_timeout(self, spec: RunSpec) -> float:
         return self.timeout_s if self.timeout_s is not None else spec.timeout_s()
@@ -131,14 +151,9 @@ class Grid:
 
 def load_grid(path: str | Path) -> Grid:
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise UserError(f"cannot read grid file {path}: {err.strerror or err}") from None
-    try:
+    text = read_text(path, "grid file")
+    with reading(path, "grid file"):
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"grid file {path} is not valid TOML: {err}") from None
     return parse_grid(data, path, text)
 
 
@@ -154,10 +169,12 @@ def parse_grid(data: dict, path: Path, text: str = "") -> Grid:
                                "directory runs/<name>)")
     else:  # the file's stem, made a directory name
         name = re.sub(r"[^A-Za-z0-9_.-]+", "-", path.stem.removesuffix(".grid")).strip(".-")[:100] or "grid"
-    timeout = _batch_options(data.get("batch", {}))
+    timeout, plan_timeout = _batch_options(data.get("batch", {}))
     ray = _ray_options(data.get("ray", {}))
     runs = expand_grid(_table(data.get("grid", {}), "[grid]"), path.parent)
-    return Grid(name, path, text, runs, timeout, ray)
+    if plan_timeout is not None:
+        runs = [dataclasses.replace(r, plan_timeout_s=plan_timeout) for r in runs]
+    return Grid(name, path, text, runs, timeout, ray, plan_timeout)
 
 
 def _table(value: Any, where: str) -> dict:
@@ -166,17 +183,19 @@ def _table(value: Any, where: str) -> dict:
     return value
 
 
-def _batch_options(raw: Any) -> float | None:
+def _batch_options(raw: Any) -> tuple[float | None, float | None]:
+    """[batch] timeout_s and plan_timeout_s (None: not set)."""
     raw = _table(raw, "[batch]")
     for key in raw:
-        if key != "timeout_s":
-            raise fail("[batch]", f"unknown key {key!r}; expected timeout_s")
-    if "timeout_s" not in raw:
-        return None
-    t = raw["timeout_s"]
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
-        raise fail("[batch] timeout_s", f"{t!r} must be a positive number of seconds")
-    return float(t)
+        if key not in BATCH_KEYS:
+            raise fail("[batch]", f"unknown key {key!r}; expected {' or '.join(BATCH_KEYS)}")
+    out = []
+    for key in BATCH_KEYS:
+        t = raw.get(key)
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0):
+            raise fail(f"[batch] {key}", f"{t!r} must be a positive number of seconds")
+        out.append(None if t is None else float(t))
+    return out[0], out[1]
 
 
 def _ray_options(raw: Any) -> RayOptions:

@@ -7,13 +7,17 @@ Not concurrent.futures: a run stuck past its timeout must be killed without losi
 a worker that dies (a crash inside SUMO) must cost one run, not the batch. Workers are started
 through forkserver (spawn where there is none), never plain fork, since libsumo holds global state;
 the forkserver preloads the heavy imports so replacing a worker is cheap. A worker exits after a
-failed run, so a broken libsumo state never leaks into the next run.
+failed run, so a broken libsumo state never leaks into the next run. Each worker also holds a
+lifeline, a pipe whose other end only the driver has: when the driver dies (kill -9 included), the
+pipe closes and the worker exits at once instead of finishing a run nobody will record.
 """
 from __future__ import annotations
 
 import multiprocessing as mp
 import multiprocessing.connection as mpc
+import os
 import signal
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -35,10 +39,23 @@ def _context():
     return mp.get_context("spawn")
 
 
-def _worker_main(conn) -> None:
+def _watch_lifeline(lifeline) -> None:
+    """Block until the driver's end of the lifeline closes, then end the process (the driver is gone)."""
+    try:
+        lifeline.recv()
+    except (EOFError, OSError):
+        pass
+    os._exit(0)
+
+
+def _worker_main(conn, lifeline) -> None:
     """Run tasks from the pipe until it closes; exit after a failure (fresh libsumo next time)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
-    from .worker import execute
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    threading.Thread(target=_watch_lifeline, args=(lifeline,), daemon=True, name="lifeline").start()
+    from .worker import execute, preload
+
+    preload()
 
     conn.send("ready")
     while True:
@@ -61,6 +78,7 @@ def _worker_main(conn) -> None:
 class _Slot:
     proc: mp.process.BaseProcess
     conn: mpc.Connection
+    lifeline: mpc.Connection  # the driver's end: closing it (or dying) ends the worker
     task: RunTask | None = None
     deadline: float = 0.0
     started: float = 0.0
@@ -73,10 +91,12 @@ class LocalPool:
 
     def _spawn(self) -> _Slot:
         parent, child = self.ctx.Pipe(duplex=True)
-        proc = self.ctx.Process(target=_worker_main, args=(child,), daemon=True, name="sumo-bridge-worker")
+        watch, hold = self.ctx.Pipe(duplex=False)
+        proc = self.ctx.Process(target=_worker_main, args=(child, watch), daemon=True, name="sumo-bridge-worker")
         proc.start()
         child.close()
-        return _Slot(proc, parent)
+        watch.close()
+        return _Slot(proc, parent, hold)
 
     def _ready(self, slots: list[_Slot]) -> list[_Slot]:
         """Wait for each worker's hello: one that dies first means no worker can start (fail the batch)."""
@@ -108,6 +128,7 @@ class LocalPool:
             slot.proc.kill()
             slot.proc.join(timeout=5.0)
         slot.conn.close()
+        slot.lifeline.close()
 
     def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], list[RunTask] | None]) -> None:
         """Run every task; `on_record` may hand back follow-up tasks (jobs a finished scene releases)."""

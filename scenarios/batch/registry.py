@@ -11,9 +11,9 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable
 
-from .values import check_number, fail
+from .values import fail
 
 NOMINAL = "nominal"
 STRESS_TIMEOUT = (120.0, 20.0)  # a stress job: two runs, one of them with the guided adversary
@@ -30,8 +30,9 @@ class JobOutcome:
     status: str = "done"  # or "skipped" (a stress scene without a candidate)
 
 
-# run(params, traffic, net_path, planner, out, rollout, guidance file) -> JobOutcome
-RunFn = Callable[[dict, dict, Path, str, Path, Any, Optional[str]], JobOutcome]
+# run(params, traffic, net_path, planner, out, rollout, guidance file[, plan_timeout=s, adversary_timeout=s])
+#   -> JobOutcome (a nominal job has no adversary)
+RunFn = Callable[..., JobOutcome]
 
 
 @dataclass(frozen=True)
@@ -77,28 +78,32 @@ def scene_params(params: dict) -> dict:
 
 
 def _run_nominal(params: dict, traffic: dict, net_path: Path, planner: str, out: Path, rollout,
-                 guidance: str | None) -> JobOutcome:
+                 guidance: str | None, plan_timeout: float | None = None) -> JobOutcome:
     from scenarios.runner import run_nominal
 
     from .task import summarise
 
     if rollout.log is None:  # the same seed's traffic leaves the ego no gap in this run either
         raise RuntimeError(rollout.reason)
+    limit = {} if plan_timeout is None else {"plan_timeout": plan_timeout}
     outcome = run_nominal(scene_of(params, traffic, net_path), planner=planner, out=out, progress=False,
-                          guidance=guidance, rollout=rollout)
+                          guidance=guidance, rollout=rollout, **limit)
     return JobOutcome(outcome.run_dir, summarise(outcome.result), outcome.result.get("versions", {}))
 
 
 def _run_stress(scn) -> RunFn:
     def run(params: dict, traffic: dict, net_path: Path, planner: str, out: Path, rollout,
-            guidance: str | None) -> JobOutcome:
+            guidance: str | None, plan_timeout: float | None = None,
+            adversary_timeout: float | None = None) -> JobOutcome:
         from scenarios.rundir import versions
         from scenarios.stress.table import stress_summary
         from scenarios.stress.runner import run_scene
 
         job = dataclasses.replace(scn, scene=scene_of(params, traffic, net_path))
         out.mkdir(parents=True, exist_ok=True)
-        record = run_scene(job, planner, out, rollout=rollout, guidance=guidance)
+        limit = {k: v for k, v in (("plan_timeout", plan_timeout), ("adversary_timeout", adversary_timeout))
+                 if v is not None}
+        record = run_scene(job, planner, out, rollout=rollout, guidance=guidance, **limit)
         (out / "record.json").write_text(json.dumps(record, indent=1, default=float))
         return JobOutcome(out, stress_summary(record), record.get("versions") or versions(),
                           "skipped" if "skipped" in record else "done")
@@ -113,38 +118,41 @@ def _lane_change(where: str, value: Any) -> None:
         raise fail(where, f"unknown lane-change model {value!r}; choose one of: {', '.join(LANE_CHANGE_MODELS)}")
 
 
-def _positive(where: str, v: Any) -> None:
-    check_number(where, v, 0.0, strict=True)
+def _bounded(key: str) -> Callable[[str, Any], None]:
+    """A level of scene field `key` within scenarios.nominal.SCENE_BOUNDS ("none" keeps an optional default:
+    TOML has no null)."""
+    from scenarios.nominal import SCENE_BOUNDS
+
+    bound = SCENE_BOUNDS[key]
+
+    def check(where: str, v: Any) -> None:
+        if v == "none" and key in OPTIONAL:
+            return
+        why = bound.problem(v)
+        if why is not None:
+            raise fail(where, f"{v!r} {why}")
+
+    return check
 
 
-def _non_negative(where: str, v: Any) -> None:
-    check_number(where, v, 0.0)
-
-
-def _optional_non_negative(where: str, v: Any) -> None:
-    if v != "none":  # TOML has no null: "none" keeps the scenario default of None
-        check_number(where, v, 0.0)
-
-
-def _seed(where: str, v: Any) -> None:
-    check_number(where, v, 0.0, integer=True)
+OPTIONAL = ("flow", "ego_speed")
 
 
 def _params(scene) -> dict[str, Param]:
     """The factors a scene takes, its own values as defaults."""
     return {
         "lane_change": Param(scene.lane_change, _lane_change),
-        "duration": Param(float(scene.duration), _positive),
-        "seed": Param(scene.seed, _seed, integer=True),
-        "density": Param(float(scene.density), _non_negative),
-        "flow": Param(scene.flow, _optional_non_negative),
-        "ego_start": Param(float(scene.ego_start), _non_negative),
-        "ego_lane": Param(scene.ego_lane, _seed, integer=True),
-        "ego_speed": Param(scene.ego_speed, _optional_non_negative),
+        "duration": Param(float(scene.duration), _bounded("duration")),
+        "seed": Param(scene.seed, _bounded("seed"), integer=True),
+        "density": Param(float(scene.density), _bounded("density")),
+        "flow": Param(scene.flow, _bounded("flow")),
+        "ego_start": Param(float(scene.ego_start), _bounded("ego_start")),
+        "ego_lane": Param(scene.ego_lane, _bounded("ego_lane"), integer=True),
+        "ego_speed": Param(scene.ego_speed, _bounded("ego_speed")),
     }
 
 
-STRESS_ONLY = {"warmup": _non_negative, "side_traffic": _non_negative}  # scene fields only stress files set
+STRESS_ONLY = {"warmup": _bounded("warmup"), "side_traffic": _bounded("side_traffic")}  # scene fields only stress files set
 
 
 def nominal_kind() -> ScenarioKind:

@@ -95,13 +95,68 @@ def store_path(path: str | Path) -> Path:
     return path / STORE_NAME if path.is_dir() or not path.suffix else path
 
 
+STORE = "results store"
+STORE_HINT = "it is left as it is; move it away or use another batch directory"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def _read_only(path: Path) -> sqlite3.Connection:
+    """A connection that cannot change the file; `immutable` also creates no -wal/-shm beside a file that
+    has none (nothing writes it then: the batch holds its lock, a watcher's store has its -wal)."""
+    flags = "mode=ro" if path.with_name(path.name + "-wal").exists() else "immutable=1"
+    return sqlite3.connect(f"{path.resolve().as_uri()}?{flags}", uri=True, timeout=30.0)
+
+
+def _columns(conn: sqlite3.Connection, table: str) -> set[str]:
+    return {r[1] for r in conn.execute(f"PRAGMA table_info({table})")}
+
+
+def _schema_problem(conn: sqlite3.Connection) -> str | None:
+    """Why the database is not a results store this version can use (None: it is one)."""
+    if conn.execute("PRAGMA quick_check").fetchone()[0] != "ok":
+        return "is a damaged SQLite database (PRAGMA quick_check fails)"
+    tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if not {"meta", "runs"} <= tables:
+        return "is an SQLite database without a results store's tables (meta, runs)"
+    row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    if row is None or not str(row[0]).isdigit():
+        return "is an SQLite database without a results store's schema version"
+    if int(row[0]) > SCHEMA_VERSION:
+        return f"has schema version {row[0]}, newer than this sumo-bridge's {SCHEMA_VERSION}"
+    missing = sorted(set(COLUMNS) - _columns(conn, "runs"))
+    if "scenes" in tables:
+        missing += sorted({"scene_key", "status", "summary", "config", "path", "rollouts"} - _columns(conn, "scenes"))
+    return f"has a runs or scenes table without columns {', '.join(missing)}" if missing else None
+
+
+def check_store_file(path: Path) -> None:
+    """An existing store file is checked read-only before anything writes to it, so a file that is not
+    ours (empty, random bytes, another schema) is a one-line UserError and is never migrated or added to."""
+    from networks.files import expect, file_error, reading
+
+    with reading(path, STORE, STORE_HINT), open(path, "rb") as fh:
+        head = fh.read(len(SQLITE_MAGIC))
+    expect(head == SQLITE_MAGIC, path, STORE, "is empty" if not head else "is not an SQLite database", STORE_HINT)
+    try:
+        conn = _read_only(path)
+        try:
+            problem = _schema_problem(conn)
+        finally:
+            conn.close()
+    except sqlite3.Error as err:
+        raise file_error(path, STORE, err, STORE_HINT) from None
+    expect(problem is None, path, STORE, problem or "", STORE_HINT)
+
+
 class ResultStore:
     def __init__(self, path: str | Path, create: bool = True):
+        from networks.errors import UserError
+
         self.path = store_path(path)
         if not create and not self.path.is_file():
-            from networks.errors import UserError
-
             raise UserError(f"no results store at {self.path}")
+        if self.path.exists():
+            check_store_file(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
         self.conn.row_factory = sqlite3.Row
@@ -168,7 +223,7 @@ class ResultStore:
             d = dict(r)
             if retry_failed and d["status"] == "failed":
                 continue
-            d["summary"] = json.loads(d["summary"])
+            d = self._decoded(d, ("summary",))
             d["path"] = self.resolve(d["path"])
             out[d["scene_key"]] = d
         return out
@@ -213,13 +268,20 @@ class ResultStore:
 
     def rows(self, status: str | None = None) -> list[dict]:
         query = "SELECT * FROM runs" + (" WHERE status = ?" if status else "") + " ORDER BY finished_at"
-        out = []
-        for r in self.conn.execute(query, (status,) if status else ()):
-            d = dict(r)
-            for key in ("factors", "config", "summary", "versions"):
-                d[key] = json.loads(d[key]) if d[key] else {}
-            out.append(d)
-        return out
+        return [self._decoded(dict(r)) for r in self.conn.execute(query, (status,) if status else ())]
+
+    def _decoded(self, row: dict, keys: tuple[str, ...] = ("factors", "config", "summary", "versions")) -> dict:
+        """A row with its JSON columns parsed; a column that is not a JSON object names the store."""
+        from networks.files import bad_file, one_line
+
+        for key in keys:
+            try:
+                row[key] = json.loads(row[key]) if row[key] else {}
+            except (TypeError, ValueError) as err:
+                raise bad_file(self.path, STORE, f"has a row whose {key} is not JSON ({one_line(err)})") from None
+            if not isinstance(row[key], dict):
+                raise bad_file(self.path, STORE, f"has a row whose {key} is not a JSON object")
+        return row
 
     def counts(self) -> dict[str, int]:
         return {r[0]: r[1] for r in self.conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status")}

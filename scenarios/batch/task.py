@@ -31,6 +31,8 @@ class RunTask:
     scene_dir: str | None = None  # ... its directory on the driver (the local pool reads it there)
     stress: dict | None = None  # StressScenario.to_dict() of a stress job
     guidance: tuple[str, str] | None = None  # the ego's [guidance] TOML: file name and text
+    plan_timeout_s: float | None = None  # budget per call into the ego planner (None: sumo_bridge's default)
+    adversary_timeout_s: float | None = None  # ... into a stress job's adversary model
 
 
 @dataclass

@@ -10,7 +10,8 @@ import difflib
 from dataclasses import dataclass
 from typing import Any
 
-from sumo_bridge.traffic_models import PROFILES
+from networks.errors import UserError
+from sumo_bridge.traffic_models import PROFILES, check_vtype_value
 
 from .values import expand, fail
 
@@ -92,7 +93,13 @@ def _parse_table(where: str, table: dict) -> list[TrafficSpec]:
             close = difflib.get_close_matches(key, VTYPE_ATTRIBUTES, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise fail(where, f"unknown vType parameter {key!r}{hint}")
-        levels.append((key, expand(f"{where}.{key}", value)))
+        values = expand(f"{where}.{key}", value)
+        for v in values:
+            try:
+                check_vtype_value(key, v)
+            except UserError as err:
+                raise fail(where, str(err)) from None
+        levels.append((key, values))
     combos: list[tuple[tuple[str, Any], ...]] = [()]
     for key, values in levels:
         combos = [c + ((key, v),) for c in combos for v in values]

@@ -106,13 +106,3 @@ def _dedupe(values: list) -> list:
         if not any(type(v) is type(s) and v == s for s in seen):
             seen.append(v)
     return seen
-
-
-def check_number(where: str, value: Any, low: float | None = None, strict: bool = False,
-                 integer: bool = False) -> None:
-    """One level of a numeric factor: a number (an integer where asked) above a bound."""
-    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok_type or not math.isfinite(value):
-        raise fail(where, f"{value!r} must be {'an integer' if integer else 'a finite number'}")
-    if low is not None and (value <= low if strict else value < low):
-        raise fail(where, f"{value!r} must be {'>' if strict else '>='} {low:g}")

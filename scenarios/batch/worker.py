@@ -17,6 +17,8 @@ import time
 import traceback
 from pathlib import Path
 
+from sumo_bridge.planner import RunAbort
+
 from .registry import JobOutcome, kind_of, scene_of
 from .task import SCENE, RunRecord, RunTask
 
@@ -27,18 +29,22 @@ PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm"]
 
 
 def preload() -> None:
-    """Import what every task needs, so a worker's first task does not pay for it."""
+    """Import what every task needs, so a worker's first task does not pay for it; give tqdm a thread lock,
+    since its default multiprocessing lock is a semaphore that a killed worker would leak."""
     import importlib
+
+    from tqdm import tqdm
 
     for name in PRELOAD:
         importlib.import_module(name)
+    tqdm.set_lock(threading.RLock())
 
 
-class RunTimeout(BaseException):
+class RunTimeout(RunAbort):
     """The run took longer than its timeout.
 
-    A BaseException, so the bridge's `except Exception` around planner calls (which turns planner
-    errors into recorded faults) does not swallow it when the alarm fires inside a planner.
+    A RunAbort (a BaseException), so the bridge's planner guard, which turns every other exception of a
+    planner into a recorded fault, lets it through when the alarm fires while a planner is being waited for.
     """
 
 
@@ -178,7 +184,10 @@ def _job(task: RunTask, net_path: Path, out: Path, scene_dir: Path | None) -> Jo
             name, text = task.guidance
             guidance = str(Path(tmp) / name)
             Path(guidance).write_text(text)
-        return kind.run(dict(task.params), task.traffic, net_path, task.planner, out, rollout, guidance)
+        extra = {} if task.plan_timeout_s is None else {"plan_timeout": task.plan_timeout_s}
+        if task.stress is not None and task.adversary_timeout_s is not None:
+            extra["adversary_timeout"] = task.adversary_timeout_s
+        return kind.run(dict(task.params), task.traffic, net_path, task.planner, out, rollout, guidance, **extra)
 
 
 def _close_sumo() -> None:

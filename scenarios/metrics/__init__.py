@@ -1,7 +1,7 @@
 """nuPlan-style closed-loop metrics: pure functions of a RunLog and a LaneMap (REFERENCE section 3)."""
 # Bump when a metric's definition changes: every stored result and batch row records it, so numbers
 # computed by different metric code are never compared unknowingly.
-METRICS_VERSION = 1
+METRICS_VERSION = 2
 
 from ._common import overlaps
 from .adversary import AdversaryCollisionResult, adversary_collisions, adversary_index

@@ -1,15 +1,34 @@
-"""Comfort (weighted, 1 or 0): every smoothed signal within nuPlan's bounds over the whole run.
+"""Comfort (weighted, 1 or 0): every smoothed signal strictly within nuPlan's bounds over the whole run.
 
-Signals from the ego's heading and speed series (box centre), Savitzky-Golay derivatives (scipy). At the
-ends, where a centred window does not fit, each signal holds the value of the first/last full window
-(no padding, no polynomial extrapolation), so smoothing creates no spikes there; a constant-acceleration
-run is exact everywhere.
-  a_lon     d speed / dt                  (window 0.7 s, quadratic)
-  jerk_lon  d a_lon / dt                  (window 1.5 s, quadratic)
-  yaw_rate  d unwrap(heading) / dt        (window 1.5 s, quadratic)
-  yaw_accel d yaw_rate / dt               (window 1.5 s, quadratic)
-  a_lat     speed x yaw_rate
-  jerk      d |(a_lon, a_lat)| / dt       (window 1.5 s, quadratic)
+Signals over the ego's (contiguous) valid frames, as nuplan-devkit's `state_extractors.py` computes them:
+scipy `savgol_filter` with windows in *samples* (not seconds), its default `mode="interp"` at the ends
+(the polynomial of the first/last full window evaluated there), derivatives with `delta = dt`, every
+signal rounded to 8 decimals.
+
+  lon_accel  the logged acceleration, smoothed: window 8, polyorder 2
+  lon_jerk   d lon_accel / dt: window 15, polyorder 2
+  yaw_rate   d unwrap(heading) / dt: window 5, polyorder 2 (the devkit's extractor has a window
+             parameter of 15 but does not pass it on, so its derivative helper's 5 applies)
+  yaw_accel  d^2 unwrap(heading) / dt^2: window 5, polyorder 3 (the heading's second derivative, not a
+             derivative of the smoothed yaw rate)
+  lat_accel  speed x yaw_rate
+  jerk       d |(lon_accel, lat_accel)| / dt: window 15, polyorder 2
+
+The even window 8 is the devkit's: scipy (>= 1.8; before, even windows raised) then fits over 8 samples
+and evaluates the polynomial half a sample after the nominal one (pos 3.5) in the interior, at the sample
+itself in the `interp` ends. We call scipy the same way, so the same half-sample lead results.
+
+Deliberate, stricter departure: lateral acceleration. The devkit reads the logged centre acceleration's
+lateral component; its closed-loop ego is a rear-axle kinematic bicycle, whose logged lateral acceleration
+is ~0 by construction, so its lateral bound never bites. Here it is speed x yaw rate, the centripetal
+acceleration the ego really has; the magnitude jerk uses it too (the devkit's differentiates the
+rear-axle acceleration's magnitude, i.e. |lon_accel| for its bicycle). The logged longitudinal
+acceleration is the rear axle's; the devkit's box-centre value adds -yaw_rate^2 x 1.46 m (the rear axle to
+box centre; < 0.02 m/s^2 at a lane change's yaw rates), left out.
+
+Short logs: a window is cut to the log's length (as the devkit does); with fewer samples than the
+polyorder + 1 (the devkit raises there) the polyorder drops to samples - 1, and a derivative of higher
+order than that is 0.
 """
 from __future__ import annotations
 
@@ -30,9 +49,12 @@ BOUNDS = {  # (lower, upper), strict
     "lon_jerk": (-4.13, 4.13),
     "jerk": (-8.37, 8.37),
 }
-ACCEL_WINDOW_S = 0.7
-DERIV_WINDOW_S = 1.5
-POLY_ORDER = 2
+# (window in samples, polyorder), the devkit's
+ACCEL_FILTER = (8, 2)
+JERK_FILTER = (15, 2)
+YAW_RATE_FILTER = (5, 2)
+YAW_ACCEL_FILTER = (5, 3)
+DECIMALS = 8
 
 
 @dataclass
@@ -43,51 +65,49 @@ class ComfortResult(ToDict):
     first_fail_frame: dict[str, int] = field(default_factory=dict)
 
 
-def _window(seconds: float, dt: float, n: int, polyorder: int) -> int | None:
-    w = int(round(seconds / dt))
-    w = min(w, n)
-    if w % 2 == 0:
-        w -= 1
-    return w if w > polyorder else None
-
-
-def _deriv(y: np.ndarray, dt: float, seconds: float, polyorder: int = POLY_ORDER) -> np.ndarray:
-    w = _window(seconds, dt, len(y), polyorder)
-    if w is None:  # too short to fit: plain finite differences
-        return np.gradient(y, dt) if len(y) > 1 else np.zeros_like(y)
-    d = savgol_filter(y, w, polyorder, deriv=1, delta=dt, mode="interp")
-    h = w // 2
-    if h:
-        d[:h], d[-h:] = d[h], d[-h - 1]
-    return d
+def savgol(y: np.ndarray, window: int, polyorder: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """scipy's Savitzky-Golay filter as the devkit calls it (mode 'interp'), the window cut to the series'
+    length; on a series too short for the polyorder, the polyorder drops (module docstring)."""
+    y = np.asarray(y, float)
+    n = len(y)
+    if n == 0:
+        return np.zeros(0)
+    w = min(int(window), n)
+    p = min(int(polyorder), w - 1)
+    if deriv > p:
+        return np.zeros(n)
+    return savgol_filter(y, w, p, deriv=deriv, delta=delta)
 
 
 def comfort_signals(log: RunLog) -> dict[str, np.ndarray]:
     """The six smoothed signals over the ego's (contiguous) valid frames."""
     e = log.ego_index
-    ok = np.flatnonzero(ego_valid(log) & np.isfinite(log.speed[:, log.ego_index]))
+    ok = np.flatnonzero(ego_valid(log) & np.isfinite(log.speed[:, e]))
     if len(ok) == 0:
         return {k: np.zeros(0) for k in BOUNDS}
     sl = slice(ok[0], ok[-1] + 1)
     dt = log.dt
     v = np.nan_to_num(log.speed[sl, e])
+    accel = np.nan_to_num(log.accel[sl, e])
     yaw = np.unwrap(np.nan_to_num(log.heading[sl, e]))
-    a_lon = _deriv(v, dt, ACCEL_WINDOW_S)
-    yaw_rate = _deriv(yaw, dt, DERIV_WINDOW_S)
-    a_lat = v * yaw_rate
+    r = lambda s: np.round(s, DECIMALS)  # noqa: E731
+    lon_accel = r(savgol(accel, *ACCEL_FILTER))
+    yaw_rate = r(savgol(yaw, *YAW_RATE_FILTER, deriv=1, delta=dt))
+    lat_accel = r(v * yaw_rate)
     return {
-        "lon_accel": a_lon,
-        "lat_accel": a_lat,
+        "lon_accel": lon_accel,
+        "lat_accel": lat_accel,
         "yaw_rate": yaw_rate,
-        "yaw_accel": _deriv(yaw_rate, dt, DERIV_WINDOW_S),
-        "lon_jerk": _deriv(a_lon, dt, DERIV_WINDOW_S),
-        "jerk": _deriv(np.hypot(a_lon, a_lat), dt, DERIV_WINDOW_S),
+        "yaw_accel": r(savgol(yaw, *YAW_ACCEL_FILTER, deriv=2, delta=dt)),
+        "lon_jerk": r(savgol(lon_accel, *JERK_FILTER, deriv=1, delta=dt)),
+        "jerk": r(savgol(np.hypot(lon_accel, lat_accel), *JERK_FILTER, deriv=1, delta=dt)),
     }
 
 
 def comfort(log: RunLog) -> ComfortResult:
     sig = comfort_signals(log)
-    start = int(np.flatnonzero(ego_valid(log))[0]) if ego_valid(log).any() else 0
+    ok = np.flatnonzero(ego_valid(log) & np.isfinite(log.speed[:, log.ego_index]))
+    start = int(ok[0]) if len(ok) else 0
     extremes, failed, first = {}, [], {}
     for name, (lo, hi) in BOUNDS.items():
         s = sig[name]

@@ -1,6 +1,10 @@
 """Driving-direction compliance (multiplier): the ego's per-frame progress along its current lane's
 baseline, summed over sliding 1 s windows; the worst backward sum m gives 1 (m < 2 m), 0.5 (2 <= m < 6),
-0 (m >= 6 m)."""
+0 (m >= 6 m).
+
+The window is nuplan-devkit's: at frame i the sum of progress[max(0, i - n) : i + 1], with n = 1 s / dt;
+that is n + 1 frames (11 at 0.1 s, 1.1 s of steps), cut at the log's start (the first frames sum what
+there is)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,7 +23,7 @@ VIOLATION_M = 6.0
 @dataclass
 class DrivingDirectionResult(ToDict):
     value: float
-    worst_backward_m: float  # largest backward progress within any 1 s window (>= 0)
+    worst_backward_m: float  # largest backward progress within any window (>= 0)
     worst_window_end_frame: int | None
 
 
@@ -75,15 +79,12 @@ def driving_direction_compliance(log: RunLog, lanemap=None, *, progress: np.ndar
     prog = np.nan_to_num(prog)
     n = max(1, int(round(window_s / log.dt)))
     c = np.concatenate([[0.0], np.cumsum(prog)])
-    if len(prog) >= n:
-        sums = c[n:] - c[:-n]  # sums[i] = prog[i : i + n]
-        end_offset = n - 1
-    else:
-        sums, end_offset = c[-1:], len(prog) - 1
+    end = np.arange(len(prog))
+    sums = c[end + 1] - c[np.maximum(0, end - n)]  # sums[i] = prog[max(0, i - n) : i + 1]
     i = int(np.argmin(sums)) if len(sums) else 0
     worst = max(0.0, -float(sums[i])) if len(sums) else 0.0
     return DrivingDirectionResult(
         value=direction_score(worst),
         worst_backward_m=worst,
-        worst_window_end_frame=(i + end_offset) if worst > 0 else None,
+        worst_window_end_frame=i if worst > 0 else None,
     )

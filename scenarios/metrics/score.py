@@ -44,7 +44,7 @@ def score_run(log: RunLog, lanemap, expert_xy: np.ndarray | None, *, static: np.
     dd = driving_direction_compliance(log, lanemap)
     ok = np.isfinite(log.x[:, e]) & np.isfinite(log.y[:, e])
     prog = ego_progress_along_expert(np.stack([log.x[ok, e], log.y[ok, e]], -1), expert_xy)
-    ttc = ttc_within_bound(log, lanemap, occupancy=occ, overlaps=ov)
+    ttc = ttc_within_bound(log, lanemap, occupancy=occ, overlaps=ov, collisions=col)
     spd = speed_limit_compliance(log, lanemap, occupancy=occ)
     cmf = comfort(log)
     multipliers = {

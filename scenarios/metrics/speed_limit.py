@@ -1,6 +1,8 @@
 """Speed-limit compliance (weighted): 1 - integral of over-speed / (2.23 m/s x duration), floored at 0.
-The limit is the ego lane's; on an internal (junction/connector) lane, the max of its neighbours'
-(predecessors and successors). Frames without a lane are not judged."""
+The integral is nuplan-devkit's plain sum, sum(over-speed) x dt (dt the mean frame spacing), not a
+trapezoid; the duration is last minus first frame time. A log of one frame (duration 0) scores 1, as in
+the devkit. The limit is the ego lane's; on an internal (junction/connector) lane, the max of its
+neighbours' (predecessors and successors). Frames without a lane are not judged."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -56,11 +58,11 @@ def speed_limit_compliance(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy
     t = log.t[sl]
     duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     if duration > 0:
-        integral = float(np.trapezoid(over[sl], t))
-        value = max(0.0, 1.0 - integral / (max_overspeed * duration))
-    else:  # a single frame: the over-speed itself against the tolerance
+        integral = float(np.sum(over[sl]) * np.mean(np.diff(t)))
+        value = max(0.0, 1.0 - integral / (max(max_overspeed, 1e-3) * duration))
+    else:  # a single frame: no duration to judge (the devkit scores 1)
         integral = 0.0
-        value = max(0.0, 1.0 - float(over[sl].max(initial=0.0)) / max_overspeed)
+        value = 1.0
     bad = np.flatnonzero(over > 1e-9)
     return SpeedLimitResult(
         value=float(value), max_overspeed=float(over.max(initial=0.0)), overspeed_integral=integral,

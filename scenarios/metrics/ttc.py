@@ -1,11 +1,13 @@
 """Time to collision within bound (weighted): 0 if TTC <= 0.95 s at any frame, else 1.
 
-At every frame the ego and the relevant tracks are projected at constant velocity along their headings,
-0.1 s steps up to 3 s; TTC is the first projected time their boxes overlap (inf if none). Relevant
-tracks: ahead (centre within 30 deg of the ego heading, seen from the rear axle) and, when the ego
-straddles lanes or is on a junction lane, every track not behind (within 150 deg). Tracks that already
-overlapped the ego (at or before the frame) are left to the collision metric. A stopped ego
-(|v| <= 5e-3 m/s) has infinite TTC.
+At every frame the ego and the relevant tracks are projected at constant velocity along their headings in
+0.1 s steps, `np.arange(0.1, 3.0, 0.1)` as nuplan-devkit does: 0.1 ... 2.9 s, the horizon's end itself
+(3.0 s) is not tested. TTC is the first projected time their boxes overlap (inf if none). Relevant tracks:
+ahead (centre within 30 deg of the ego heading, seen from the rear axle) and, when the ego straddles lanes
+or is on a junction lane, every track not behind (within 150 deg). Tracks that already overlapped the ego
+(at or before the frame) are left out of the projection. A stopped ego (|v| <= 5e-3 m/s) has infinite TTC.
+At the frame of every at-fault collision (the track's first overlap, classified by `collisions.py`) TTC is
+0, as in the devkit: an at-fault collision fails TTC-within-bound even without an earlier low TTC.
 """
 from __future__ import annotations
 
@@ -13,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.geometry import box_corners
 from sumo_bridge.runlog import RunLog
 
 from ._common import ToDict, agent_valid, bearings_from_rear_axle, ego_overlaps, ego_valid
+from .collisions import CollisionResult, no_at_fault_collisions
 from .occupancy import EgoOccupancy, ego_occupancy
 
 TTC_BOUND = 0.95  # s
@@ -50,24 +53,49 @@ def relevant_tracks(bearing: np.ndarray, wide: np.ndarray) -> np.ndarray:
     return ahead | (wide[:, None] & not_behind)
 
 
-def _overlap_elementwise(a: np.ndarray, b: np.ndarray, chunk: int = 64) -> np.ndarray:
-    """[P] bool: does a[i] overlap b[i]? (geometry.boxes_overlap on chunks, keeping the diagonal)."""
-    out = np.zeros(len(a), bool)
-    for i in range(0, len(a), chunk):
-        n = min(chunk, len(a) - i)
-        out[i : i + n] = np.diagonal(boxes_overlap(a[i : i + n], b[i : i + n]))
-    return out
+def _overlap_elementwise(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[P] bool: does box a[i] overlap box b[i]? (the separating-axis test of `geometry.boxes_overlap`, pair
+    by pair instead of all pairs). a, b: [P, 4, 2] corners."""
+    def normals(c):  # [P, 2, 2] the two edge directions (= normals of the other two edges)
+        e = np.stack([c[:, 0] - c[:, 1], c[:, 0] - c[:, 3]], axis=1)
+        return e / np.maximum(np.linalg.norm(e, axis=-1, keepdims=True), 1e-12)
+
+    axes = np.concatenate([normals(a), normals(b)], axis=1)  # [P, 4, 2]
+    pa = np.einsum("pkd,pad->pak", a, axes)  # [P, 4 axes, 4 corners]
+    pb = np.einsum("pkd,pad->pak", b, axes)
+    return ~((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))).any(-1)
+
+
+def projection_times(horizon: float = HORIZON, step: float = STEP) -> np.ndarray:
+    """[K] the projected times tested: step, 2 step, ... below the horizon (the devkit's np.arange)."""
+    return np.arange(step, horizon, step)
 
 
 def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
-                      overlaps: np.ndarray | None = None, horizon: float = HORIZON,
+                      overlaps: np.ndarray | None = None, collisions: CollisionResult | None = None,
+                      static: np.ndarray | None = None, horizon: float = HORIZON,
                       step: float = STEP) -> tuple[np.ndarray, np.ndarray]:
-    """([T] TTC per frame, inf where none within the horizon; [T] index of the track giving it, -1 none)."""
+    """([T] TTC per frame, inf where none within the horizon, 0 at at-fault collisions; [T] index of the
+    track giving it, -1 none). `collisions`: precomputed `no_at_fault_collisions` of the same log and
+    occupancy (else computed here, with `static`)."""
     if occupancy is None:
         occupancy = ego_occupancy(log, lanemap) if lanemap is not None else EgoOccupancy.in_lane_everywhere(log.num_steps)
+    ov = ego_overlaps(log) if overlaps is None else overlaps
+    if collisions is None:
+        collisions = no_at_fault_collisions(log, occupancy=occupancy, static=static, overlaps=ov)
+    ttc, track = _projected_ttc(log, occupancy, ov, horizon, step)
+    # TTC 0 at each at-fault collision's frame (two on one frame: the lower track index is named)
+    for c in sorted(collisions.at_fault, key=lambda c: (c.frame, c.track_index)):
+        if ttc[c.frame] != 0.0:
+            ttc[c.frame], track[c.frame] = 0.0, c.track_index
+    return ttc, track
+
+
+def _projected_ttc(log: RunLog, occupancy: EgoOccupancy, ov: np.ndarray, horizon: float,
+                   step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The constant-velocity projection part of `time_to_collision`."""
     T, N = log.x.shape
     e = log.ego_index
-    ov = ego_overlaps(log) if overlaps is None else overlaps
     collided = np.cumsum(ov, axis=0) > 0  # overlapped at or before frame t
     wide = occupancy.straddling | occupancy.on_internal
     cand = relevant_tracks(bearings_from_rear_axle(log), wide) & agent_valid(log) & ~collided
@@ -78,7 +106,9 @@ def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | No
     ti, tj = np.nonzero(cand)
     if len(ti) == 0:
         return ttc, track
-    tau = step * np.arange(1, int(np.floor(horizon / step + 1e-9)) + 1)  # [K]
+    tau = projection_times(horizon, step)  # [K]
+    if len(tau) == 0:
+        return ttc, track
     speed = np.nan_to_num(log.speed)
     vx, vy = speed * np.cos(log.heading), speed * np.sin(log.heading)  # [T, N]
     # Bounding circles at each projected step: only (pair, step) whose circles touch get the box test.
@@ -105,8 +135,10 @@ def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | No
 
 
 def ttc_within_bound(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
-                     overlaps: np.ndarray | None = None, bound: float = TTC_BOUND) -> TTCResult:
-    ttc, track = time_to_collision(log, lanemap, occupancy=occupancy, overlaps=overlaps)
+                     overlaps: np.ndarray | None = None, collisions: CollisionResult | None = None,
+                     static: np.ndarray | None = None, bound: float = TTC_BOUND) -> TTCResult:
+    ttc, track = time_to_collision(log, lanemap, occupancy=occupancy, overlaps=overlaps, collisions=collisions,
+                                   static=static)
     bad = np.flatnonzero(ttc <= bound + 1e-9)
     i = int(np.argmin(ttc)) if np.isfinite(ttc).any() else None
     return TTCResult(

@@ -5,13 +5,13 @@ RunLog attributes); each is drawn when present, so the renderer is ready before 
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from networks.errors import UserError
+from networks.files import expect, load_json, reading
 from networks.lanemap import LaneMap
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
@@ -65,17 +65,50 @@ def check_run_dir(run_dir: str | Path) -> Path:
     return path
 
 
+RESULT_HINT = "re-run the scenario"
+# the parts of result.json that renders and replays read, with the types they read them as
+RESULT_TYPES: dict[tuple[str, ...], tuple[type, ...]] = {
+    ("config",): (dict,), ("config", "net_path"): (str,), ("config", "planner"): (str,),
+    ("config", "step_length"): (int, float), ("metrics",): (dict,), ("metrics", "score"): (int, float),
+    ("metrics", "multipliers"): (dict,), ("metrics", "weighted"): (dict,), ("metrics", "min_ttc"): (int, float),
+    ("metrics", "collisions"): (list,), ("metrics", "metrics"): (dict,), ("metrics", "metrics", "ttc"): (dict,),
+    ("metrics", "metrics", "ttc", "min_ttc_frame"): (int,),
+}
+
+
+def _result_problem(result: object) -> str | None:
+    """What in a parsed result.json has the wrong type (None: nothing); absent or null keys are fine."""
+    if not isinstance(result, dict):
+        return f"holds a JSON {type(result).__name__}, not an object"
+    for keys, types in RESULT_TYPES.items():
+        parent = result
+        for k in keys[:-1]:
+            parent = parent.get(k) or {}
+        value = parent.get(keys[-1])
+        if value is not None and (isinstance(value, bool) or not isinstance(value, types)):
+            return f"has {'.'.join(keys)} of the wrong type ({type(value).__name__})"
+    m = result.get("metrics") or {}
+    frames = [c.get("frame") if isinstance(c, dict) else "" for c in m.get("collisions") or []]
+    numbers = [v for d in ("multipliers", "weighted") for v in (m.get(d) or {}).values()]
+    if not all(f is None or type(f) is int for f in frames) or not all(type(v) in (int, float) for v in numbers):
+        return "has metrics of the wrong types"
+    return None
+
+
 def read_result(run_dir: Path) -> dict:
-    try:
-        return json.loads((run_dir / "result.json").read_text())
-    except (OSError, ValueError) as err:
-        raise UserError(f"cannot read {run_dir / 'result.json'}: {err}") from err
+    """result.json, checked to have the types its readers use; bad JSON or types are a UserError naming it."""
+    path = run_dir / "result.json"
+    result = load_json(path, "run result", RESULT_HINT)
+    problem = _result_problem(result)
+    expect(problem is None, path, "run result", problem or "", RESULT_HINT)
+    return {**result, "config": result.get("config") or {}}  # readers do result.get("config", {}).get(...)
 
 
 def read_log(npz: Path) -> tuple[RunLog, dict[str, np.ndarray]]:
     """(the run log, the overlays among its optional recordings)."""
     log = RunLog.load(npz)
-    out = {n: np.asarray(log.extras[n], float) for n in OVERLAYS if n in log.extras}
+    with reading(npz, "run log", RESULT_HINT):  # an overlay of strings or objects is as bad as a bit flip
+        out = {n: np.asarray(log.extras[n], float) for n in OVERLAYS if n in log.extras}
     return log, {k: v for k, v in out.items() if v.size}
 
 
@@ -86,10 +119,7 @@ def load_run(run_dir: str | Path) -> RunView:
     net = result.get("config", {}).get("net_path")
     if not net:
         raise UserError(f"{path / 'result.json'} names no network (config.net_path)")
-    try:
-        log, overlays = read_log(path / "runlog.npz")
-    except (OSError, ValueError, KeyError, TypeError, EOFError) as err:
-        raise UserError(f"cannot read {path / 'runlog.npz'}: {err}") from err
+    log, overlays = read_log(path / "runlog.npz")
     if log.num_steps == 0:
         raise UserError(f"{path} holds an empty run log")
     return RunView(path, log, LaneMap.from_net(net), result, overlays)

@@ -3,8 +3,10 @@
 Each replan it asks for a joint (ego + neighbours) sample built around the ego, with the adversary
 listed first among the neighbours so it is always model row 1 (the row the scenario's energies
 name); it keeps that row, tracks it with LQR on a bicycle model and pushes the pose into SUMO, so
-SUMO's followers react to it. A sample that fails or is not finite becomes a braking fallback and
-an event, as for the ego. The adversary goes back to SUMO (an event says why) once it has collided
+SUMO's followers react to it. Its model is called through the ego's guard (sumo_bridge.guard): a sample
+that fails or is not finite becomes a braking fallback and an `adversary_fault` event, one past its
+budget (its own, not the ego's: a slow sample is no fault of the planner under test) an
+`adversary_timeout` event and the fallback for the rest of the run, as for the ego. The adversary goes back to SUMO (an event says why) once it has collided
 with the ego - the test is decided, and the model, seeing the two boxes overlap, would steer it
 anywhere - or once it leaves the model's view of the ego, where no energy can steer it and the last
 plan would drive on blind into whatever is ahead. SUMO then keeps it in lane at the speed it had,
@@ -23,9 +25,10 @@ from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.controlled import ControlledVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.guard import PlannerFault, PlannerGuard
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder, observed_route
-from sumo_bridge.planner import PlannerContext, braking_fallback, plan_points
+from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, PlannerContext, braking_fallback, plan_points
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.trajectory import Trajectory
 
@@ -36,15 +39,21 @@ class Adversary:
     """An Agent for sumo_bridge.engine.ClosedLoop; it observes the ego through the run's one builder."""
 
     def __init__(self, session, lanemap: LaneMap, vehicle_id: str, ego_id: str, model: GuidedDiffusionPlanner,
-                 context: PlannerContext, builder: ObservationBuilder, replan_every: int = 2):
+                 context: PlannerContext, builder: ObservationBuilder, replan_every: int = 2,
+                 plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S):
         self.session, self.lanemap, self.ego_id, self.model = session, lanemap, ego_id, model
         self.target = vehicle_id
         self.vehicle_id: str | None = None  # set once it drives
         self.route_lanes = np.asarray(context.route_lanes)
         self.dt, self.replan_every = context.dt, max(1, int(replan_every))
         self.builder, self.config = builder, model.observation_config
-        model.reset(context)
         self.events: list[dict] = []
+        self.guard = PlannerGuard(plan_timeout, "adversary")
+        try:
+            self.guard.call(model.reset, context)
+        except PlannerFault as err:  # it brakes in lane whenever it would plan
+            self.events.append(self.guard.event(err, 0.0, "adversary", "reset"))
+            self.guard.abandon(f"reset() failed: {err.error}")
         self.plans: dict[int, np.ndarray] = {}  # step -> [H, 3] world box-centre plan from t = 0
         self.plan_s = 0.0
         self.num_plans = 0
@@ -80,6 +89,9 @@ class Adversary:
                 return self._release(k, "left the model's view of the ego")
             self._ref, self._ref_step = plan, k
         self._tracked.follow(self._ref, (k - self._ref_step) * self.dt)
+
+    def close(self) -> None:
+        self.guard.close()
 
     def extras(self, steps: int) -> dict[str, np.ndarray]:
         if not self.plans:
@@ -141,7 +153,7 @@ class Adversary:
             obs = self.builder.build(history, self.ego_id, route, first=(self.vehicle_id,), config=self.config)
             if not obs.neighbor_ids or obs.neighbor_ids[0] != self.vehicle_id:
                 return None
-            x = self.model.sample(obs)
+            x = self.guard.call(self.model.sample, obs)
             row = x[1]
             if not np.isfinite(row).all():
                 raise FloatingPointError("the sample is not finite")
@@ -150,9 +162,10 @@ class Adversary:
             centres = row_trajectory(stitch(row, cur, self.dt), start).to_world(*obs.origin)
             self.plans[k] = np.stack([centres.x, centres.y, centres.heading], -1)  # RunLog plan layout
             plan = centers_to_rear_axle(centres, tracked.params)
-        except Exception as err:  # never stop the run: brake in lane and record why
-            self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_fault",
-                                "error": f"{type(err).__name__}: {err}"})
+        except Exception as err:  # never stop the run: brake in lane and record why (once, if abandoned)
+            event = self.guard.event(err, k * self.dt, "adversary")
+            if event is not None:
+                self.events.append(event)
             st = tracked.state
             plan = braking_fallback(st.speed, dt=self.dt).to_world(st.x, st.y, st.heading)
         self.plan_s += time.perf_counter() - tic

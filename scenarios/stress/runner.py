@@ -12,7 +12,7 @@ import numpy as np
 
 from planners.diffusion.planner import shipped_weights
 from planners.guidance.planner import GuidedDiffusionPlanner
-from sumo_bridge.planner import PlannerContext
+from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, PlannerContext
 from sumo_bridge.runlog import RunLog
 
 from ..metrics import adversary_collisions, adversary_histograms, realism_deviation, reference_histograms
@@ -41,9 +41,11 @@ def choose(scn: StressScenario, states, scene: Scene) -> Selection:
                             behind=a.behind, room=a.room, min_gap=a.min_gap, max_gap=a.max_gap, horizon=a.horizon)
 
 
-def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog | None):
-    """What run_nominal calls to add the adversary (when `vehicle`) and, in replay mode, the replayed
-    background beside the ego (a fresh guidance spec per run: energies keep trigger state)."""
+def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog | None,
+                   plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S):
+    """What run_nominal calls to add the adversary (when `vehicle`; `plan_timeout` s per model call) and,
+    in replay mode, the replayed background beside the ego (a fresh guidance spec per run: energies keep
+    trigger state)."""
     a = scn.adversary
 
     def make(session, scene: Scene, context: PlannerContext, builder) -> tuple:
@@ -51,7 +53,8 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
         if vehicle is not None:
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
-            agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, builder, a.replan_every))
+            agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, builder, a.replan_every,
+                                    plan_timeout))
         if recording is not None:
             adversary = agents[0] if agents else None
             agents.append(ReplayedBackground(session, recording,
@@ -83,7 +86,7 @@ def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None,
                                    "reference": {k: v.tolist() for k, v in reference.items()}}
             if network is not None:
                 row["realism_network"] = realism_deviation(hist, network)
-        faults = [e for e in out.result["events"] if e["kind"] == "adversary_fault"]
+        faults = [e for e in out.result["events"] if e["kind"] in ("adversary_fault", "adversary_timeout")]
         row["adversary_faults"] = len(faults)
     return row
 
@@ -94,11 +97,14 @@ def planner_label(planner: str, guidance: str | None) -> str:
 
 
 def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollout | None = None,
-              progress: bool = False, guidance: str | None = None) -> dict:
+              progress: bool = False, guidance: str | None = None, plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S,
+              adversary_timeout: float = DEFAULT_PLAN_TIMEOUT_S) -> dict:
     """No-Adv and Adv runs of one planner in one scene, into OUT/no-adv and OUT/adv; returns the job's record.
 
     `rollout`: the scene's nominal rollout (the batch engine computes it once per scene; computed here
     when not given). `guidance`: a [guidance] TOML for the ego planner (diffusion planners).
+    `plan_timeout`, `adversary_timeout`: seconds each call into the ego planner, into the adversary's model
+    may take (sumo_bridge.guard).
     """
     scene = prepare_scene(scn.scene)
     rollout = rollout if rollout is not None else nominal_rollout(scene)
@@ -111,14 +117,15 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollo
         return record
     base = {"stress": {"scenario": scn.to_dict(), "selection": record["selection"], "background": scn.background}}
     recording = rollout.log if scn.background == "replay" else None
-    common = dict(progress=progress, guidance=guidance, rollout=rollout, stamp=False)
+    common = dict(progress=progress, guidance=guidance, rollout=rollout, stamp=False, plan_timeout=plan_timeout)
     nominal = run_nominal(scn.scene, planner, out, name="no-adv", agents=agents_factory(scn, None, recording),
                           extra={**base, "mode": "no-adv"}, **common)
     # nominal SUMO driving on the same stretch of road (the model's view of the ego); the whole network's too
     reference = reference_histograms([nominal.log], radius=REFERENCE_RADIUS)
     network = reference_histograms([nominal.log])
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
-    adv = run_nominal(scn.scene, planner, out, name="adv", agents=agents_factory(scn, sel.vehicle, recording),
+    adv = run_nominal(scn.scene, planner, out, name="adv",
+                      agents=agents_factory(scn, sel.vehicle, recording, adversary_timeout),
                       extra={**base, "mode": "adv"}, **common)
     record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference, network)}
     record["versions"] = adv.result["versions"]

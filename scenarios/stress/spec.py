@@ -24,16 +24,16 @@ import dataclasses
 import fnmatch
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from networks.errors import UserError
+from networks.files import load_toml
 from networks.presets import NET_SUFFIXES, PRESETS, check_net_file
 from planners.guidance.config import ENERGIES, GuidanceSpec, parse_guidance
-from scenarios.nominal import NominalScenario
+from scenarios.nominal import SCENE_BOUNDS, NominalScenario
 from sumo_bridge.session import SessionConfig
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 
@@ -88,8 +88,7 @@ class StressScenario:
         return self._with_scene(seed=int(seed))
 
     def with_duration(self, duration: float) -> StressScenario:
-        if not duration > 0:
-            raise UserError(f"duration = {duration} must be > 0 s")
+        SCENE_BOUNDS["duration"].check("duration", duration)
         return self._with_scene(duration=float(duration))
 
     def _with_scene(self, **changes) -> StressScenario:
@@ -191,15 +190,7 @@ def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
     values = {k: _typed(v, SCENE_KEYS[k], where, k) for k, v in table.items()}
     scene = NominalScenario(**values)
     scene.network = check_network(scene.network, base, where)
-    _require(scene.duration > 0, where, f"duration = {scene.duration} must be > 0 s")
-    _require(scene.seed >= 0, where, f"seed = {scene.seed} must be >= 0")
-    _require(scene.density >= 0, where, f"density = {scene.density} must be >= 0 vehicles/km/lane")
-    _require(scene.flow is None or scene.flow > 0, where, f"flow = {scene.flow} must be > 0 vehicles/h/lane")
-    _require(scene.ego_start >= 0, where, f"ego_start = {scene.ego_start} must be >= 0 m")
-    _require(scene.warmup >= 0, where, f"warmup = {scene.warmup} must be >= 0 s")
-    _require(scene.side_traffic >= 0, where, f"side_traffic = {scene.side_traffic} must be >= 0")
-    _require(scene.ego_lane >= 0, where, f"ego_lane = {scene.ego_lane} must be >= 0")
-    _require(scene.ego_speed is None or scene.ego_speed >= 0, where, f"ego_speed = {scene.ego_speed} must be >= 0")
+    scene.check(where)
     overrides = {}
     for k, v in scene.model_overrides.items():
         _require(isinstance(v, (str, int, float)) and not isinstance(v, bool), where,
@@ -328,13 +319,7 @@ def load_scenario(path_or_name: str | Path) -> StressScenario:
         path = library_dir() / f"{text}.toml"
         if not path.is_file():
             raise UserError(f"unknown stress scenario {text!r}; library: {', '.join(library_names())}")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"{path}: not valid TOML: {err}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise UserError(f"{path}: cannot read it ({err})") from None
-    return parse_scenario(doc, path)
+    return parse_scenario(load_toml(path, "stress scenario file"), path)
 
 
 def _expand(token: str, names: list[str], base: Path) -> list[StressScenario]:

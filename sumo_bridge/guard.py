@@ -1,0 +1,160 @@
+"""Planner calls contained: one persistent thread per planner, a time budget per call, faults as events.
+
+Every call into a planner (the ego's reset() and plan(), the stress adversary's reset() and sample())
+goes through a PlannerGuard: it runs in the planner's own daemon thread while the main thread waits
+at most the budget. Whatever the call raises - SystemExit and other BaseExceptions included - becomes a
+PlannerFault the caller turns into the braking fallback and an event; only KeyboardInterrupt and
+RunAbort (the batch engine's soft timeout) stop the run. A call past its budget is a timeout: the
+planner is abandoned (its thread may stay busy; it is a daemon) and every later call gets the
+fallback without a new event. A guard whose reset() failed is abandoned the same way.
+
+The main thread's wait is a timed Event.wait, which signal handlers interrupt: Ctrl-C and the batch
+worker's SIGALRM soft timeout still end a run whose planner is stuck. reset() and plan() share one
+thread, so a planner's thread-local state (torch grad mode, thread counts) carries from one to the other.
+"""
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+import weakref
+from typing import Any, Callable
+
+from .planner import DEFAULT_PLAN_TIMEOUT_S, Planner, PlannerContext, RunAbort
+from .trajectory import Trajectory
+
+FAULT, TIMEOUT, ABANDONED = "fault", "timeout", ""
+
+
+class PlannerFault(Exception):
+    """A guarded call gave no answer. kind: FAULT (it raised), TIMEOUT (past its budget) or ABANDONED
+    (not called: the planner failed for good earlier, already recorded)."""
+
+    def __init__(self, kind: str, error: str, budget_s: float):
+        super().__init__(error)
+        self.kind, self.error, self.budget_s = kind, error, budget_s
+
+
+class _Call:
+    __slots__ = ("done", "value", "error")
+
+    def __init__(self):
+        self.done = threading.Event()
+        self.value: Any = None
+        self.error: BaseException | None = None
+
+
+def _serve(calls: queue.SimpleQueue) -> None:
+    """The planner's thread: run calls until the None sentinel."""
+    while True:
+        item = calls.get()
+        if item is None:
+            return
+        fn, args, box = item
+        del item
+        try:
+            box.value = fn(*args)
+        except BaseException as err:  # noqa: BLE001 - handed to the caller, who decides
+            box.error = err
+        finally:
+            box.done.set()
+        del fn, args, box
+
+
+class PlannerGuard:
+    """Calls into one planner, in its own thread, within `budget_s` seconds each."""
+
+    def __init__(self, budget_s: float = DEFAULT_PLAN_TIMEOUT_S, name: str = "planner"):
+        if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s > 0):
+            raise ValueError(f"a planner's time budget must be a finite number of seconds > 0, got {budget_s!r}")
+        self.budget_s, self.name = float(budget_s), name
+        self.abandoned: str | None = None  # why the planner is called no more
+        self._calls: queue.SimpleQueue | None = None
+        self._thread: threading.Thread | None = None
+
+    def call(self, fn: Callable, *args) -> Any:
+        """fn(*args) in the planner's thread: its value, else PlannerFault (KeyboardInterrupt and RunAbort,
+        raised by the planner or delivered to the waiting main thread, propagate)."""
+        if self.abandoned is not None:
+            raise PlannerFault(ABANDONED, self.abandoned, self.budget_s)
+        if self._thread is None:
+            self._start()
+        box = _Call()
+        self._calls.put((fn, args, box))
+        deadline = time.monotonic() + self.budget_s
+        while not box.done.wait(max(0.0, deadline - time.monotonic())):  # signal handlers run while it waits
+            if time.monotonic() >= deadline:
+                self.abandoned = f"abandoned after a call took more than {self.budget_s:g} s"
+                raise PlannerFault(TIMEOUT, f"no answer within {self.budget_s:g} s", self.budget_s)
+        err = box.error
+        if err is None:
+            return box.value
+        if isinstance(err, (KeyboardInterrupt, RunAbort)):
+            raise err
+        raise PlannerFault(FAULT, f"{type(err).__name__}: {err}", self.budget_s) from err
+
+    def abandon(self, why: str) -> None:
+        """Call the planner no more (every later call: ABANDONED)."""
+        if self.abandoned is None:
+            self.abandoned = why
+
+    def close(self) -> None:
+        """Let the planner's thread end once it is idle (a busy one is a daemon: it never blocks an exit)."""
+        if self._calls is not None:
+            self._calls.put(None)
+            self._calls = None
+
+    def _start(self) -> None:
+        self._calls = queue.SimpleQueue()
+        self._thread = threading.Thread(target=_serve, args=(self._calls,), name=f"{self.name}-calls", daemon=True)
+        self._thread.start()
+        weakref.finalize(self, self._calls.put, None)  # a guard dropped without close() frees its thread too
+
+    def event(self, err: BaseException, t: float, prefix: str = "planner", phase: str = "plan") -> dict | None:
+        """The event a failed call leaves (None: nothing new, the planner was abandoned before).
+        `err` is a PlannerFault, or any exception the caller met checking the answer."""
+        base = {"t": round(float(t), 3)}
+        if isinstance(err, PlannerFault):
+            if err.kind == ABANDONED:
+                return None
+            if err.kind == TIMEOUT:
+                return {**base, "kind": f"{prefix}_timeout", "phase": phase, "budget_s": err.budget_s,
+                        "error": err.error}
+            error = err.error
+        else:
+            error = f"{type(err).__name__}: {err}"
+        return {**base, "kind": f"{prefix}_fault", "phase": phase, "error": error}
+
+
+class GuardedPlanner:
+    """The ego's planner behind a PlannerGuard: reset() never raises (a failure is an event at t = 0 and
+    the fallback for the whole run); plan() returns the planner's answer or raises PlannerFault."""
+
+    def __init__(self, planner: Planner, budget_s: float = DEFAULT_PLAN_TIMEOUT_S, name: str = "planner"):
+        self.planner = planner
+        self.guard = PlannerGuard(budget_s, name)
+        self.reset_events: list[dict] = []
+
+    @property
+    def observation_config(self):
+        return getattr(self.planner, "observation_config", None)
+
+    @property
+    def neighbor_predictions(self):
+        return getattr(self.planner, "neighbor_predictions", None)
+
+    def reset(self, context: PlannerContext) -> None:
+        try:
+            self.guard.call(self.planner.reset, context)
+        except PlannerFault as err:
+            event = self.guard.event(err, 0.0, phase="reset")
+            if event is not None:
+                self.reset_events.append(event)
+            self.guard.abandon(f"reset() failed: {err.error}")
+
+    def plan(self, observation) -> Trajectory:
+        return self.guard.call(self.planner.plan, observation)
+
+    def close(self) -> None:
+        self.guard.close()

@@ -1,0 +1,86 @@
+"""Command-line plumbing shared by the subcommands: one-line usage errors, checked numbers, writable outputs."""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+from networks.bounds import Bound
+from networks.errors import UserError
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with the project's error contract: one line on stderr, exit code 2 (no usage dump)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def number(bound: Bound) -> Callable[[str], int | float]:
+    """An argparse `type` that refuses nan, inf and values outside `bound`; argparse names the flag."""
+
+    def parse(text: str) -> int | float:
+        try:
+            return bound.parse(text)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+    parse.__name__ = "integer" if bound.integer else "number"
+    return parse
+
+
+def writable_dir(path: str | Path, flag: str = "-o") -> Path:
+    """`path` as a directory we can write into (made if missing), checked before any work starts."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{flag} {p}: output directory is an existing file")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"{flag} {p}: cannot create the output directory ({err.strerror or err})") from None
+    _probe(p, flag)
+    return p
+
+
+def _probe(directory: Path, flag: str) -> None:
+    """Write and remove a scratch file: the only check that also holds for root and read-only mounts."""
+    try:
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".sumo-bridge-probe-"):
+            pass
+    except OSError as err:
+        raise UserError(f"{flag} {directory}: output directory is not writable ({err.strerror or err})") from None
+
+
+def writable_file(path: str | Path, flag: str = "-o") -> Path:
+    """`path` as a file we can create or replace; its directory is made if missing. Nothing is written."""
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{flag} {p}: is a directory, expected a file path")
+    parent = p.parent if str(p.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise UserError(f"{flag} {p}: {parent} is a file, not a directory")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"{flag} {p}: cannot create {parent} ({err.strerror or err})") from None
+    _probe(parent, flag)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UserError(f"{flag} {p}: not writable")
+    return p
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM ends a command like Ctrl-C does: workers stopped, what is stored kept, exit 130."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def _interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, _interrupt)
