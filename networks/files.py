@@ -95,6 +95,18 @@ def expect(ok: bool, path: str | Path, what: str, problem: str, hint: str = "") 
         raise bad_file(path, what, problem, hint)
 
 
+NPZ_MAGIC = b"PK\x03\x04"  # an .npz is a zip archive
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def expect_magic(path: str | Path, magic: bytes, what: str, kind: str, hint: str = "") -> None:
+    """The file starts as files of its kind do: random bytes get 'is not <kind>', not a parser's guess
+    (numpy calls them pickled data)."""
+    with reading(path, what, hint), open(path, "rb") as fh:
+        head = fh.read(len(magic))
+    expect(head == magic, path, what, "is empty" if not head else f"is not {kind}", hint)
+
+
 def check_xml(path: str | Path, root: str, what: str, hint: str = "") -> Path:
     """Cheap sanity check of a (possibly large) XML file: readable, its first element is <root>, and it is
     not truncated (the closing </root> is in its last bytes). Not a full parse: bit flips inside pass."""

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from networks.errors import UserError
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
 from networks.routes import edge_sizes, main_route, route_lanes, side_flows
@@ -61,6 +62,14 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     lane_idx = lm.index[f"{edges[k]}_{lane}"]
     speed = scn.ego_speed if scn.ego_speed is not None else 0.8 * float(lm.speed_limit[lane_idx])
     return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings)
+
+
+def check_fits(scn: NominalScenario, where: str) -> None:
+    """Refuse a scene whose own ego_start or ego_lane its own network cannot offer (a grid's `networks`
+    factor may still move it to another network: there prepare_scene clamps with a warning)."""
+    warnings = prepare_scene(scn).warnings
+    if warnings:
+        raise UserError(f"{where}: {warnings[0]}".replace(": clamped to", "; the nearest is"))
 
 
 def _side_sources(scene: Scene, vph: float) -> list[tuple[list[str], float]]:

@@ -8,7 +8,7 @@ RunAbort (the batch engine's soft timeout) stop the run. A call past its budget 
 planner is abandoned (its thread may stay busy; it is a daemon) and every later call gets the
 fallback without a new event. A guard whose reset() failed is abandoned the same way.
 
-The main thread's wait is a timed Event.wait, which signal handlers interrupt: Ctrl-C and the batch
+The main thread waits on a timed queue get, which signal handlers interrupt: Ctrl-C and the batch
 worker's SIGALRM soft timeout still end a run whose planner is stuck. reset() and plan() share one
 thread, so a planner's thread-local state (torch grad mode, thread counts) carries from one to the other.
 """
@@ -36,30 +36,19 @@ class PlannerFault(Exception):
         self.kind, self.error, self.budget_s = kind, error, budget_s
 
 
-class _Call:
-    __slots__ = ("done", "value", "error")
-
-    def __init__(self):
-        self.done = threading.Event()
-        self.value: Any = None
-        self.error: BaseException | None = None
-
-
-def _serve(calls: queue.SimpleQueue) -> None:
-    """The planner's thread: run calls until the None sentinel."""
+def _serve(calls: queue.SimpleQueue, answers: queue.SimpleQueue) -> None:
+    """The planner's thread: run calls until the None sentinel; answer (seq, value, error) for each."""
     while True:
         item = calls.get()
         if item is None:
             return
-        fn, args, box = item
+        seq, fn, args = item
         del item
         try:
-            box.value = fn(*args)
+            answers.put((seq, fn(*args), None))
         except BaseException as err:  # noqa: BLE001 - handed to the caller, who decides
-            box.error = err
-        finally:
-            box.done.set()
-        del fn, args, box
+            answers.put((seq, None, err))
+        del fn, args
 
 
 class PlannerGuard:
@@ -71,7 +60,9 @@ class PlannerGuard:
         self.budget_s, self.name = float(budget_s), name
         self.abandoned: str | None = None  # why the planner is called no more
         self._calls: queue.SimpleQueue | None = None
+        self._answers: queue.SimpleQueue | None = None
         self._thread: threading.Thread | None = None
+        self._seq = 0
 
     def call(self, fn: Callable, *args) -> Any:
         """fn(*args) in the planner's thread: its value, else PlannerFault (KeyboardInterrupt and RunAbort,
@@ -80,16 +71,25 @@ class PlannerGuard:
             raise PlannerFault(ABANDONED, self.abandoned, self.budget_s)
         if self._thread is None:
             self._start()
-        box = _Call()
-        self._calls.put((fn, args, box))
+        self._seq += 1
+        self._calls.put((self._seq, fn, args))
         deadline = time.monotonic() + self.budget_s
-        while not box.done.wait(max(0.0, deadline - time.monotonic())):  # signal handlers run while it waits
-            if time.monotonic() >= deadline:
-                self.abandoned = f"abandoned after a call took more than {self.budget_s:g} s"
-                raise PlannerFault(TIMEOUT, f"no answer within {self.budget_s:g} s", self.budget_s)
-        err = box.error
+        try:
+            while True:
+                try:  # a timed wait: signal handlers (SIGALRM, SIGINT) run while it waits, and may raise
+                    seq, value, err = self._answers.get(timeout=max(0.0, deadline - time.monotonic()))
+                except queue.Empty:
+                    if time.monotonic() < deadline:
+                        continue
+                    self.abandoned = f"abandoned after a call took more than {self.budget_s:g} s"
+                    raise PlannerFault(TIMEOUT, f"no answer within {self.budget_s:g} s", self.budget_s) from None
+                if seq == self._seq:
+                    break
+        except BaseException:
+            self.abandon("interrupted while it planned")  # its answer may still come: never read as another's
+            raise
         if err is None:
-            return box.value
+            return value
         if isinstance(err, (KeyboardInterrupt, RunAbort)):
             raise err
         raise PlannerFault(FAULT, f"{type(err).__name__}: {err}", self.budget_s) from err
@@ -104,10 +104,12 @@ class PlannerGuard:
         if self._calls is not None:
             self._calls.put(None)
             self._calls = None
+            self.abandon("closed")
 
     def _start(self) -> None:
-        self._calls = queue.SimpleQueue()
-        self._thread = threading.Thread(target=_serve, args=(self._calls,), name=f"{self.name}-calls", daemon=True)
+        self._calls, self._answers = queue.SimpleQueue(), queue.SimpleQueue()
+        self._thread = threading.Thread(target=_serve, args=(self._calls, self._answers), name=f"{self.name}-calls",
+                                        daemon=True)
         self._thread.start()
         weakref.finalize(self, self._calls.put, None)  # a guard dropped without close() frees its thread too
 

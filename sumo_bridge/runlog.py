@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from networks.files import expect, reading
+from networks.files import NPZ_MAGIC, expect, expect_magic, reading
 
 from .vehicle import VehicleParams
 
@@ -66,6 +66,7 @@ class RunLog:
     @classmethod
     def load(cls, path: str | Path, what: str = "run log", hint: str = "re-run the scenario") -> "RunLog":
         """Read a saved log; a truncated, bit-flipped or incomplete file is a UserError naming it."""
+        expect_magic(path, NPZ_MAGIC, what, "a NumPy .npz archive", hint)
         with reading(path, what, hint):
             with np.load(path, allow_pickle=False) as z:
                 kw = {k: z[k] for k in z.files}

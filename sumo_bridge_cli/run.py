@@ -55,6 +55,12 @@ def execute(args) -> int:
                           duration=args.duration, seed=args.seed, density=args.density, flow=args.flow)
     if args.guidance is not None and not Path(args.guidance).is_file():
         raise UserError(f"guidance file {args.guidance} does not exist")
+    if args.gui:
+        from scenarios.replay import have_display
+
+        if not have_display():
+            raise UserError("--gui: no display for sumo-gui (DISPLAY is not set); run headless and watch it "
+                            "later with `sumo-bridge replay RUN --gui` where there is a display")
     writable_dir(args.out)
     outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui,
                           guidance=args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout)

@@ -72,7 +72,10 @@ def stress_grid(args) -> dict:
     """The grid table the flags stand for (factors left out keep each scene's own values)."""
     from scenarios.stress.spec import DEFAULT_SET
 
-    grid: dict = {"scenarios": _split(args.scenarios) or list(DEFAULT_SET),
+    # scene files are named relative to where the command runs, not to the grid the flags become (under -o)
+    scenes = [str(Path(t).expanduser().absolute()) if t.endswith(".toml") or "/" in t else t
+              for t in _split(args.scenarios) or []]
+    grid: dict = {"scenarios": scenes or list(DEFAULT_SET),
                   "planners": _split(args.planner) or DEFAULT_PLANNERS, "seeds": args.seeds}
     if args.duration is not None:
         grid["duration"] = args.duration
@@ -103,13 +106,13 @@ def execute(args) -> int:
                         f"re-run into a new directory (-o) or remove {out / 'stress.jsonl'}")
     if args.guidance is not None and not Path(args.guidance).is_file():
         raise UserError(f"guidance file {args.guidance} does not exist")
-    writable_dir(out)
     grid_table = stress_grid(args)
     data = {"name": "stress", "grid": grid_table}
     if args.plan_timeout is not None:
         data["batch"] = {"plan_timeout_s": args.plan_timeout}
     text = json.dumps({"batch": data["batch"], "grid": grid_table} if "batch" in data else grid_table, indent=1)
     grid = parse_grid(data, out / "stress.grid.toml", text)
+    writable_dir(out)
     summary = run_batch(grid, BatchOptions(out=out, engine=args.engine, address=args.address, workers=args.workers,
                                            quiet=args.quiet, retry_failed=args.retry_failed,
                                            timeout_s=args.timeout))

@@ -36,9 +36,9 @@ def execute(args) -> int:
     from planners.diffusion.modelcard import export
     from planners.diffusion.train import CHECKPOINT, TrainConfig, train
 
-    from planners.diffusion.encoder import EncoderConfig
+    from planners.diffusion.encoder import ModelConfig
 
-    heads = EncoderConfig().heads
+    heads = ModelConfig().heads
     if args.dim % heads:
         raise UserError(f"argument --dim: {args.dim} must be a multiple of {heads} (the attention heads)")
     writable_dir(args.out)

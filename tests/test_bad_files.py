@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import sqlite3
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -365,8 +366,13 @@ def test_bad_file_is_one_line_naming_it(case, tmp_path, real_run, capsys):
     argv, bad = CASES[case](Ctx(tmp_path, real_run))
     before = snapshot(tmp_path)
     capsys.readouterr()
-    rc = main(argv)
+    with warnings.catch_warnings(record=True) as caught:  # a warning would be one more stderr line
+        warnings.simplefilter("always")
+        rc = main(argv)
     cap = capsys.readouterr()
+    shown = [w for w in caught if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning,
+                                                              ImportWarning, ResourceWarning))]
+    assert not shown, [str(w.message) for w in shown]
     lines = [line for line in cap.err.splitlines() if line.strip()]
     assert rc == 2, (rc, cap.err)
     assert len(lines) == 1, cap.err

@@ -86,6 +86,7 @@ FAILING = """
 name = "failing"
 [batch]
 timeout_s = 12  # generous: an idm run of 2 s plus its expert must fit on a loaded machine
+plan_timeout_s = 60  # past the job's timeout: Hangs is stopped by the job's soft timeout, not by its plan budget
 [grid]
 planners = ["idm", "tests.test_batch_planners:CrashOnInit", "tests.test_batch_planners:CrashOnReset",
             "tests.test_batch_planners:Hangs"]
@@ -102,23 +103,27 @@ def test_failures_are_recorded_and_the_batch_goes_on(tmp_path):
     out = tmp_path / "out"
     summary = run_batch(grid, BatchOptions(out=out, workers=2, quiet=True))
     summary2 = run_batch(bad_sumo, BatchOptions(out=out, workers=1, quiet=True))
-    assert (summary.done, summary.failed, summary2.failed) == (1, 3, 1)
+    assert (summary.done, summary.failed, summary2.failed) == (2, 2, 1)
     with ResultStore(out) as store:
         rows = {r["planner"] + "/" + r["traffic_model"]: r for r in store.rows()}
     kinds = {k: (r["status"], r["error_kind"]) for k, r in rows.items()}
     assert kinds == {
         "idm/idm": ("done", None),
         "tests.test_batch_planners:CrashOnInit/idm": ("failed", "planner"),
-        "tests.test_batch_planners:CrashOnReset/idm": ("failed", "planner"),
+        "tests.test_batch_planners:CrashOnReset/idm": ("done", None),  # contained: the fallback drives
         "tests.test_batch_planners:Hangs/idm": ("failed", "timeout"),
         "idm/idm(tau=fast)": ("failed", "sumo"),
     }
-    assert "reset exploded" in rows["tests.test_batch_planners:CrashOnReset/idm"]["error"]
-    assert "Traceback" in rows["tests.test_batch_planners:CrashOnReset/idm"]["detail"]
+    assert "weights missing" in rows["tests.test_batch_planners:CrashOnInit/idm"]["error"]
+    assert "Traceback" in rows["tests.test_batch_planners:CrashOnInit/idm"]["detail"]
+    reset = rows["tests.test_batch_planners:CrashOnReset/idm"]
+    events = json.loads((out / reset["run_dir"] / "result.json").read_text())["events"]
+    assert reset["summary"]["planner_faults"] == 1 and any(
+        e["kind"] == "planner_fault" and e["phase"] == "reset" and "reset exploded" in e["error"] for e in events)
     assert not list((out / "runs").glob("*.partial-*"))
     # failed runs stay failed on a plain resume, and are run again with retry_failed
     assert run_batch(grid, BatchOptions(out=out, workers=2, quiet=True)).skipped == 4
     retry = run_batch(grid, BatchOptions(out=out, workers=2, quiet=True, retry_failed=True))
-    assert (retry.skipped, retry.failed) == (1, 3)
+    assert (retry.skipped, retry.failed) == (2, 2)
     with ResultStore(out) as store:
         assert {r["attempts"] for r in store.rows() if r["status"] == "failed" and r["grid"] == "failing"} == {2}

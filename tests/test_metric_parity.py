@@ -163,19 +163,30 @@ def test_longitudinal_signals_smooth_the_logged_acceleration():
     a = 0.5 * np.sin(np.arange(T) * DT) + 0.05 * rng.standard_normal(T)
     log = make_log(track(T, speed=10.0, accel=a))
     sig = comfort_signals(log)
-    lon = savgol_filter(a, 8, 2)  # the devkit's even window, scipy's default mode
+    first = np.r_[a[1], a[1:]]  # the first frame takes the second's (comfort.py: no measurement there)
+    lon = savgol_filter(first, 8, 2)  # the devkit's even window, scipy's default mode
     np.testing.assert_allclose(sig["lon_accel"], lon, rtol=0, atol=1e-8)
     np.testing.assert_allclose(sig["lon_jerk"], savgol_filter(sig["lon_accel"], 15, 2, deriv=1, delta=DT),
                                rtol=0, atol=1e-8)
-    # scipy's even window evaluates the fit half a sample late inside, at the sample in the ends
+    # scipy's even window reports the fit at t + dt/2 inside (half a sample ahead), at t in the ends
     ramp = make_log(track(T, speed=10.0, accel=0.2 * np.arange(T) * DT))
     lon = comfort_signals(ramp)["lon_accel"]
     np.testing.assert_allclose(lon[4:-4], 0.2 * (np.arange(4, T - 4) + 0.5) * DT, atol=1e-8)
-    np.testing.assert_allclose(lon[:4], 0.2 * np.arange(4) * DT, atol=1e-8)
+    np.testing.assert_allclose(lon[-4:], 0.2 * np.arange(T - 4, T) * DT, atol=1e-8)
     # the logged acceleration, not d(speed)/dt: a speed series that disagrees does not move it
     flat = make_log(track(T, speed=10.0))
     flat.speed[:, 0] += np.linspace(0.0, 3.0, T)  # 5 m/s^2 in the speeds, 0 logged
     assert comfort(flat).extremes["lon_accel"] == 0.0
+
+
+def test_the_first_frames_placeholder_acceleration_is_no_jerk():
+    """A controlled ego's log starts with acceleration 0 (the controller's initial value): braking at
+    -3.5 m/s^2 from the first step must not read as a 4.4 m/s^3 start-up jerk."""
+    T = 80
+    a = np.full(T, -3.5)
+    a[0] = 0.0
+    res = comfort(make_log(track(T, speed=25.0, accel=a)))
+    assert res.value == 1.0 and res.extremes["lon_accel"] == pytest.approx(-3.5) and res.extremes["lon_jerk"] == 0.0
 
 
 @pytest.mark.parametrize("T", [1, 2, 3, 4, 6])

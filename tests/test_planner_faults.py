@@ -79,6 +79,27 @@ def test_the_batch_soft_timeout_still_interrupts_a_wait_on_the_planner():
     guard.close()
 
 
+def test_the_plan_budget_of_a_batch_job():
+    from networks.errors import UserError
+    from scenarios.batch import parse_grid
+
+    def spec(batch: dict, scenario: str = "nominal"):
+        grid = parse_grid({"batch": batch, "grid": {"scenarios": [scenario], "duration": 2.0}}, Path("g.toml"))
+        return grid, grid.runs[0]
+
+    grid, r = spec({})
+    assert r.plan_timeout_s is None and r.plan_budget(grid.run_timeout(r)) == 30.0  # default job timeouts never cap it
+    grid, r = spec({"timeout_s": 20})  # a short job timeout: each guarded model may time out once and the job finish
+    assert r.plan_budget(grid.run_timeout(r)) == 10.0
+    grid, r = spec({"timeout_s": 20}, "lead-brake-straight")  # ego in No-Adv and Adv, the adversary
+    assert r.plan_budget(grid.run_timeout(r)) == r.plan_budget(20.0, default=True) == 5.0
+    grid, r = spec({"plan_timeout_s": 0.5}, "lead-brake-straight")
+    assert r.plan_budget(grid.run_timeout(r)) == 0.5 and r.plan_budget(grid.run_timeout(r), default=True) == 30.0
+    for bad in (0, -1, float("inf"), float("nan"), True, "3"):
+        with pytest.raises(UserError, match="plan_timeout_s"):
+            spec({"plan_timeout_s": bad})
+
+
 def test_a_sleeping_planner_in_a_batch_job_ends_as_a_done_job(tmp_path):
     """Through the batch engine (a worker process under its soft timeout) with the grid's plan budget.
     (`sumo-bridge stress --plan-timeout` builds the same [batch] key; a stress job takes ~20 s more here.)"""

@@ -213,7 +213,11 @@ def test_bad_toml_and_missing_tables(tmp_path):
 
 
 def test_relative_net_path_resolves_beside_the_file(tmp_path):
-    (tmp_path / "road.net.xml").write_text("<net>\n</net>\n")
+    import shutil
+
+    from networks.presets import resolve_network
+
+    shutil.copy(resolve_network("highway-3lane"), tmp_path / "road.net.xml")  # a user file is checked against it
     s = load_scenario(write(tmp_path, edit('network = "highway-3lane"', 'network = "road.net.xml"')))
     assert s.scene.network == str((tmp_path / "road.net.xml").resolve())
 

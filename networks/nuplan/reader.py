@@ -6,6 +6,7 @@ Everything downstream works in those metres, so SUMO coordinates equal nuPlan co
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,7 +78,9 @@ def _open_layers(path: Path) -> set[str]:
     if head != b"SQLite format 3\x00":
         raise UserError(f"{path} is not a GeoPackage (not an SQLite file)")
     try:
-        info = pyogrio.list_layers(str(path))
+        with warnings.catch_warnings():  # GDAL warns (bad application_id) on SQLite files that are no GeoPackage
+            warnings.simplefilter("ignore", RuntimeWarning)
+            info = pyogrio.list_layers(str(path))
     except Exception as exc:  # pyogrio raises its own DataSourceError family
         raise UserError(f"{path} is not a GeoPackage ({one_line(exc)})") from None
     return {str(name) for name in info[:, 0]}

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from networks.errors import UserError
-from networks.files import expect, load_json, one_line, reading
+from networks.files import NPZ_MAGIC, expect, expect_magic, load_json, one_line, reading
 
 MANIFEST = "manifest.json"
 
@@ -59,6 +59,7 @@ def _read_shard(path: Path) -> dict[str, np.ndarray]:
     """One shard's arrays: all sample keys, one length; anything else is a UserError naming the shard."""
     from .slicing import OBS_KEYS  # noqa: PLC0415
 
+    expect_magic(path, NPZ_MAGIC, "data shard", "a NumPy .npz archive", HINT)
     with reading(path, "data shard", HINT):
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}

@@ -65,6 +65,7 @@ def load(path: str | Path, expect_decoder: str | None = None, use_ema: bool = Tr
 
 def _read_blob(path: Path) -> dict:
     """The checkpoint's dict; every torch.load failure (an empty file raises with no message) is one line."""
+    expect(path.stat().st_size > 0, path, "checkpoint", "is empty", HINT)
     try:
         # numpy scalars: learning rates that checkpoints of the first training runs kept in the optimiser state
         with torch.serialization.safe_globals(_NUMPY_SCALARS):

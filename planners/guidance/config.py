@@ -18,10 +18,12 @@ Every mistake (unknown sampler, energy or key, wrong type, malformed TOML) is a 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from networks.bounds import Bound
 from networks.errors import UserError
 from networks.files import load_toml
 
@@ -34,21 +36,42 @@ from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange
 SAMPLERS = ("none", "dps", "dapse")
 
 
-def _rows(v):
-    return (v,) if isinstance(v, int) else tuple(v)
+ROW = Bound(0, 63, integer=True)  # a model row (0 = the ego); the planner checks it against its model's rows
+
+
+def _row(v) -> int:
+    if ROW.problem(v) is not None:
+        raise ValueError(f"must be a model row, {ROW.describe()}")
+    return int(v)
+
+
+def _rows(v) -> tuple[int, ...]:
+    return (_row(v),) if not isinstance(v, (list, tuple)) else tuple(_row(r) for r in v)
+
+
+def _real(v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return float(v)
+
+
+def _count(v) -> int:
+    if Bound(1, 64, integer=True).problem(v) is not None:
+        raise ValueError("must be an integer >= 1 and <= 64")
+    return int(v)
 
 
 ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     # name -> (constructor, {key: converter}); keys not listed are rejected
-    "target_speed": (TargetSpeed, {"v_low": float, "v_high": float, "rows": _rows, "settle_s": float}),
-    "ttc": (TTC, {"agent": int, "lead": int, "lt": float, "ld": float, "v_min": float, "form": str}),
-    "lane_change": (LaneChange, {"agent": int, "trigger_distance": float, "always": bool, "ramp_s": float}),
-    "braking": (Braking, {"agent": int, "decel": float, "v_min": float, "trigger_distance": float,
-                          "keep_in_lane": float, "plan_dt": float, "always": bool, "hold": bool}),
-    "drivable_area": (DrivableArea, {"rows": _rows, "circles": int}),
-    "combined": (combined, {"agent": int, "order": str, "d_comb": float, "decel": float, "v_min": float,
-                            "keep_in_lane": float, "ramp_s": float, "plan_dt": float, "hold": bool}),
-    "collision": (CollisionAvoidance, {"margin": float, "agent": int}),
+    "target_speed": (TargetSpeed, {"v_low": _real, "v_high": _real, "rows": _rows, "settle_s": _real}),
+    "ttc": (TTC, {"agent": _row, "lead": _row, "lt": _real, "ld": _real, "v_min": _real, "form": str}),
+    "lane_change": (LaneChange, {"agent": _row, "trigger_distance": _real, "always": bool, "ramp_s": _real}),
+    "braking": (Braking, {"agent": _row, "decel": _real, "v_min": _real, "trigger_distance": _real,
+                          "keep_in_lane": _real, "plan_dt": _real, "always": bool, "hold": bool}),
+    "drivable_area": (DrivableArea, {"rows": _rows, "circles": _count}),
+    "combined": (combined, {"agent": _row, "order": str, "d_comb": _real, "decel": _real, "v_min": _real,
+                            "keep_in_lane": _real, "ramp_s": _real, "plan_dt": _real, "hold": bool}),
+    "collision": (CollisionAvoidance, {"margin": _real, "agent": _row}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),
             "braking": ("agent",), "combined": ("agent",)}
@@ -78,13 +101,17 @@ def build_energy(entry: dict, where: str):
             raise UserError(f"{where}: energy {kind} has no parameter {k!r}; valid: {', '.join(keys)}")
         try:
             params[k] = keys[k](v)
-        except (TypeError, ValueError):
-            raise UserError(f"{where}: energy {kind} parameter {k} = {v!r} has the wrong type")
+        except (TypeError, ValueError) as err:
+            why = str(err) if str(err).startswith("must") else "has the wrong type"
+            raise UserError(f"{where}: energy {kind} parameter {k} = {v!r} {why}") from None
     missing = [k for k in REQUIRED.get(kind, ()) if k not in params]
     if missing:
         raise UserError(f"{where}: energy {kind} needs {', '.join(missing)}")
     try:
-        weight = float(entry.get("weight", 1.0))
+        weight = _real(entry.get("weight", 1.0))
+    except ValueError:
+        raise UserError(f"{where}: energy {kind} weight = {entry.get('weight')!r} must be a finite number") from None
+    try:
         return weight, ctor(**params)
     except (TypeError, ValueError) as err:
         raise UserError(f"{where}: energy {kind}: {err}")
@@ -98,6 +125,8 @@ def _dataclass_from(cls, table: dict, where: str, base: dict | None = None):
             continue
         if k not in fields:
             raise UserError(f"{where}: unknown key {k!r}; valid: {', '.join(fields)}")
+        if isinstance(v, float) and not math.isfinite(v):
+            raise UserError(f"{where}: {k} = {v!r} must be a finite number")
         params[k] = v
     try:
         return cls(**params)
@@ -135,8 +164,9 @@ def parse_guidance(doc: dict, where: str = "guidance") -> GuidanceSpec:
     rows = g.get("rows")
     try:
         rows = None if rows is None else _rows(rows)
-    except TypeError:
-        raise UserError(f"{where}: rows must be an integer or a list of integers")
+    except (TypeError, ValueError):
+        raise UserError(f"{where}: rows = {rows!r} must be a model row or a list of them, each "
+                        f"{ROW.describe()}") from None
     return GuidanceSpec(sampler, energy,
                         _dataclass_from(DPSConfig, dps_t, f"{where} [guidance.dps]", DPS_PRESETS[dps_preset]),
                         _dataclass_from(DAPSEConfig, dapse_t, f"{where} [guidance.dapse]", PRESETS[preset]), rows)

@@ -13,6 +13,7 @@ import torch
 
 from planners.diffusion.batch import model_batch
 from planners.diffusion.planner import EGO_STITCH_S, DiffusionPlanner, observation_tensors
+from networks.errors import UserError
 from sumo_bridge.observation import Observation
 from sumo_bridge.planner import PlannerContext
 from sumo_bridge.trajectory import Trajectory
@@ -29,6 +30,18 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
         super().__init__(weights, decoder, steps, temperature, threads, fixed_noise, stitch_s)
         self.guidance = load_guidance(guidance) if isinstance(guidance, (str, Path)) else guidance
         self.lanemap = None
+        self._check_rows(f"guidance file {guidance}" if isinstance(guidance, (str, Path)) else "guidance")
+
+    def _check_rows(self, where: str) -> None:
+        """Every row the guidance names must be a row of this model: found now, not as a fault every plan."""
+        spec, agents = self.guidance, self.model.cfg.agents
+        if spec is None:
+            return
+        named = set(spec.rows or ()) | set(spec.energy.rows if spec.energy is not None else ())
+        beyond = sorted(r for r in named if r >= agents)
+        if beyond:
+            raise UserError(f"{where}: row {beyond[0]} is not a row of the model ({agents} rows: 0 is the ego, "
+                            f"1..{agents - 1} the neighbours)")
 
     def reset(self, context: PlannerContext) -> None:
         super().reset(context)

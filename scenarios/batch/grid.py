@@ -171,7 +171,10 @@ def parse_grid(data: dict, path: Path, text: str = "") -> Grid:
         name = re.sub(r"[^A-Za-z0-9_.-]+", "-", path.stem.removesuffix(".grid")).strip(".-")[:100] or "grid"
     timeout, plan_timeout = _batch_options(data.get("batch", {}))
     ray = _ray_options(data.get("ray", {}))
-    runs = expand_grid(_table(data.get("grid", {}), "[grid]"), path.parent)
+    if not data.get("grid"):
+        raise UserError(f"grid {path.name}: no [grid] table, or an empty one: nothing to run; set at least one "
+                        "factor, e.g. [grid] seeds = 3 (see scenarios/grids/example.toml)")
+    runs = expand_grid(_table(data["grid"], "[grid]"), path.parent)
     if plan_timeout is not None:
         runs = [dataclasses.replace(r, plan_timeout_s=plan_timeout) for r in runs]
     return Grid(name, path, text, runs, timeout, ray, plan_timeout)

@@ -97,7 +97,6 @@ def store_path(path: str | Path) -> Path:
 
 STORE = "results store"
 STORE_HINT = "it is left as it is; move it away or use another batch directory"
-SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 def _read_only(path: Path) -> sqlite3.Connection:
@@ -132,11 +131,9 @@ def _schema_problem(conn: sqlite3.Connection) -> str | None:
 def check_store_file(path: Path) -> None:
     """An existing store file is checked read-only before anything writes to it, so a file that is not
     ours (empty, random bytes, another schema) is a one-line UserError and is never migrated or added to."""
-    from networks.files import expect, file_error, reading
+    from networks.files import SQLITE_MAGIC, expect, expect_magic, file_error
 
-    with reading(path, STORE, STORE_HINT), open(path, "rb") as fh:
-        head = fh.read(len(SQLITE_MAGIC))
-    expect(head == SQLITE_MAGIC, path, STORE, "is empty" if not head else "is not an SQLite database", STORE_HINT)
+    expect_magic(path, SQLITE_MAGIC, STORE, "an SQLite database", STORE_HINT)
     try:
         conn = _read_only(path)
         try:

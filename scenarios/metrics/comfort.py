@@ -15,8 +15,8 @@ signal rounded to 8 decimals.
   jerk       d |(lon_accel, lat_accel)| / dt: window 15, polyorder 2
 
 The even window 8 is the devkit's: scipy (>= 1.8; before, even windows raised) then fits over 8 samples
-and evaluates the polynomial half a sample after the nominal one (pos 3.5) in the interior, at the sample
-itself in the `interp` ends. We call scipy the same way, so the same half-sample lead results.
+and, in the interior, reports the fit at t + dt/2 (pos 3.5: half a sample ahead); in the `interp` ends at
+the sample itself. We call scipy the same way, so the same half-sample lead results.
 
 Deliberate, stricter departure: lateral acceleration. The devkit reads the logged centre acceleration's
 lateral component; its closed-loop ego is a rear-axle kinematic bicycle, whose logged lateral acceleration
@@ -25,6 +25,11 @@ acceleration the ego really has; the magnitude jerk uses it too (the devkit's di
 rear-axle acceleration's magnitude, i.e. |lon_accel| for its bicycle). The logged longitudinal
 acceleration is the rear axle's; the devkit's box-centre value adds -yaw_rate^2 x 1.46 m (the rear axle to
 box centre; < 0.02 m/s^2 at a lane change's yaw rates), left out.
+
+The first frame's logged acceleration is not a measurement here: the controlled ego's is the controller's
+initial 0 (`ControlledVehicle.accel`), while the devkit's first state carries the recorded one.
+Smoothed as it is, that 0 in front of a braking run would read as a start-up jerk (1.25 m/s^3 per m/s^2 of
+the true acceleration; 3.8 m/s^3 at -3 m/s^2). It takes the second frame's value instead.
 
 Short logs: a window is cut to the log's length (as the devkit does); with fewer samples than the
 polyorder + 1 (the devkit raises there) the polyorder drops to samples - 1, and a derivative of higher
@@ -89,6 +94,8 @@ def comfort_signals(log: RunLog) -> dict[str, np.ndarray]:
     dt = log.dt
     v = np.nan_to_num(log.speed[sl, e])
     accel = np.nan_to_num(log.accel[sl, e])
+    if len(accel) > 1:  # the first frame's is no measurement (module docstring)
+        accel[0] = accel[1]
     yaw = np.unwrap(np.nan_to_num(log.heading[sl, e]))
     r = lambda s: np.round(s, DECIMALS)  # noqa: E731
     lon_accel = r(savgol(accel, *ACCEL_FILTER))

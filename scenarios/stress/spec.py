@@ -319,7 +319,13 @@ def load_scenario(path_or_name: str | Path) -> StressScenario:
         path = library_dir() / f"{text}.toml"
         if not path.is_file():
             raise UserError(f"unknown stress scenario {text!r}; library: {', '.join(library_names())}")
-    return parse_scenario(load_toml(path, "stress scenario file"), path)
+    scn = parse_scenario(load_toml(path, "stress scenario file"), path)
+    if path.resolve().parent != library_dir().resolve() and (scn.scene.network in PRESETS or
+                                                             scn.scene.network.endswith(NET_SUFFIXES)):
+        from scenarios.scene import check_fits  # noqa: PLC0415 - builds the network: only for user files
+
+        check_fits(scn.scene, f"{path} [scene]")
+    return scn
 
 
 def _expand(token: str, names: list[str], base: Path) -> list[StressScenario]:

@@ -1,0 +1,211 @@
+"""Bad numbers, unwritable outputs and values that cannot work, through the CLI: each is exit 2 and one
+stderr line naming the flag or file, refused before any simulation, and nothing already stored changes.
+
+(Corrupt project files are tests/test_bad_files.py; misbehaving planners tests/test_planner_faults.py.)
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from scenarios.batch.store import ResultStore
+from sumo_bridge_cli.main import main
+
+SCENE = Path(__file__).resolve().parents[1] / "scenarios" / "stress" / "library" / "lead-brake-straight.toml"
+GUIDANCE = """[guidance]
+sampler = "dps"
+[[guidance.energy]]
+type = "target_speed"
+v_low = 5.0
+v_high = 10.0
+"""
+
+# (argv with {tmp} / {store} / {file} / {dir} placeholders, words the one line must contain)
+FLAGS = [
+    (["run", "--duration", "nan"], "--duration"),
+    (["run", "--duration", "inf"], "--duration"),
+    (["run", "--duration", "1e7"], "--duration"),
+    (["run", "--duration", "-3"], "--duration"),
+    (["run", "--density", "nan"], "--density"),
+    (["run", "--density", "1e9"], "--density"),
+    (["run", "--flow", "1e12"], "--flow"),
+    (["run", "--flow", "-inf"], "--flow"),
+    (["run", "--seed", "-1"], "--seed"),
+    (["run", "--seed", "1.5"], "--seed"),
+    (["run", "--seed", "99999999999"], "--seed"),
+    (["run", "--plan-timeout", "0"], "--plan-timeout"),
+    (["run", "--timeout", "nan"], "--timeout"),
+    (["stress", "--duration", "inf"], "--duration"),
+    (["stress", "--seeds", "0"], "--seeds"),
+    (["stress", "--seeds", "100000000"], "--seeds"),
+    (["stress", "--workers", "0"], "--workers"),
+    (["stress", "--timeout", "nan"], "--timeout"),
+    (["stress", "--timeout", "-5"], "--timeout"),
+    (["render", "{tmp}", "-o", "x.png", "--width", "nan"], "--width"),
+    (["render", "{tmp}", "-o", "x.gif", "--fps", "nan"], "--fps"),
+    (["render", "{tmp}", "-o", "x.gif", "--fps", "0"], "--fps"),
+    (["render", "{tmp}", "-o", "x.png", "--at", "-1"], "--at"),
+    (["collect", "-o", "{tmp}/d", "--record", "nan"], "--record"),
+    (["collect", "-o", "{tmp}/d", "--record", "5"], "--record"),
+    (["collect", "-o", "{tmp}/d", "--sims", "0"], "--sims"),
+    (["collect", "-o", "{tmp}/d", "--workers", "0"], "--workers"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--lr", "nan"], "--lr"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--lr", "-1"], "--lr"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--threads", "0"], "--threads"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--dim", "0"], "--dim"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--dim", "30"], "--dim"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--steps", "0"], "--steps"),
+    (["batch", "{grid}", "-o", "{store}", "--timeout", "nan"], "--timeout"),
+    (["batch", "{grid}", "-o", "{store}", "--workers", "0"], "--workers"),
+    (["guidance-eval", "--scenes", "0"], "--scenes"),
+    (["guidance-eval", "--threads", "-2"], "--threads"),
+    (["run", "--bogus-flag"], "--bogus-flag"),
+    (["no-such-command"], "no-such-command"),
+]
+
+OUTPUTS = [  # an output that cannot be written is found before any work
+    (["run", "--duration", "1", "-o", "{file}"], "{file}"),
+    (["run", "--duration", "1", "-o", "{file}/runs"], "{file}"),
+    (["stress", "-o", "{file}"], "{file}"),
+    (["batch", "{grid}", "-o", "{file}"], "{file}"),
+    (["report", "{store}", "-o", "{file}"], "{file}"),
+    (["collect", "-o", "{file}"], "{file}"),
+    (["guidance-eval", "-o", "{file}"], "{file}"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--card", "{file}/model.pt"], "--card"),
+    (["train", "--data", "{tmp}", "-o", "{file}"], "{file}"),
+    (["render", "{tmp}", "-o", "{dir}"], "{dir}"),
+    (["convert-nuplan", "{tmp}/map.gpkg", "-o", "{dir}"], "{dir}"),
+    (["replay", "{tmp}", "-o", "{file}"], "{file}"),
+]
+
+GRIDS = [  # grid files: refused while they are read
+    ("", "no [grid] table"),
+    ("[grid]\n", "no [grid] table"),
+    ("[grid]\nseeds = 100000000\n", "seeds"),
+    ("[grid]\nduration = inf\n", "duration"),
+    ("[grid]\ndensity = 1e9\n", "density"),
+    ("[grid]\nflow = nan\n", "flow"),
+    ("[grid]\nego_lane = -1\n", "ego_lane"),
+    ("[grid]\ntraffic_models = [{model = \"idm\", tau = nan}]\n", "tau"),
+    ("[grid]\ntraffic_models = [{model = \"krauss\", sigma = inf}]\n", "sigma"),
+    ('name = "../../x"\n[grid]\nseeds = 1\n', "name"),
+    ("[batch]\ntimeout_s = nan\n[grid]\nseeds = 1\n", "timeout_s"),
+    ("[grid]\nseeds = {min = 0, max = 1e12, step = 1}\n", "seeds"),
+]
+
+SCENES = [  # stress scene files: a value its own network cannot offer, or that SUMO would hang on
+    ("ego_lane = 1", "ego_lane = 7", "ego_lane 7"),
+    ("ego_start = 500.0", "ego_start = 1e9", "ego_start"),
+    ("duration = 15.0", "duration = nan", "duration"),
+    ("density = 18.0", "density = 1e9", "density"),
+    ('lane_change = "lc2013"', 'lane_change = "lc2013"\nmodel_overrides = {tau = nan}', "tau"),
+    ('lane_change = "lc2013"', 'lane_change = "lc2013"\nmodel_overrides = {tau = "inf"}', "tau"),
+    ("decel = 4.0", "decel = nan", "decel"),
+]
+
+GUIDANCES = [  # --guidance files: values that would make every plan fault
+    ("v_low = 5.0", "v_low = nan", "v_low"),
+    ("v_high = 10.0", "v_high = inf", "v_high"),
+    ("v_high = 10.0", "v_high = 10.0\nrows = [99]", "rows"),
+    ('type = "target_speed"\nv_low = 5.0\nv_high = 10.0', 'type = "ttc"\nagent = 99', "agent"),
+    ('type = "target_speed"\nv_low = 5.0\nv_high = 10.0', 'type = "ttc"\nagent = 20', "row 20"),
+    ("v_high = 10.0", "v_high = 10.0\nweight = nan", "weight"),
+    ('sampler = "dps"', 'sampler = "dps"\n[guidance.dps]\nlr = nan', "lr"),
+]
+
+
+@pytest.fixture
+def places(tmp_path):
+    """A file where a directory is expected, a directory where a file is, a store already holding a row."""
+    (tmp_path / "file").write_text("in the way\n")
+    (tmp_path / "adir").mkdir()
+    store = tmp_path / "store"
+    with ResultStore(store) as s:
+        s.note_grid("earlier", "[grid]\nseeds = 1\n")
+    grid = tmp_path / "grid.toml"
+    grid.write_text("[grid]\nseeds = 1\nduration = 1\n")
+    return {"tmp": str(tmp_path), "file": str(tmp_path / "file"), "dir": str(tmp_path / "adir"),
+            "store": str(store), "grid": str(grid)}
+
+
+def fingerprint(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def refused(argv: list[str], capsys, *words: str) -> str:
+    """Run the CLI in-process: exit 2, exactly one stderr line holding `words`, nothing on stdout."""
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 2, (argv, rc, err)
+    assert "Traceback" not in err + out
+    assert len(lines) == 1, (argv, err)
+    for w in words:
+        assert w in lines[0], (argv, lines[0])
+    return lines[0]
+
+
+def _fill(items: list[str], places: dict) -> list[str]:
+    return [s.format(**places) for s in items]
+
+
+@pytest.mark.parametrize("argv, word", FLAGS, ids=[" ".join(a) for a, _ in FLAGS])
+def test_a_bad_number_or_flag_is_one_line_naming_it(argv, word, places, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    before = fingerprint(tmp_path)
+    refused(_fill(argv, places), capsys, word)
+    assert fingerprint(tmp_path) == before
+
+
+@pytest.mark.parametrize("argv, word", OUTPUTS, ids=[" ".join(a[:1] + a[-2:]) for a, _ in OUTPUTS])
+def test_an_unwritable_output_is_refused_before_any_work(argv, word, places, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    before = fingerprint(tmp_path)
+    refused(_fill(argv, places), capsys, word.format(**places))
+    assert fingerprint(tmp_path) == before
+
+
+@pytest.mark.parametrize("text, word", GRIDS, ids=[w for _, w in GRIDS])
+def test_a_bad_grid_is_refused_and_the_store_is_untouched(text, word, places, capsys, tmp_path):
+    grid = tmp_path / "bad.toml"
+    grid.write_text(text)
+    before = fingerprint(Path(places["store"]))
+    refused(["batch", str(grid), "-o", places["store"], "--quiet"], capsys, word)
+    assert fingerprint(Path(places["store"])) == before
+    assert not (tmp_path.parent / "x").exists()
+
+
+@pytest.mark.parametrize("old, new, word", SCENES, ids=[w for _, _, w in SCENES])
+def test_a_scene_file_that_cannot_work_is_refused(old, new, word, places, capsys, tmp_path, monkeypatch):
+    text = SCENE.read_text()
+    assert old in text
+    (tmp_path / "scene.toml").write_text(text.replace(old, new, 1))
+    monkeypatch.chdir(tmp_path)  # a relative scene path is the working directory's, not the output's
+    store = Path(places["store"])
+    before = fingerprint(store)
+    line = refused(["stress", "--scenarios", "scene.toml", "--planner", "idm", "-o", str(store), "--quiet"],
+                   capsys, word)
+    assert "scene.toml" in line
+    assert fingerprint(store) == before
+
+
+@pytest.mark.parametrize("old, new, word", GUIDANCES, ids=[w for _, _, w in GUIDANCES])
+def test_a_guidance_file_that_cannot_work_is_refused_before_the_run(old, new, word, capsys, tmp_path):
+    assert old in GUIDANCE
+    path = tmp_path / "g.toml"
+    path.write_text(GUIDANCE.replace(old, new, 1))
+    out = tmp_path / "runs"
+    line = refused(["run", "--planner", "diffusion-dit", "--guidance", str(path), "--duration", "1", "-o", str(out),
+                    "--quiet"], capsys, word)
+    assert "g.toml" in line
+    assert not any(out.iterdir()) if out.exists() else True
+
+
+def test_gui_without_a_display_is_one_line_at_once(capsys, tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    refused(["run", "--gui", "--duration", "1", "-o", str(tmp_path / "runs")], capsys, "--gui", "display")
+    assert not (tmp_path / "runs").exists()
