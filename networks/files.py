@@ -80,11 +80,13 @@ def read_text(path: str | Path, what: str, hint: str = "") -> str:
 
 
 def load_json(path: str | Path, what: str, hint: str = "") -> Any:
+    """Parsed JSON; the caller checks the structure (see `expect`), this only names bad bytes."""
     with reading(path, what, hint):
         return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
 def load_toml(path: str | Path, what: str, hint: str = "") -> dict[str, Any]:
+    """Parsed TOML (UTF-8, as the TOML spec requires); invalid TOML or bytes are a UserError naming it."""
     with reading(path, what, hint):
         return tomllib.loads(Path(path).read_text(encoding="utf-8"))
 
@@ -116,11 +118,10 @@ def check_xml(path: str | Path, root: str, what: str, hint: str = "") -> Path:
     path = Path(path)
     gz = path.name.endswith(".gz")
     with reading(path, what, hint):
+        expect(path.stat().st_size > 0, path, what, "is empty", hint)
         with (gzip.open(path, "rb") if gz else open(path, "rb")) as fh:
-            try:
-                _event, first = next(ET.iterparse(fh, events=("start",)))
-            except StopIteration:
-                raise bad_file(path, what, "is empty", hint) from None
+            _event, first = next(ET.iterparse(fh, events=("start",)), (None, None))
+        expect(first is not None, path, what, "holds no XML element", hint)
         if first.tag != root:
             raise bad_file(path, what, f"has root <{first.tag}>, expected <{root}>", hint)
         if not gz:

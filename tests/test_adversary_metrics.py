@@ -9,9 +9,11 @@ from scipy.stats import wasserstein_distance
 
 from networks import UserError
 from scenarios.metrics import adversary_collisions, adversary_histograms, adversary_realism, pooled_deviation
-from scenarios.metrics import realism_deviation, reference_histograms
+from scenarios.metrics import controlled_window, realism_deviation, realism_floor, reference_histograms
 from scenarios.metrics import realism_histograms as histograms
+from scenarios.metrics import realism_histograms
 from scenarios.metrics import realism_signals as signals
+from scenarios.metrics import realism_signals
 from scenarios.metrics.realism import BINS, RANGES, near_ego, wasserstein_hist
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND
 from tests.test_metrics import DT, make_log, track
@@ -105,9 +107,15 @@ def test_absent_agents_and_distant_ones_never_collide():
 
 
 # ---------------------------------------------------------------- realism deviation
-def _agents_log(*agents, T=200):
-    """A log whose ego drives alone far away and whose other agents are `agents` (track dicts)."""
-    return make_log(track(T, 0.0, -500.0, speed=10.0), *agents)
+def _agents_log(*agents, T=200, takeover=0.0, release=None):
+    """A log whose ego drives alone far away and whose other agents are `agents` (track dicts); an adversary
+    among them is the model's from `takeover` (s) to `release` (s, None: the end)."""
+    log = make_log(track(T, 0.0, -500.0, speed=10.0), *agents)
+    if (log.role == ROLE_ADVERSARY).any():
+        log.events.append({"t": takeover, "kind": "adversary_takeover"})
+        if release is not None:
+            log.events.append({"t": release, "kind": "adversary_release"})
+    return log
 
 
 def _braking(T, decel, t0=5.0, t1=8.0, speed=15.0):
@@ -248,3 +256,53 @@ def test_local_reference_keeps_the_traffic_near_the_ego():
     on_bend = histograms(signals(log, np.array([5])))
     assert realism_deviation(on_bend, local)["acc_lat"] == pytest.approx(0.0, abs=1e-9)
     assert realism_deviation(on_bend, everyone)["acc_lat"] > 0.3 * v * v / R  # half the reference drives straight
+
+
+# ---------------------------------------------------------------- controlled window, leave-one-out, floor
+def test_realism_counts_only_the_frames_the_model_drove():
+    """A hard brake while SUMO drove it (before the takeover, after the release) is not the model's."""
+    T = 200
+    ref = reference_histograms([_agents_log(*[_smooth(T, s) for s in range(6)], T=T)])
+    calm = dict(_smooth(T, 11), **ADV)
+    braked = dict(calm, **{k: v for k, v in _braking(T, 6.0, t0=1.0, t1=3.0).items() if k in ("x", "speed")})
+    braked["x"] = np.where(np.arange(T) * DT < 4.0, braked["x"], calm["x"] - calm["x"][40] + braked["x"][40])
+    whole = adversary_realism(_agents_log(braked, T=T, takeover=0.0), ref)
+    model_part = adversary_realism(_agents_log(braked, T=T, takeover=5.0), ref)
+    smooth = adversary_realism(_agents_log(calm, T=T, takeover=5.0), ref)
+    assert whole["acc_lon"] > 0.2 and model_part["acc_lon"] == pytest.approx(smooth["acc_lon"], abs=1e-9)
+    log = _agents_log(dict(_braking(T, 6.0, t0=15.0, t1=18.0), **ADV), T=T, takeover=0.0, release=12.0)
+    assert controlled_window(log) == (0, 120)
+    steady = _agents_log(dict(_braking(T, 0.0, t0=15.0, t1=18.0), **ADV), T=T, takeover=0.0, release=12.0)
+    assert adversary_realism(log, ref) == pytest.approx(adversary_realism(steady, ref))  # braked after the release
+    assert np.isnan(adversary_realism(make_log(track(T, 0.0, -500.0, speed=10.0), calm), ref)["mean"])  # never taken
+
+
+def test_a_vehicle_is_not_in_the_reference_it_is_scored_against():
+    T = 200
+    log = _agents_log(*[_smooth(T, s) for s in range(3)], dict(_braking(T, 6.0), id="harsh"), T=T)
+    with_it = reference_histograms([log])
+    without = reference_histograms([log], exclude=["harsh"])
+    harsh = realism_histograms(realism_signals(log, log.agent_ids == "harsh"))
+    assert realism_deviation(harsh, without)["acc_lon"] > realism_deviation(harsh, with_it)["acc_lon"]
+    alone = reference_histograms([_agents_log(*[_smooth(T, s) for s in range(3)], T=T)])
+    assert all(without[k] == pytest.approx(alone[k]) for k in alone)
+
+
+def test_noise_floor_is_leave_one_out_over_windows_of_the_same_length():
+    T = 200
+    same = _agents_log(*[dict(track(T, 0.0, 4.0 * i, speed=15.0), id=f"v{i}") for i in range(5)], T=T)
+    floor = realism_floor(same, 100)
+    assert floor["vehicles"] == 5 and floor["mean"] == pytest.approx(0.0, abs=1e-9)  # identical drivers
+    mixed = _agents_log(*[_smooth(T, s) for s in range(5)], T=T)
+    short, long = realism_floor(mixed, 30), realism_floor(mixed, 200)
+    assert short["vehicles"] == long["vehicles"] == 5
+    assert short["mean"] > 0 and long["mean"] > 0
+    assert realism_floor(mixed, 201)["vehicles"] == 0 and np.isnan(realism_floor(mixed, 201)["mean"])
+    # leave-one-out by hand for one vehicle: its first 30 frames against the other four whole tracks
+    ids = [str(i) for i in mixed.agent_ids[1:]]
+    own = realism_histograms(realism_signals(mixed, [1], (0, 30)))
+    rest = reference_histograms([mixed], exclude=[ids[0]])
+    by_hand = [realism_deviation(realism_histograms(realism_signals(mixed, [i + 1], (0, 30))),
+                                 reference_histograms([mixed], exclude=[ids[i]]))["mean"] for i in range(5)]
+    assert realism_deviation(own, rest)["mean"] == pytest.approx(by_hand[0])
+    assert short["mean"] == pytest.approx(np.mean(by_hand))

@@ -6,8 +6,8 @@ recomputed, and the run it belongs to still finishes.
 """
 from __future__ import annotations
 
+import io
 import json
-import os
 import shutil
 import sqlite3
 import warnings
@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from planners.data.slicing import OBS_KEYS
 from sumo_bridge_cli.main import main
 
 RNG_BYTES = np.random.default_rng(22).bytes(4096)  # "random bytes", the same every run
@@ -61,6 +62,12 @@ def bit_flipped(path: Path) -> bytes:
     return bytes(data)
 
 
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
 def write(path: Path, data: bytes | str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(data.encode() if isinstance(data, str) else data)
@@ -86,12 +93,7 @@ def _npz_edit(edit: Callable[[dict], dict]) -> Callable[[Path], bytes]:
 
     def make(path: Path) -> bytes:
         with np.load(path) as z:
-            arrays = edit({k: z[k] for k in z.files})
-        tmp = path.with_name("edited.npz")
-        np.savez(tmp, **arrays)
-        data = tmp.read_bytes()
-        tmp.unlink()
-        return data
+            return npz_bytes(edit({k: z[k] for k in z.files}))
 
     return make
 
@@ -233,9 +235,7 @@ TOML_CASES = {
 
 # --- training data and checkpoints: train, guidance-eval -------------------------------------
 
-SAMPLE_KEYS = ("neighbor_agents_past", "neighbor_mask", "lanes", "lanes_speed_limit", "lanes_has_speed_limit",
-               "lane_mask", "route_lanes", "route_mask", "static_objects", "static_mask", "ego_state", "current",
-               "future", "future_mask", "agent_mask")
+SAMPLE_KEYS = (*OBS_KEYS, "current", "future", "future_mask", "agent_mask")
 
 
 def _data_dir(root: Path) -> Path:
@@ -303,11 +303,6 @@ def _data_case(name: str, make: Callable[[Path], bytes]) -> Callable[[Ctx], tupl
     return build
 
 
-def _one_array(path: Path) -> bytes:
-    np.savez(path.with_name("one.npz"), future=np.zeros(1))
-    return path.with_name("one.npz").read_bytes()
-
-
 MODEL_CASES = {
     "checkpoint-empty-resume": _checkpoint_case(lambda p: b"", "resume"),
     "checkpoint-random-bytes-init": _checkpoint_case(lambda p: RNG_BYTES),
@@ -323,7 +318,7 @@ MODEL_CASES = {
     "manifest-json-list": _data_case("manifest.json", lambda p: b"[]"),
     "shard-random-bytes": _data_case("shard-1.npz", lambda p: RNG_BYTES),
     "shard-truncated": _data_case("shard-0.npz", truncated),
-    "shard-missing-arrays": _data_case("shard-0.npz", _one_array),
+    "shard-missing-arrays": _data_case("shard-0.npz", lambda p: npz_bytes({"future": np.zeros(1)})),
 }
 
 
@@ -332,7 +327,7 @@ MODEL_CASES = {
 def _big_sqlite(path: Path) -> bytes:
     conn = sqlite3.connect(path)
     conn.execute("CREATE TABLE lanes (id INTEGER PRIMARY KEY, geom BLOB)")
-    conn.executemany("INSERT INTO lanes (geom) VALUES (?)", [(os.urandom(400),) for _ in range(300)])
+    conn.executemany("INSERT INTO lanes (geom) VALUES (?)", [(RNG_BYTES[:400],) for _ in range(300)])
     conn.commit()
     conn.close()
     return path.read_bytes()

@@ -50,7 +50,13 @@ def test_cut_in_moves_the_adversary_into_the_ego_lane(cut_in):
     k = int(round(next(ev["t"] for ev in result["events"] if ev["kind"] == "adversary_takeover") / log.dt))
     # the run log's plan layout: box centres from t = 0, row 0 the adversary's pose when it planned
     np.testing.assert_allclose(log.extras["adv_plan"][k, 0, :2], [log.x[k, a], log.y[k, a]], atol=1e-6)
-    assert "realism" in record["adv"] and np.isfinite(record["adv"]["realism"]["mean"])
+    adv = record["adv"]
+    assert np.isfinite(adv["realism"]["mean"]) and np.isfinite(adv["realism_network"]["mean"])
+    window = [ev["t"] for ev in result["events"] if ev["kind"] in ("adversary_takeover", "adversary_release")]
+    end = window[1] if len(window) > 1 else log.num_steps * log.dt
+    assert adv["controlled_s"] == pytest.approx(end - window[0], abs=1e-6)  # realism rests on the model's frames
+    assert adv["realism_floor"]["vehicles"] > 0 and np.isfinite(adv["realism_floor"]["mean"])
+    assert set(adv["realism_hist"]) == {"adversary", "reference", "network"}
 
 
 def test_no_adv_run_has_no_adversary(cut_in):
@@ -92,6 +98,7 @@ def test_stress_cli_writes_the_table_and_resumes(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["all"]["idm"]["scenes"] == 1
     assert "pooled" in text and np.isfinite(summary["all"]["idm"]["adv"]["realism_pooled"]["mean"])
+    assert "realism (floor)" in text and "ctrl s" in text
     assert (tmp_path / "results.sqlite").is_file() and not (tmp_path / "stress.jsonl").exists()
     runs = sorted(p.name for p in (tmp_path / "runs").iterdir())
     assert main(args) == 0  # resumed: nothing runs again

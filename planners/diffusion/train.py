@@ -74,18 +74,18 @@ def _initial_weights(cfg: TrainConfig, mcfg: ModelConfig) -> tuple[DiffusionMode
     return model, stats, prior
 
 
-def _resume_state(path: Path, blob: dict, model: DiffusionModel, opt: torch.optim.Optimizer, meta: dict) -> dict:
-    """Load the optimiser state and return the EMA weights of a training checkpoint; a shipped (export)
-    checkpoint or a damaged one is a UserError naming it, not a KeyError halfway into training."""
-    hint = "remove it to train from scratch, or pass a shipped checkpoint with --init"
+RESUME_HINT = "remove it to train from scratch, or pass a shipped checkpoint with --init"
+
+
+def _check_resumable(path: Path, blob: dict, model: DiffusionModel, meta: dict) -> None:
+    """A training checkpoint has what resuming reads; a shipped (exported) or damaged one is a UserError
+    naming it, not a KeyError halfway into training."""
     expect(isinstance(blob.get("optimizer"), dict) and isinstance(blob.get("ema"), dict), path, "checkpoint",
-           "is not a training checkpoint (no optimizer or ema state)", hint)
+           "is not a training checkpoint (no optimizer or ema state)", RESUME_HINT)
     expect(isinstance(meta.get("step"), int) and isinstance(meta.get("train"), dict), path, "checkpoint",
-           "has no training step or configuration in its meta", hint)
-    expect(set(blob["ema"]) == set(model.state_dict()), path, "checkpoint", "has EMA weights of another model", hint)
-    with reading(path, "checkpoint", hint):
-        opt.load_state_dict(blob["optimizer"])
-    return blob["ema"]
+           "has no training step or configuration in its meta", RESUME_HINT)
+    expect(set(blob["ema"]) == set(model.state_dict()), path, "checkpoint", "has EMA weights of another model",
+           RESUME_HINT)
 
 
 def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: bool = True) -> dict:
@@ -102,18 +102,18 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
                        future=manifest["recipe"]["future_frames"], past_frames=manifest["recipe"]["past_frames"],
                        lane_points=obs_config["lane_points"])
     ckpt_path = out / CHECKPOINT
-    model = DiffusionModel(mcfg)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     meta = {"train": asdict(cfg), "data": {"dir": str(data_dir), "recipe_key": manifest["recipe_key"],
                                            "recipe": manifest["recipe"], "train_samples": len(arrays["future"]),
                                            "val_samples": len(val["future"])},
             "step": 0, "wall_s": 0.0, "history": [], "ema_version": EMA_VERSION}
     if ckpt_path.is_file():  # resume
         model, stats, _, meta, blob = checkpoint.load(ckpt_path, expect_decoder=cfg.decoder, use_ema=False)
+        _check_resumable(ckpt_path, blob, model, meta)  # before the optimiser: its first build takes seconds
         model.train()
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        ema = _resume_state(ckpt_path, blob, model, opt, meta)
+        with reading(ckpt_path, "checkpoint", RESUME_HINT):
+            opt.load_state_dict(blob["optimizer"])
+        ema = blob["ema"]
         if meta.get("ema_version") != EMA_VERSION:  # an average from before the warm-up fix: start it afresh
             ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
         meta["train"]["steps"] = cfg.steps
@@ -123,6 +123,9 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     else:
+        model = DiffusionModel(mcfg)
+        opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
         stats = compute_stats(to_tensors(arrays, np.arange(min(len(arrays["future"]), 5000))))
     rng = np.random.default_rng(cfg.seed + meta["step"])
     gen = torch.Generator().manual_seed(cfg.seed + meta["step"])

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from typing import Any
 
 from networks.errors import UserError
 from networks.files import read_text, reading
+from networks.bounds import TIMEOUT_S
 from networks.presets import DEFAULT_NETWORK
 from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
@@ -195,8 +195,9 @@ def _batch_options(raw: Any) -> tuple[float | None, float | None]:
     out = []
     for key in BATCH_KEYS:
         t = raw.get(key)
-        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0):
-            raise fail(f"[batch] {key}", f"{t!r} must be a positive number of seconds")
+        why = None if t is None else TIMEOUT_S.problem(t)
+        if why is not None:
+            raise fail(f"[batch] {key}", f"{t!r} {why} (seconds)")
         out.append(None if t is None else float(t))
     return out[0], out[1]
 

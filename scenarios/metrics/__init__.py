@@ -12,7 +12,8 @@ from .drivable_area import DrivableAreaResult, drivable_area_compliance
 from .driving_direction import DrivingDirectionResult, direction_score, driving_direction_compliance, progress_along_lanes
 from .occupancy import EgoOccupancy, ego_occupancy
 from .progress import ProgressResult, arc_length_along, ego_progress_along_expert, progress_ratio
-from .realism import adversary_histograms, adversary_realism, pooled_deviation, realism_deviation, reference_histograms
+from .realism import (adversary_histograms, adversary_realism, controlled_window, pooled_deviation, realism_deviation,
+                      realism_floor, reference_histograms)
 from .realism import histograms as realism_histograms
 from .realism import signals as realism_signals
 from .score import MULTIPLIERS, WEIGHTS, combine, score_run
@@ -31,5 +32,5 @@ __all__ = [
     "ego_occupancy", "EgoOccupancy",
     "adversary_collisions", "adversary_index", "overlaps", "AdversaryCollisionResult",
     "realism_signals", "realism_histograms", "realism_deviation", "reference_histograms", "adversary_realism",
-    "adversary_histograms", "pooled_deviation",
+    "adversary_histograms", "pooled_deviation", "controlled_window", "realism_floor",
 ]

@@ -3,14 +3,15 @@
 Each replan it asks for a joint (ego + neighbours) sample built around the ego, with the adversary
 listed first among the neighbours so it is always model row 1 (the row the scenario's energies
 name); it keeps that row, tracks it with LQR on a bicycle model and pushes the pose into SUMO, so
-SUMO's followers react to it. Its model is called through the ego's guard (sumo_bridge.guard): a sample
-that fails or is not finite becomes a braking fallback and an `adversary_fault` event, one past its
-budget (its own, not the ego's: a slow sample is no fault of the planner under test) an
-`adversary_timeout` event and the fallback for the rest of the run, as for the ego. The adversary goes back to SUMO (an event says why) once it has collided
-with the ego - the test is decided, and the model, seeing the two boxes overlap, would steer it
-anywhere - or once it leaves the model's view of the ego, where no energy can steer it and the last
-plan would drive on blind into whatever is ahead. SUMO then keeps it in lane at the speed it had,
-braking only where its safety checks demand: a vehicle just rear-ended does not speed off again.
+SUMO's followers react to it. Its model is called through the planner guard (sumo_bridge.guard), as the
+ego's planner is: a sample that fails or is not finite becomes a braking fallback and an `adversary_fault`
+event, one past its budget (its own, not the ego's: a slow sample is no fault of the planner under test)
+an `adversary_timeout` event and the fallback for the rest of the run. The adversary goes back to SUMO
+(an event says why) once it has collided with the ego - the test is decided, and the model, seeing the
+two boxes overlap, would steer it anywhere - or once it leaves the model's view of the ego, where no
+energy can steer it and the last plan would drive on blind into whatever is ahead. SUMO then keeps it
+in lane at the speed it had, braking only where its safety checks demand: a vehicle just rear-ended
+does not speed off again.
 """
 from __future__ import annotations
 

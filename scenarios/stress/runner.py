@@ -13,9 +13,10 @@ import numpy as np
 from planners.diffusion.planner import shipped_weights
 from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, PlannerContext
-from sumo_bridge.runlog import RunLog
+from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
-from ..metrics import adversary_collisions, adversary_histograms, realism_deviation, reference_histograms
+from ..metrics import (adversary_collisions, adversary_histograms, controlled_window, realism_deviation,
+                       realism_floor, reference_histograms)
 from ..rollout import Rollout, nominal_rollout
 from ..rundir import write_result
 from ..runner import RunOutcome, run_nominal
@@ -64,31 +65,50 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
     return make
 
 
-def stress_metrics(out: RunOutcome, reference: dict[str, np.ndarray] | None,
-                   network: dict[str, np.ndarray] | None = None) -> dict:
-    """The table's columns for one run, beside the nuPlan score already in result.json; the adversary's
-    realism against `reference` (and, as `realism_network`, against `network`) when given."""
-    m = out.result["metrics"]
+def stress_metrics(out: RunOutcome, nominal: RunLog | None = None) -> dict:
+    """The table's columns for one run, beside the nuPlan score already in result.json; with the No-Adv
+    run's log (`nominal`), the adversary's realism (scenarios.metrics.realism): over its controlled window,
+    against nominal SUMO driving near the ego (`realism`, the headline) and on the whole network
+    (`realism_network`), its own nominal track left out of both, each with its noise floor."""
+    row = run_columns(out.result["metrics"])
     log = out.log
-    ttc = m["metrics"]["ttc"]
-    row = {"score": 100.0 * m["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
-           "ego_at_fault": len(m["at_fault_collisions"]) > 0, "comfortable": float(m["weighted"]["comfort"]) >= 1.0,
-           "collided": len(m["collisions"]) > 0}
     release = [e for e in out.result["events"] if e["kind"] == "adversary_release"]
     adv = adversary_collisions(log, int(round(release[0]["t"] / log.dt)) if release else None)
     if adv.adversary is not None:
         row["adversary_at_fault"] = adv.at_fault
         row["adversary_collisions"] = adv.to_dict()
-        if reference is not None:
-            hist = adversary_histograms(log)
-            row["realism"] = realism_deviation(hist, reference)
-            row["realism_hist"] = {"adversary": {k: v.tolist() for k, v in hist.items()},
-                                   "reference": {k: v.tolist() for k, v in reference.items()}}
-            if network is not None:
-                row["realism_network"] = realism_deviation(hist, network)
+        if nominal is not None:
+            row.update(realism_columns(log, nominal))
         faults = [e for e in out.result["events"] if e["kind"] in ("adversary_fault", "adversary_timeout")]
         row["adversary_faults"] = len(faults)
     return row
+
+
+def run_columns(metrics: dict) -> dict:
+    """Score, TTC verdict, at-fault and comfort of one run's result.json metrics."""
+    ttc = metrics["metrics"]["ttc"]
+    return {"score": 100.0 * metrics["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
+            "ego_at_fault": len(metrics["at_fault_collisions"]) > 0,
+            "comfortable": float(metrics["weighted"]["comfort"]) >= 1.0, "collided": len(metrics["collisions"]) > 0}
+
+
+def realism_columns(log: RunLog, nominal: RunLog) -> dict:
+    """The adversary's realism against both references, their floors and the controlled seconds they rest on."""
+    window = controlled_window(log)
+    frames = 0 if window is None else window[1] - window[0]
+    vid = [str(v) for v in log.agent_ids[log.role == ROLE_ADVERSARY]]
+    hist = adversary_histograms(log)
+    local = reference_histograms([nominal], radius=REFERENCE_RADIUS, exclude=vid)
+    network = reference_histograms([nominal], exclude=vid)
+    return {"controlled_s": round(frames * log.dt, 3),
+            "realism": realism_deviation(hist, local), "realism_network": realism_deviation(hist, network),
+            "realism_floor": realism_floor(nominal, frames, radius=REFERENCE_RADIUS),
+            "realism_floor_network": realism_floor(nominal, frames),
+            "realism_hist": {"adversary": _lists(hist), "reference": _lists(local), "network": _lists(network)}}
+
+
+def _lists(hist: dict[str, np.ndarray]) -> dict[str, list]:
+    return {k: v.tolist() for k, v in hist.items()}
 
 
 def planner_label(planner: str, guidance: str | None) -> str:
@@ -120,14 +140,11 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollo
     common = dict(progress=progress, guidance=guidance, rollout=rollout, stamp=False, plan_timeout=plan_timeout)
     nominal = run_nominal(scn.scene, planner, out, name="no-adv", agents=agents_factory(scn, None, recording),
                           extra={**base, "mode": "no-adv"}, **common)
-    # nominal SUMO driving on the same stretch of road (the model's view of the ego); the whole network's too
-    reference = reference_histograms([nominal.log], radius=REFERENCE_RADIUS)
-    network = reference_histograms([nominal.log])
-    record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal, None)}
+    record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal)}
     adv = run_nominal(scn.scene, planner, out, name="adv",
                       agents=agents_factory(scn, sel.vehicle, recording, adversary_timeout),
                       extra={**base, "mode": "adv"}, **common)
-    record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, reference, network)}
+    record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, nominal.log)}
     record["versions"] = adv.result["versions"]
     adv.result["stress"]["metrics"] = record["adv"]
     write_result(adv.run_dir, adv.result)

@@ -16,6 +16,7 @@ from ..stats import ci95
 
 MODES = ("no_adv", "adv")
 RUN_COLUMNS = ("score", "ttc_in_bound", "ego_at_fault", "comfortable", "collided", "adversary_at_fault")
+REALISM = ("realism", "realism_floor", "realism_network", "realism_floor_network")  # headline, its floor, network
 NOT_VARIED = {"scenario", "planner", "guidance", "seed", "net.kind", "tm.model", "stress_kind"}
 
 
@@ -27,8 +28,9 @@ def stress_summary(record: dict) -> dict:
         if mode in record:
             out.update({f"{mode}.{k}": record[mode][k] for k in RUN_COLUMNS if k in record[mode]})
     if "adv" in record:
-        real = record["adv"].get("realism") or {}
-        out["adv.realism"] = real.get("mean")
+        for key in REALISM:
+            out[f"adv.{key}"] = (record["adv"].get(key) or {}).get("mean")
+        out["adv.controlled_s"] = record["adv"].get("controlled_s")
         out["score_drop"] = record["no_adv"]["score"] - record["adv"]["score"]
     return out
 
@@ -61,9 +63,10 @@ def _pct(values: list) -> float:
 
 def summarise(records: list[dict]) -> dict:
     """Per planner and mode: mean score with its 95 % CI over scenes, % TTC in bound, % ego-at-fault,
-    % comfortable; for Adv also the realism deviation (mean over scenes; `realism_pooled`: all its terms,
-    from the scene-averaged histograms) and the adversary's own at-fault collisions. Scenes skipped or
-    failed are counted."""
+    % comfortable; for Adv also the realism deviation over the adversary's controlled window (mean over
+    scenes, against the local and the network reference, each beside its noise floor; `realism_pooled`:
+    all its terms, from the scene-averaged histograms), the mean controlled seconds and the adversary's
+    own at-fault collisions. Scenes skipped or failed are counted."""
     out: dict = {}
     for planner in dict.fromkeys(r["planner"] for r in records):
         mine = [r for r in records if r["planner"] == planner]
@@ -79,7 +82,9 @@ def summarise(records: list[dict]) -> dict:
                  "ego_at_fault_pct": _pct([x["ego_at_fault"] for x in runs]),
                  "comfort_pct": _pct([x["comfortable"] for x in runs])}
             if mode == "adv":
-                m["realism"] = ci95(x["realism"]["mean"] for x in runs if x.get("realism"))[1]  # NaN/None dropped
+                for key in REALISM:  # means over scenes; NaN/None dropped
+                    m[key] = ci95(x[key]["mean"] for x in runs if x.get(key))[1]
+                m["controlled_s"] = ci95(x["controlled_s"] for x in runs if "controlled_s" in x)[1]
                 hists = [(x["realism_hist"]["adversary"], x["realism_hist"]["reference"]) for x in runs
                          if "realism_hist" in x]
                 m["realism_pooled"] = pooled_deviation(hists) if hists else None
@@ -112,21 +117,36 @@ def by_factor(records: list[dict], factor: str) -> dict[str, dict]:
 def format_table(summary: dict, title: str = "") -> str:
     """The layout of the paper's Table 2: planners x {No-Adv, Adv}; score as mean +- 95 % CI half-width."""
     head = (f"{'planner':<18} {'mode':<7} {'score (95% CI)':>15} {'TTC in bound':>13} {'ego at-fault':>13} "
-            f"{'comfort':>8} {'realism':>8} {'pooled':>7} {'adv at-fault':>13}")
+            f"{'comfort':>8} {'realism (floor)':>15} {'network (floor)':>15} {'pooled':>7} {'ctrl s':>6} "
+            f"{'adv at-fault':>13}")
     lines = ([title] if title else []) + [head, "-" * len(head)]
     for planner, row in summary.items():
         for mode, label in (("no_adv", "No-Adv"), ("adv", "Adv")):
             m = row[mode]
-            real = f"{m['realism']:.2f}" if mode == "adv" and np.isfinite(m.get("realism", np.nan)) else "-"
-            pooled = f"{m['realism_pooled']['mean']:.2f}" if mode == "adv" and m.get("realism_pooled") else "-"
-            adv = f"{m['adversary_at_fault_pct']:.0f} %" if mode == "adv" and row["scenes"] else "-"
+            adv_mode = mode == "adv"
+            real = _with_floor(m.get("realism"), m.get("realism_floor")) if adv_mode else "-"
+            net = _with_floor(m.get("realism_network"), m.get("realism_floor_network")) if adv_mode else "-"
+            pooled = f"{m['realism_pooled']['mean']:.2f}" if adv_mode and m.get("realism_pooled") else "-"
+            ctrl = _num(m.get("controlled_s"), 1) if adv_mode else "-"
+            adv = f"{m['adversary_at_fault_pct']:.0f} %" if adv_mode and row["scenes"] else "-"
             ci = f"+-{m['score_ci95']:>5.2f}" if np.isfinite(m["score_ci95"]) else " " * 7
             lines.append(f"{planner:<18} {label:<7} {m['score']:>7.2f} {ci} "
                          f"{m['ttc_in_bound_pct']:>11.0f} % {m['ego_at_fault_pct']:>11.0f} % {m['comfort_pct']:>6.0f} % "
-                         f"{real:>8} {pooled:>7} {adv:>13}")
+                         f"{real:>15} {net:>15} {pooled:>7} {ctrl:>6} {adv:>13}")
         lines.append(f"{'':<18} scenes {row['scenes']}, skipped (no candidate) {row['skipped']}"
                      + (f", failed {row['errors']}" if row["errors"] else ""))
     return "\n".join(lines)
+
+
+def _num(x, digits: int = 2) -> str:
+    return f"{x:.{digits}f}" if x is not None and np.isfinite(x) else "-"
+
+
+def _with_floor(value, floor) -> str:
+    """`adversary (floor)`: the realism figure beside the same statistic for nominal SUMO vehicles."""
+    if value is None or not np.isfinite(value):
+        return "-"
+    return f"{value:.2f} ({_num(floor)})"
 
 
 def stress_report(records: list[dict], title: str) -> tuple[str, dict]:
