@@ -82,9 +82,11 @@ class RunLog:
 
     def shapes_agree(self) -> bool:
         """Whether the arrays have the layout of the class docstring (readers index them blindly)."""
+        if self.t.ndim != 1 or self.agent_ids.ndim != 1:
+            return False
         T, N = len(self.t), len(self.agent_ids)
         per_step = (self.x, self.y, self.heading, self.speed, self.accel)
-        return (self.t.ndim == 1 and self.agent_ids.ndim == 1 and self.dt > 0
+        return (self.dt > 0
                 and all(a.shape == (N,) for a in (self.role, self.length, self.width))
                 and all(a.shape == (T, N) for a in per_step)
                 and self.ego_plan.ndim == 3 and self.ego_plan.shape[0] == T and self.ego_steer.shape == (T,)

@@ -174,3 +174,30 @@ def test_a_network_factor_clamps_the_scene_start_with_a_warning():
     text = " ".join(scene.warnings)
     assert "ego_lane 2" in text and "clamped to lane 1" in text and "ego_start 9000" in text
     assert not prepare_scene(scn.scene).warnings  # the library scenes fit their own networks
+
+
+def test_rescore_reproduces_every_stored_number_and_replaces_stale_ones(mixed, tmp_path, capsys):
+    """`report --rescore`: rows of an older metric version are scored again from their logs (no simulation);
+    on logs the current code scored, it gives back exactly the stored numbers."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(mixed[0] / "pool", out)
+    with ResultStore(out) as store:
+        done = [r for r in store.rows() if r["status"] == "done"]
+        before = {r["config_hash"]: json.dumps(r["summary"], sort_keys=True) for r in done}
+        for r in done:  # stale rows: another metric version, numbers gone
+            keep = {"record": r["summary"]["record"]} if "record" in r["summary"] else {}
+            store.rescored(r["config_hash"], keep, {**r["versions"], "metrics": "1"})
+    nominal = next(r for r in done if "stress_kind" not in r["factors"])
+    result_path = out / nominal["run_dir"] / "result.json"
+    result = json.loads(result_path.read_text())
+    result["metrics"]["score"] = -1.0
+    result_path.write_text(json.dumps(result))
+    assert main(["report", str(out), "--rescore", "--quiet"]) == 0
+    assert f"re-scored {len(done)} job(s) with metrics v{METRICS_VERSION}" in capsys.readouterr().out
+    with ResultStore(out) as store:
+        after = {r["config_hash"]: r for r in store.rows() if r["status"] == "done"}
+    assert {h: json.dumps(r["summary"], sort_keys=True) for h, r in after.items()} == before
+    assert all(r["versions"]["metrics"] == str(METRICS_VERSION) for r in after.values())
+    assert json.loads(result_path.read_text())["metrics"]["score"] == nominal["summary"]["score"]

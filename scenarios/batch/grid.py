@@ -110,8 +110,7 @@ class RunSpec:
 
     def scene_config(self, net: PreparedNetwork) -> dict:
         """What the scene's nominal rollout depends on (not the planner, not the adversary): its key."""
-        return {"rollout_version": ROLLOUT_VERSION, "network": net.identity(), "traffic": self.traffic_config(),
-                "scene": scene_params(self.params)}
+        return scene_config({"network": net.identity(), "traffic": self.traffic_config(), "params": self.params})
 
     def timeout_s(self) -> float:
         base, per_s = self.timeout
@@ -126,6 +125,12 @@ class RunSpec:
             return self.plan_timeout_s
         models = STRESS_MODELS if self.stress is not None else 1
         return min(DEFAULT_PLAN_TIMEOUT_S, job_timeout / (models + 1))
+
+
+def scene_config(job_config: dict) -> dict:
+    """The scene part of a job's configuration (RunSpec.config, as the store keeps it): its rollout's key."""
+    return {"rollout_version": ROLLOUT_VERSION, "network": job_config["network"], "traffic": job_config["traffic"],
+            "scene": scene_params(job_config["params"])}
 
 
 @dataclass

@@ -204,6 +204,12 @@ class ResultStore:
         p = Path(stored)
         return p if p.is_absolute() else self.path.parent / p
 
+    def rescored(self, config_hash: str, summary: dict, versions: dict) -> None:
+        """Replace a finished row's numbers with those the current metric code gives its stored logs."""
+        with self.conn:
+            self.conn.execute("UPDATE runs SET summary = ?, versions = ? WHERE config_hash = ?",
+                              (_json(summary), _json(versions), config_hash))
+
     def note_grid(self, name: str, text: str) -> None:
         with self.conn:
             self.conn.execute("INSERT INTO grids VALUES (?, ?, ?)", (name, text, time.time()))
