@@ -15,7 +15,7 @@ class Parser(argparse.ArgumentParser):
     """argparse with the project's error contract: one line on stderr, exit code 2 (no usage dump)."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
 
 
 def number(bound: Bound) -> Callable[[str], int | float]:
@@ -35,11 +35,11 @@ def writable_dir(path: str | Path, flag: str = "-o") -> Path:
     """`path` as a directory we can write into (made if missing), checked before any work starts."""
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise UserError(f"{flag} {p}: output directory is an existing file")
+        raise UserError(f"{flag} {p}: cannot write the output directory: it is an existing file")
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise UserError(f"{flag} {p}: cannot create the output directory ({err.strerror or err})") from None
+        raise UserError(f"{flag} {p}: cannot write the output directory ({err.strerror or err})") from None
     _probe(p, flag)
     return p
 
@@ -50,24 +50,24 @@ def _probe(directory: Path, flag: str) -> None:
         with tempfile.NamedTemporaryFile(dir=directory, prefix=".sumo-bridge-probe-"):
             pass
     except OSError as err:
-        raise UserError(f"{flag} {directory}: output directory is not writable ({err.strerror or err})") from None
+        raise UserError(f"{flag} {directory}: cannot write the output directory ({err.strerror or err})") from None
 
 
 def writable_file(path: str | Path, flag: str = "-o") -> Path:
     """`path` as a file we can create or replace; its directory is made if missing. Nothing is written."""
     p = Path(path)
     if p.is_dir():
-        raise UserError(f"{flag} {p}: is a directory, expected a file path")
+        raise UserError(f"{flag} {p}: cannot write the file: it is a directory")
     parent = p.parent if str(p.parent) else Path(".")
     if parent.exists() and not parent.is_dir():
-        raise UserError(f"{flag} {p}: {parent} is a file, not a directory")
+        raise UserError(f"{flag} {p}: cannot write the file: {parent} is a file, not a directory")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise UserError(f"{flag} {p}: cannot create {parent} ({err.strerror or err})") from None
+        raise UserError(f"{flag} {p}: cannot write the file: cannot create {parent} ({err.strerror or err})") from None
     _probe(parent, flag)
     if p.exists() and not os.access(p, os.W_OK):
-        raise UserError(f"{flag} {p}: not writable")
+        raise UserError(f"{flag} {p}: cannot write the file (permission denied)")
     return p
 
 

@@ -43,3 +43,22 @@ def test_deterministic_per_seed(tiny_data, tmp_path):
     a, b = load_shards(tiny_data), load_shards(tmp_path)
     for k in ("future", "lanes", "neighbor_agents_past"):
         np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_an_interrupted_collect_resumes_without_redoing_its_shards(tiny_data, tmp_path):
+    """As if Ctrl-C came after the first shard: the progress file keeps it, the next collect only adds the rest."""
+    import json
+    import shutil
+
+    from planners.data.collect import PARTIAL
+
+    first = read_manifest(tiny_data)["shards"][0]
+    shutil.copy(tiny_data / first["file"], tmp_path / first["file"])
+    recipe = Recipe(**TINY)
+    (tmp_path / PARTIAL).write_text(json.dumps({"recipe_key": recipe.key(), "shards": [first]}))
+    stamp = (tmp_path / first["file"]).stat().st_mtime_ns
+    m = collect(recipe, tmp_path, workers=1, progress=False)
+    assert (tmp_path / first["file"]).stat().st_mtime_ns == stamp  # kept, not recorded again
+    assert not (tmp_path / PARTIAL).exists() and len(m["shards"]) == 2
+    assert m["samples"] == read_manifest(tiny_data)["samples"]
+    np.testing.assert_array_equal(load_shards(tmp_path)["future"], load_shards(tiny_data)["future"])

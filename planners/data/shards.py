@@ -20,10 +20,11 @@ def write_shard(path: Path, samples: dict[str, np.ndarray]) -> int:
     return len(next(iter(samples.values()))) if samples else 0
 
 
-def write_manifest(root: Path, manifest: dict) -> None:
-    tmp = root / (MANIFEST + ".tmp")
+def write_manifest(root: Path, manifest: dict, name: str = MANIFEST) -> None:
+    """Atomically: a reader sees the old file or the new one, never half of it."""
+    tmp = root / (name + ".tmp")
     tmp.write_text(json.dumps(manifest, indent=2))
-    os.replace(tmp, root / MANIFEST)
+    os.replace(tmp, root / name)
 
 
 HINT = "collect the data again with `sumo-bridge collect`"

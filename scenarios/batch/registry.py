@@ -195,7 +195,8 @@ def _stress(name: str, base_dir: Path, where: str, i: int) -> list:
     try:
         return resolve_scenarios([name], base=base_dir)
     except UserError as err:
-        raise fail(f"{where}[{i}]", f"{err}; or {NOMINAL!r}") from None
+        hint = f"; or {NOMINAL!r}" if str(err).startswith("unknown stress scenario") else ""
+        raise fail(f"{where}[{i}]", f"{err}{hint}") from None
 
 
 def kind_of(stress: dict | None) -> ScenarioKind:
