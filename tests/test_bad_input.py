@@ -93,6 +93,8 @@ GRIDS = [  # grid files: refused while they are read
     ('name = "../../x"\n[grid]\nseeds = 1\n', "name"),
     ("[batch]\ntimeout_s = nan\n[grid]\nseeds = 1\n", "timeout_s"),
     ("[grid]\nseeds = {min = 0, max = 1e12, step = 1}\n", "seeds"),
+    ("[batch]\nmax_jobs = 2\n[grid]\nseeds = 3\n", "max_jobs"),
+    ("[batch]\nmax_jobs = 0\n[grid]\nseeds = 1\n", "max_jobs"),
 ]
 
 SCENES = [  # stress scene files: a value its own network cannot offer, or that SUMO would hang on
@@ -209,3 +211,11 @@ def test_gui_without_a_display_is_one_line_at_once(capsys, tmp_path, monkeypatch
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     refused(["run", "--gui", "--duration", "1", "-o", str(tmp_path / "runs")], capsys, "--gui", "display")
     assert not (tmp_path / "runs").exists()
+
+
+def test_the_job_limit_is_raised_by_the_grid(tmp_path):
+    from scenarios.batch import load_grid
+
+    grid = tmp_path / "big.toml"
+    grid.write_text("[batch]\nmax_jobs = 200000\n[grid]\nseeds = 150000\n")
+    assert len(load_grid(grid).runs) == 150_000

@@ -31,7 +31,7 @@ from typing import Any
 
 from networks.errors import UserError
 from networks.files import read_text, reading
-from networks.bounds import TIMEOUT_S
+from networks.bounds import TIMEOUT_S, Bound
 from networks.presets import DEFAULT_NETWORK
 from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
@@ -49,7 +49,8 @@ HASH_VERSION = 1
 MAX_RUNS = 100_000
 TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
 STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds", "guidance")
-BATCH_KEYS = ("timeout_s", "plan_timeout_s")
+BATCH_KEYS = ("timeout_s", "plan_timeout_s", "max_jobs")
+MAX_JOBS = Bound(1, 10_000_000, integer=True)  # what [batch] max_jobs may raise the MAX_RUNS limit to
 STRESS_MODELS = 3  # guarded models in a stress job: the ego in its No-Adv and Adv runs, the adversary
 
 
@@ -174,12 +175,12 @@ def parse_grid(data: dict, path: Path, text: str = "") -> Grid:
                                "directory runs/<name>)")
     else:  # the file's stem, made a directory name
         name = re.sub(r"[^A-Za-z0-9_.-]+", "-", path.stem.removesuffix(".grid")).strip(".-")[:100] or "grid"
-    timeout, plan_timeout = _batch_options(data.get("batch", {}))
+    timeout, plan_timeout, max_runs = _batch_options(data.get("batch", {}))
     ray = _ray_options(data.get("ray", {}))
     if not data.get("grid"):
         raise UserError(f"grid {path.name}: no [grid] table, or an empty one: nothing to run; set at least one "
                         "factor, e.g. [grid] seeds = 3 (see scenarios/grids/example.toml)")
-    runs = expand_grid(_table(data["grid"], "[grid]"), path.parent)
+    runs = expand_grid(_table(data["grid"], "[grid]"), path.parent, max_runs)
     if plan_timeout is not None:
         runs = [dataclasses.replace(r, plan_timeout_s=plan_timeout) for r in runs]
     return Grid(name, path, text, runs, timeout, ray, plan_timeout)
@@ -191,20 +192,24 @@ def _table(value: Any, where: str) -> dict:
     return value
 
 
-def _batch_options(raw: Any) -> tuple[float | None, float | None]:
-    """[batch] timeout_s and plan_timeout_s (None: not set)."""
+def _batch_options(raw: Any) -> tuple[float | None, float | None, int]:
+    """[batch] timeout_s and plan_timeout_s (None: not set), and max_jobs (default MAX_RUNS)."""
     raw = _table(raw, "[batch]")
     for key in raw:
         if key not in BATCH_KEYS:
-            raise fail("[batch]", f"unknown key {key!r}; expected {' or '.join(BATCH_KEYS)}")
+            raise fail("[batch]", f"unknown key {key!r}; expected {', '.join(BATCH_KEYS)}")
     out = []
-    for key in BATCH_KEYS:
+    for key in ("timeout_s", "plan_timeout_s"):
         t = raw.get(key)
         why = None if t is None else TIMEOUT_S.problem(t)
         if why is not None:
             raise fail(f"[batch] {key}", f"{t!r} {why} (seconds)")
         out.append(None if t is None else float(t))
-    return out[0], out[1]
+    limit = raw.get("max_jobs", MAX_RUNS)
+    why = MAX_JOBS.problem(limit)
+    if why is not None:
+        raise fail("[batch] max_jobs", f"{limit!r} {why}")
+    return out[0], out[1], int(limit)
 
 
 def _ray_options(raw: Any) -> RayOptions:
@@ -243,12 +248,13 @@ def check_planner(where: str, spec: str) -> None:
         raise fail(where, f"module {module_name!r} has no class {cls_name!r}")
 
 
-def _seeds(raw: Any) -> list[int]:
+def _seeds(raw: Any, max_runs: int = MAX_RUNS) -> list[int]:
     if isinstance(raw, int) and not isinstance(raw, bool):
         if raw < 1:
             raise fail("seeds", f"{raw} must be >= 1 (the first N seeds), a list or a range table")
-        if raw > MAX_RUNS:
-            raise fail("seeds", f"{raw} seeds make more than {MAX_RUNS} runs; split the grid")
+        if raw > max_runs:
+            raise fail("seeds", f"{raw} seeds make more than {max_runs} jobs; split the grid or raise "
+                                "[batch] max_jobs")
         return list(range(raw))
     levels = expand("seeds", raw, integer=True)
     for v in levels:
@@ -276,7 +282,7 @@ def _guidance(grid: dict, base_dir: Path) -> list[str | None]:
     return list(dict.fromkeys(out))
 
 
-def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
+def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[RunSpec]:
     """All cells of the grid, in a fixed order (seeds innermost), duplicates removed."""
     from planners.registry import GUIDABLE
 
@@ -297,7 +303,7 @@ def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
         raise fail("guidance", f"steers the diffusion planners only ({', '.join(GUIDABLE)}); none is in planners")
     networks = parse_networks(grid["networks"], base_dir) if "networks" in grid else None
     traffic = parse_traffic_models(grid["traffic_models"]) if "traffic_models" in grid else None
-    seeds = _seeds(grid["seeds"]) if "seeds" in grid else None  # None: each scene's own seed
+    seeds = _seeds(grid["seeds"], max_runs) if "seeds" in grid else None  # None: each scene's own seed
 
     runs: list[RunSpec] = []
     for kind in kinds:
@@ -318,8 +324,8 @@ def expand_grid(grid: dict, base_dir: Path) -> list[RunSpec]:
         combos: list[dict] = [{}]
         for name, values in levels:
             combos = [{**c, name: v} for c in combos for v in values]
-            if len(combos) * len(planners) * len(nets) * len(models) * len(guidance) > MAX_RUNS:
-                raise UserError(f"grid expands to more than {MAX_RUNS} runs; split it")
+            if len(combos) * len(planners) * len(nets) * len(models) * len(guidance) > max_runs:
+                raise UserError(f"grid expands to more than {max_runs} jobs; split it or raise [batch] max_jobs")
         for planner in planners:
             for g in (guidance if planner in GUIDABLE else [None]):
                 for net in nets:

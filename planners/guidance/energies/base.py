@@ -126,17 +126,23 @@ def smooth_norm(v: torch.Tensor) -> torch.Tensor:
 
 def headings_from_positions(pos: torch.Tensor, first: torch.Tensor, min_step: float = 0.05) -> torch.Tensor:
     """Unit headings [..., T, 2] along positions [..., T+1, 2]; where a step is shorter than min_step the
-    previous heading is kept (a standing vehicle keeps its direction). `first` [..., 2] seeds k = 0."""
+    previous heading is kept (a standing vehicle keeps its direction). `first` [..., 2] seeds k = 0.
+
+    Vectorised: "keep the previous heading" is a gather at the last long step so far (a running max over the
+    indices of long steps), which gives the same values and gradients as a loop over k without T Python ops.
+    """
     d = pos[..., 1:, :] - pos[..., :-1, :]
     n = d.norm(dim=-1, keepdim=True)
-    out = []
-    prev = first
-    for k in range(d.shape[-2]):
-        ok = n[..., k, :] > min_step
-        cur = torch.where(ok, d[..., k, :] / n[..., k, :].clamp(min=1e-9), prev)
-        out.append(cur)
-        prev = cur
-    return torch.stack(out, dim=-2)
+    unit = d / n.clamp(min=1e-9)
+    last = last_valid_index(n[..., 0] > min_step)  # [..., T], -1 before the first long step
+    seeded = torch.cat([first[..., None, :].expand_as(unit[..., :1, :]), unit], dim=-2)  # 0 = `first`
+    return seeded.gather(-2, (last + 1)[..., None].expand(*last.shape, unit.shape[-1]))
+
+
+def last_valid_index(ok: torch.Tensor) -> torch.Tensor:
+    """[..., T] index of the last True at or before each k along the last axis, -1 where there is none yet."""
+    idx = torch.arange(ok.shape[-1], device=ok.device).expand_as(ok)
+    return torch.where(ok, idx, torch.full_like(idx, -1)).cummax(-1).values
 
 
 def unit_headings(traj: torch.Tensor, scene: Scene, rows, from_positions: bool = True) -> torch.Tensor:
