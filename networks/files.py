@@ -130,3 +130,14 @@ def check_xml(path: str | Path, root: str, what: str, hint: str = "") -> Path:
                 if f"</{root}>".encode() not in fh.read():
                     raise bad_file(path, what, f"is truncated (no closing </{root}>)", hint)
     return path
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write via a temporary file and a rename: a reader, or a crash, never sees half a file."""
+    import os
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return path

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from networks.bounds import TIMEOUT_S, WORKERS, Bound
 from networks.errors import UserError
+from networks.files import write_text_atomic
 
 from .args import number, writable_dir
 
@@ -120,8 +121,8 @@ def execute(args) -> int:
     records = load_records(out, mine)
     text, numbers = stress_report(records, f"{len(mine)} job(s) in {out}")
     print(text)
-    (out / "table.txt").write_text(text + "\n")
-    (out / "summary.json").write_text(json.dumps(numbers, indent=2, default=float))
+    write_text_atomic(out / "table.txt", text + "\n")
+    write_text_atomic(out / "summary.json", json.dumps(numbers, indent=2, default=float))
     for r in records:
         if "skipped" in r:
             print(f"skipped {r['scenario']} seed {r['seed']}: {r['skipped']}")

@@ -12,7 +12,7 @@ import torch
 from tqdm import tqdm
 
 from networks.errors import UserError
-from networks.files import expect, reading
+from networks.files import expect, reading, write_text_atomic
 from planners.data.shards import load_shards, read_manifest
 
 from . import checkpoint, sde
@@ -170,7 +170,7 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
             meta["validation"] = metrics
             meta["ema_version"] = EMA_VERSION
             checkpoint.save(ckpt_path, model, stats, obs_config, meta, ema=ema, optimizer=opt.state_dict())
-            (out / "history.json").write_text(json.dumps(meta["history"], indent=2))
+            write_text_atomic(out / "history.json", json.dumps(meta["history"], indent=2))
             bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}))
     bar.close()
     return meta

@@ -27,6 +27,7 @@ import torch
 from tqdm import tqdm
 
 from networks.errors import UserError
+from networks.files import write_text_atomic
 from planners.data.shards import load_shards, read_manifest
 from planners.diffusion import checkpoint
 from planners.diffusion.batch import model_batch, to_tensors
@@ -285,7 +286,7 @@ def run_eval(data_dir: str | Path, weights: list[Path] | None, out: str | Path, 
         fig = out / f"dapse_speed_{w.stem}.png"
         torch.manual_seed(seed)
         result["models"][str(w)] = evaluate_weights(w, arrays, cfg, progress, fig)
-    (out / "guidance_eval.json").write_text(json.dumps(result, indent=2))
+    write_text_atomic(out / "guidance_eval.json", json.dumps(result, indent=2))
     return result
 
 
