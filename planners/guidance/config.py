@@ -40,6 +40,8 @@ ROW = Bound(0, 63, integer=True)  # a model row (0 = the ego); the planner check
 
 
 def _row(v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TypeError("not a number")
     if ROW.problem(v) is not None:
         raise ValueError(f"must be a model row, {ROW.describe()}")
     return int(v)
@@ -50,7 +52,9 @@ def _rows(v) -> tuple[int, ...]:
 
 
 def _real(v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TypeError("not a number")
+    if not math.isfinite(v):
         raise ValueError("must be a finite number")
     return float(v)
 
@@ -109,7 +113,7 @@ def build_energy(entry: dict, where: str):
         raise UserError(f"{where}: energy {kind} needs {', '.join(missing)}")
     try:
         weight = _real(entry.get("weight", 1.0))
-    except ValueError:
+    except (TypeError, ValueError):
         raise UserError(f"{where}: energy {kind} weight = {entry.get('weight')!r} must be a finite number") from None
     try:
         return weight, ctor(**params)
