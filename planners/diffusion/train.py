@@ -133,44 +133,51 @@ def train(data_dir: str | Path, out: str | Path, cfg: TrainConfig, progress: boo
     start, tic = meta["step"], time.perf_counter()
     bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.decoder}", unit="step", disable=not progress)
     model.train()
-    step = start
-    for step in range(start, cfg.steps):
-        raw = to_tensors(arrays, rng.integers(0, n, cfg.batch))
-        raw = perturb(raw, cfg.augment_p, generator=gen)
-        b = model_batch(raw, stats, mcfg.agents)
-        x0 = traj_to_model(raw["future"])
-        t = sde.T_MIN + (1 - sde.T_MIN) * torch.rand(cfg.batch, generator=gen)
-        loss = x0_loss(model, b, x0, t, torch.randn(x0.shape, generator=gen))
-        for g in opt.param_groups:
-            g["lr"] = _lr(step, cfg)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
-        opt.step()
-        decay = min(cfg.ema, (1.0 + step) / (10.0 + step))
-        with torch.no_grad():
-            for k, v in model.state_dict().items():
-                if v.dtype.is_floating_point:
-                    ema[k].mul_(decay).add_(v.detach(), alpha=1 - decay)
-                else:
-                    ema[k].copy_(v)
-        bar.update(1)
-        bar.set_postfix(loss=f"{loss.item():.4f}")
-        done = step + 1
-        if done % cfg.eval_every == 0 or done == cfg.steps:
+    step, done = start, start
+    try:
+        for step in range(start, cfg.steps):
+            raw = to_tensors(arrays, rng.integers(0, n, cfg.batch))
+            raw = perturb(raw, cfg.augment_p, generator=gen)
+            b = model_batch(raw, stats, mcfg.agents)
+            x0 = traj_to_model(raw["future"])
+            t = sde.T_MIN + (1 - sde.T_MIN) * torch.rand(cfg.batch, generator=gen)
+            loss = x0_loss(model, b, x0, t, torch.randn(x0.shape, generator=gen))
+            for g in opt.param_groups:
+                g["lr"] = _lr(step, cfg)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+            opt.step()
+            decay = min(cfg.ema, (1.0 + step) / (10.0 + step))
+            with torch.no_grad():
+                for k, v in model.state_dict().items():
+                    if v.dtype.is_floating_point:
+                        ema[k].mul_(decay).add_(v.detach(), alpha=1 - decay)
+                    else:
+                        ema[k].copy_(v)
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+            done = step + 1
+            if done % cfg.eval_every == 0 or done == cfg.steps:
+                meta["step"] = done
+                meta["wall_s"] += time.perf_counter() - tic
+                tic = time.perf_counter()
+                ema_model = DiffusionModel(mcfg)
+                ema_model.load_state_dict(ema)
+                ema_model.eval()
+                metrics = validate(ema_model, val, stats)
+                metrics.update(step=done, train_loss=float(loss.item()), wall_s=meta["wall_s"])
+                meta["history"].append(metrics)
+                meta["validation"] = metrics
+                meta["ema_version"] = EMA_VERSION
+                checkpoint.save(ckpt_path, model, stats, obs_config, meta, ema=ema, optimizer=opt.state_dict())
+                write_text_atomic(out / "history.json", json.dumps(meta["history"], indent=2))
+                bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}))
+    except KeyboardInterrupt:  # Ctrl-C: keep the steps made since the last checkpoint, then stop
+        if done > meta["step"]:
             meta["step"] = done
             meta["wall_s"] += time.perf_counter() - tic
-            tic = time.perf_counter()
-            ema_model = DiffusionModel(mcfg)
-            ema_model.load_state_dict(ema)
-            ema_model.eval()
-            metrics = validate(ema_model, val, stats)
-            metrics.update(step=done, train_loss=float(loss.item()), wall_s=meta["wall_s"])
-            meta["history"].append(metrics)
-            meta["validation"] = metrics
-            meta["ema_version"] = EMA_VERSION
             checkpoint.save(ckpt_path, model, stats, obs_config, meta, ema=ema, optimizer=opt.state_dict())
-            write_text_atomic(out / "history.json", json.dumps(meta["history"], indent=2))
-            bar.write(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}))
+        raise
     bar.close()
     return meta
