@@ -1,6 +1,6 @@
-"""Ctrl-C (SIGINT) of `batch` and kill -9 of `stress`'s parent process mid-run, then the same command again:
-every job ends up stored exactly once, no worker outlives its driver, no run directory stands without its
-record."""
+"""Ctrl-C (SIGINT) of `batch` mid-run, then the same command again: exit 130 with one line, no worker outlives
+its driver, every job ends up stored exactly once, no run directory stands without its record. (kill -9 of the
+driver, with stress jobs in the grid: tests/test_batch_resume.py; `stress` runs on the same engine.)"""
 from __future__ import annotations
 
 import os
@@ -81,26 +81,5 @@ def test_ctrl_c_of_batch_stops_its_workers_and_a_resume_finishes_each_job_once(t
     assert proc.returncode == 0, stderr
     final = rows(out)
     assert len(final) == 4 and len({h for h, _, _ in final}) == 4 and {s for _, s, _ in final} == {"done"}
-    assert set(first) <= set(final)
-    assert_every_dir_has_its_record(out)
-
-
-def test_kill_9_of_the_stress_parent_ends_its_workers_and_a_resume_finishes_each_job_once(tmp_path):
-    out = tmp_path / "stress"
-    cmd = ("stress", "--scenarios", "lead-brake-straight", "--planner", "idm", "--seeds", "2", "--duration", "1",
-           "--workers", "1", "-o", str(out), "--quiet")
-    proc = start(*cmd)
-    kids = wait_for_a_finished_job(proc, out)
-    os.kill(proc.pid, signal.SIGKILL)  # the parent alone: its workers must notice and exit by themselves
-    proc.communicate(timeout=30)
-    assert_all_gone(kids)
-    first = rows(out)
-    assert len(first) == 1
-
-    proc = start(*cmd)
-    stdout, stderr = proc.communicate(timeout=240)
-    assert proc.returncode == 0, stderr
-    final = rows(out)
-    assert len(final) == 2 and len({h for h, _, _ in final}) == 2 and {s for _, s, _ in final} <= {"done", "skipped"}
     assert set(first) <= set(final)
     assert_every_dir_has_its_record(out)

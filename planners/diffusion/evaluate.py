@@ -6,6 +6,7 @@ import torch
 
 from . import sde
 from .batch import model_batch, to_tensors
+from .fast import plan_denoiser
 from .model import DiffusionModel
 from .normalise import traj_from_model, traj_to_model
 from .solver import sample, time_steps
@@ -24,21 +25,25 @@ def x0_loss(model: DiffusionModel, b: dict, x0: torch.Tensor, t: torch.Tensor, e
     return ego + nb
 
 
-@torch.no_grad()
 def plan_samples(model: DiffusionModel, b: dict, steps: int = 10, temperature: float = 0.5,
-                 generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> torch.Tensor:
-    """[B, A, F, 4] sampled joint futures in metres (ego frame); `noise` fixes the initial sample."""
-    ctx = model.encode(b)
-    B = b["current_n"].shape[0]
-    cfg = model.cfg
-    if noise is None:
-        noise = torch.randn(B, cfg.agents, cfg.future, 4, generator=generator)
-    x_T = temperature * noise
+                 generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
+                 exact: bool = False) -> torch.Tensor:
+    """[B, A, F, 4] sampled joint futures in metres (ego frame); `noise` fixes the initial sample.
 
-    def denoise(x, t):
-        return model.denoise(ctx, b["current_n"], b["agent_mask"], x, torch.full((B,), t))
-
-    return traj_from_model(sample(denoise, x_T, time_steps(steps)))
+    Unguided, so it runs without autograd (inference mode; the result is an ordinary tensor). The
+    denoiser is fast.plan_denoiser, which gives the model's own numbers bit for bit; `exact` = the
+    model's nn.Module forward, the reference.
+    """
+    with torch.inference_mode():
+        ctx = model.encode(b)
+        B = b["current_n"].shape[0]
+        cfg = model.cfg
+        if noise is None:
+            noise = torch.randn(B, cfg.agents, cfg.future, 4, generator=generator)
+        x_T = temperature * noise
+        denoise = plan_denoiser(model, ctx, b["current_n"], b["agent_mask"], exact)
+        x = traj_from_model(sample(denoise, x_T, time_steps(steps)))
+    return x.clone()
 
 
 @torch.no_grad()

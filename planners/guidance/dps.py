@@ -20,7 +20,7 @@ import torch
 from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
-from .common import energy_step, recompute_headings, row_mask
+from .common import energy_step, recompute_headings
 from .energies.base import Energy, Scene
 
 
@@ -35,6 +35,7 @@ class DPSConfig:
     temperature: float = 0.5
     recompute_heading: bool = True
     smooth_s: float = 0.0  # > 0: Gaussian smoothing (this std, seconds) of each position-energy step along time
+    exact: bool = False  # the reference sampler: the model's own forward, `steps` as given (tests, benchmarks)
 
 
 PRESETS = {
@@ -56,18 +57,25 @@ def schedule(cfg: DPSConfig) -> list[float]:
 
 def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: float, inner: int = 1,
                   max_step: float = 2.0, smooth_s: float = 0.0) -> torch.Tensor:
-    """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`."""
-    mask = row_mask(x0, rows)[..., 0]  # [1, A, 1]
+    """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`.
+
+    Only those rows' positions carry gradients: the other rows are the scene the energy reacts to, so
+    autograd builds no graph through them (the step on them was masked to zero anyway).
+    """
+    idx = torch.as_tensor(sorted(set(int(r) for r in rows)), dtype=torch.long)
     m = traj_from_model(x0).detach()
+    order = getattr(energy, "order", 0)
     for _ in range(inner):
-        pos = m[..., :2].clone().requires_grad_(True)
         with torch.enable_grad():
+            p = m[:, idx, :, :2].clone().requires_grad_(True)
+            pos = m[..., :2].index_copy(1, idx, p)
             e = energy(torch.cat([pos, m[..., 2:]], -1), scene).sum()
-            (g,) = torch.autograd.grad(e, pos, allow_unused=True)
+            (g,) = torch.autograd.grad(e, p, allow_unused=True)
         if g is None:
             break
-        delta = energy_step(g, lr, getattr(energy, "order", 0), scene.dt, max_step, smooth_s) * mask[..., None]
-        m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
+        delta = energy_step(g, lr, order, scene.dt, max_step, smooth_s)
+        moved = m[:, idx]
+        m = m.index_copy(1, idx, torch.cat([moved[..., :2] + delta, moved[..., 2:]], -1))
     return traj_to_model(m)
 
 

@@ -8,6 +8,7 @@ float32 precision where the samples live.
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,13 +200,26 @@ class SceneMap:
         return Polylines(self.lanes.points[i:i + 1], self.lanes.seg_valid[i:i + 1], self.lanes.half_width[i:i + 1])
 
 
+_RESAMPLED: "weakref.WeakKeyDictionary[LaneMap, dict]" = weakref.WeakKeyDictionary()
+
+
+def resampled(lm: LaneMap, key, make) -> np.ndarray:
+    """A world-frame polyline of the network resampled once (lane centrelines, ego-lane chains), then reused by
+    every plan: a plan only moves it into its ego frame and clips it (the same numbers as resampling per plan)."""
+    cache = _RESAMPLED.setdefault(lm, {})
+    if key not in cache:
+        cache[key] = make()
+    return cache[key]
+
+
 def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, spacing: float = 2.0,
                        behind: float = 60.0, ahead: float = 250.0) -> SceneMap:
     """Lane polylines within radius of the ego from the SUMO network (internal lanes included: junctions)."""
     lanes = lm.lanes_near(origin[:2], radius)
     lines, hw = [], []
     for i in lanes:
-        pts = points_into(_resample(lm.centerline(int(i)), spacing), origin)
+        line = resampled(lm, ("lane", int(i), spacing), lambda: _resample(lm.centerline(int(i)), spacing))
+        pts = points_into(line, origin)
         for part in _clip_window(pts, radius):
             if len(part) >= 2:
                 lines.append(part)
@@ -216,8 +230,9 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     path = lm.route_path(ego, ahead)
     back = walk(lm, ego, behind, forward=False, straightest=False)[::-1]  # first predecessors, ego last
     chain = back[:-1] + path
-    pts = np.concatenate([lm.centerline(i) for i in chain])
-    ego_line = points_into(_resample(pts, spacing), origin)
+    line = resampled(lm, ("chain", tuple(int(i) for i in chain), spacing),
+                     lambda: _resample(np.concatenate([lm.centerline(i) for i in chain]), spacing))
+    ego_line = points_into(line, origin)
     ego_line = _clip_window(ego_line, max(radius, ahead))[0] if len(_clip_window(ego_line, max(radius, ahead))) else ego_line
     edges = road_edges(lm.drivable_area, max(radius, ahead), spacing, origin=np.asarray(origin, float))
     return SceneMap(Polylines.from_list(lines, hw), Polylines.from_list([ego_line], [0.5 * lm.width[ego]]), edges)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import torch
 
 from planners.diffusion import solver
+from planners.diffusion.fast import encode, plan_denoiser
 from planners.diffusion.model import DiffusionModel
 from planners.diffusion.normalise import traj_from_model
 from sumo_bridge.vehicle import VehicleParams
@@ -16,16 +17,15 @@ from .energies.base import Scene
 from .geometry import SceneMap
 
 
-def denoiser(model: DiffusionModel, b: dict):
-    """denoise(x_t, t) -> x0 with the scene encoded once (REFERENCE 4.1: the encoder runs once per plan)."""
-    ctx = model.encode(b)
+def denoiser(model: DiffusionModel, b: dict, B: int = 1, exact: bool = False):
+    """denoise(x_t, t) -> x0 with the scene encoded once (REFERENCE 4.1: the encoder runs once per plan).
 
-    def denoise(x, t):
-        B = x.shape[0]
-        return model.denoise(ctx, b["current_n"].expand(B, -1, -1), b["agent_mask"].expand(B, -1), x,
-                             torch.full((B,), float(t)))
-
-    return denoise
+    The encoder runs without autograd but on the unfused attention path, the numbers an encode under
+    autograd gives (what this sampler always did); the denoiser is fast.plan_denoiser (bit for bit the
+    model's; `exact`: the model's own forward). B: the sample batch size.
+    """
+    ctx = model.encode(b) if exact else encode(model, b, fused=False)
+    return plan_denoiser(model, ctx, b["current_n"].expand(B, -1, -1), b["agent_mask"].expand(B, -1), exact)
 
 
 def scene_from_raw(raw: dict, i: int = 0, scene_map: SceneMap | None = None, ego: VehicleParams = VehicleParams(),
@@ -55,7 +55,8 @@ def guided_sample(spec: GuidanceSpec, model: DiffusionModel, b: dict, scene: Sce
     cfg = model.cfg
     if x_T is None:
         x_T = temperature * torch.randn(1, cfg.agents, cfg.future, 4, generator=generator)
-    denoise = denoiser(model, b)
+    exact = spec.sampler == "dps" and spec.dps.exact
+    denoise = denoiser(model, b, x_T.shape[0], exact)
     with torch.no_grad():
         if spec.sampler == "none" or spec.energy is None:
             x = solver.sample(denoise, x_T, solver.time_steps(unguided_steps))
