@@ -3,8 +3,8 @@
 REFERENCE 6: guidance written into the noise prediction moves x0 by s sigma_t^2/alpha_t grad, which is
 ~0 at t = 0.01, so "DPS at low noise" done that way does nothing. Here the step is applied to the model's
 x0 estimate itself (straight-through, dx0/dx_t = I as in Diffusion Planner) with an explicit size in
-metres, at every solver step with t <= t_guide and on the final output. The schedule has 20 steps, three
-quarters of them uniform in logSNR over [8e-4, 0.1]. Headings of the guided rows are recomputed from the
+metres, at every solver step with t <= t_guide and on the final output. The schedule has 20 steps (the fast
+path, the default: 8), three quarters of them uniform in logSNR over [8e-4, 0.1]. Headings of the guided rows are recomputed from the
 guided waypoints, as the paper does before tracking.
 
 Step: common.explicit_step - delta = -lr * T * dE/dp per waypoint (T = horizon steps; for a mean of squared
@@ -35,7 +35,8 @@ class DPSConfig:
     temperature: float = 0.5
     recompute_heading: bool = True
     smooth_s: float = 0.0  # > 0: Gaussian smoothing (this std, seconds) of each position-energy step along time
-    exact: bool = False  # the reference sampler: the model's own forward, `steps` as given (tests, benchmarks)
+    exact: bool = False  # the reference sampler (tests, benchmarks): the model's own forward, all `steps`
+    fast_steps: int = 8  # solver steps of the fast path (exact = False), same low-noise schedule shape
 
 
 PRESETS = {
@@ -43,16 +44,21 @@ PRESETS = {
     # tracked vehicles weave (keep-lane ego across the lane line; stress adversary: lateral-acceleration
     # realism 0.2 -> 0.8 on combined-straight)
     "replan": dict(),
+    # the reference for the tests and benchmarks (today's sampler: 20 steps, the model's own forward)
+    "exact": dict(exact=True),
     # one sample must meet the goal on its own (guidance-eval): the reverse ODE between guided steps pulls
     # waypoints back to the prior, and one 0.3 step left cut-ins ~1 m short of the ego lane (22 % met);
     # two 0.5 steps centre them (100 %), and smoothing over 0.3 s keeps the sparse gradients of TTC,
     # collision and drivable area from kinking single waypoints (TTC jerk 468 -> 26 m/s^3)
-    "single": dict(lr=0.5, inner=2, smooth_s=0.3),
+    "single": dict(lr=0.5, inner=2, smooth_s=0.3, fast_steps=20),  # open loop, no time budget: all 20 steps
 }
 
 
 def schedule(cfg: DPSConfig) -> list[float]:
-    return solver.time_steps(cfg.steps, 1.0, cfg.t_end, "low-noise")
+    """The solver times. The fast path takes fewer of them: `fast_steps` (8) instead of `steps` (20), 9 model
+    calls and 7 guided steps instead of 21 and 15 (docs/guidance.md#fast-guided-sampling)."""
+    steps = cfg.steps if cfg.exact else max(1, min(cfg.steps, cfg.fast_steps))
+    return solver.time_steps(steps, 1.0, cfg.t_end, "low-noise")
 
 
 def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: float, inner: int = 1,
