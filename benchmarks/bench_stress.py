@@ -1,14 +1,21 @@
 """Stress targets of issue 6, measured over many scenes: >= 25 combined cut-in + brake, >= 10 of each other kind.
 
 Run: python benchmarks/bench_stress.py [--planners idm,diffusion-dit] [-o runs/bench-stress] [--workers 2]
+                                      [--sampler fast|exact|both]
 One batch (the batch engine: scene rollouts once for all planners, resumable with the same -o) into
 OUT/results.sqlite; prints the Table 2 layout overall and per kind, and each target with its measured value.
+`--sampler exact` drives the adversary with the reference sampler (`[guidance.dps] exact = true` added to each
+library scene); `both` runs exact into OUT/exact and fast into OUT/fast in this invocation and prints the wall
+time of each and their per-scene agreement (ego at fault, adversary realism) - issue 15's check.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
+
+import numpy as np
 
 from scenarios.batch import BatchOptions, parse_grid, plan, run_batch
 from scenarios.stress.table import by_kind, format_table, load_records, summarise
@@ -31,35 +38,88 @@ def targets(row: dict) -> list[tuple[str, str, bool]]:
             ("adversary at-fault <= 5 %", f"{adv['adversary_at_fault_pct']:.0f} %", adv["adversary_at_fault_pct"] <= 5)]
 
 
+def scene_files(names: list[str], sampler: str, out: Path) -> list[str]:
+    """Library names as they are (fast), or copies of their files whose adversary samples exactly."""
+    if sampler == "fast":
+        return names
+    from scenarios.stress.spec import library_dir
+
+    d = out / "scenes-exact"
+    d.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        text = (library_dir() / f"{name}.toml").read_text()
+        assert "[guidance.dps]" not in text, name
+        (d / f"{name}.toml").write_text(text + "\n[guidance.dps]\nexact = true\n")
+    return [str(d / f"{name}.toml") for name in names]
+
+
+def run(planners: list[str], out: Path, sampler: str, args) -> tuple[list[dict], float]:
+    hashes: set[str] = set()
+    tic = time.perf_counter()
+    for names, seeds in PLAN:  # one grid per seed count; the store and the scene rollouts are shared
+        grid = parse_grid({"name": "bench-stress", "grid": {"scenarios": scene_files(names, sampler, out),
+                                                             "planners": planners,
+                                                             "seeds": 1 if args.quick else seeds}},
+                          out / "bench-stress.toml")
+        run_batch(grid, BatchOptions(out=out, engine=args.engine, workers=args.workers))
+        hashes |= {p.hash for p in plan(grid)}
+    return load_records(out, hashes), time.perf_counter() - tic
+
+
+def report(records: list[dict], planners: list[str], out: Path, title: str) -> None:
+    summary = summarise(records)
+    print(format_table(summary, f"{title}: all kinds ({len(records) // max(len(planners), 1)} scenes per planner)"))
+    kinds = by_kind(records)
+    for kind, s in kinds.items():
+        print()
+        print(format_table(s, f"{title}: kind {kind}"))
+    for planner, row in kinds.get("combined", {}).items():
+        print(f"\ntargets, {planner}, combined cut-in + brake ({row['scenes']} scenes):")
+        for name, value, ok in targets(row):
+            print(f"  {'met ' if ok else 'MISS'} {name}: {value}")
+    (out / "bench_summary.json").write_text(json.dumps({"all": summary, "by_kind": kinds}, indent=2, default=float))
+
+
+def agreement(exact: list[dict], fast: list[dict]) -> None:
+    """Per scene (scenario, seed, planner) that both ran: the same ego-at-fault outcome, realism within 0.05."""
+    key = lambda r: (r["scenario"], r["seed"], r["planner"])  # noqa: E731
+    ref = {key(r): r for r in exact if "adv" in r}
+    pairs = [(ref[key(r)], r) for r in fast if "adv" in r and key(r) in ref]
+    for label, sel in (("combined", lambda e: e["kind"] == "combined"), ("all kinds", lambda e: True)):
+        both = [(e, f) for e, f in pairs if sel(e)]
+        if not both:
+            continue
+        same = np.mean([e["adv"]["ego_at_fault"] == f["adv"]["ego_at_fault"] for e, f in both])
+        d = np.array([abs(e["adv"]["realism"]["mean"] - f["adv"]["realism"]["mean"]) for e, f in both
+                      if e["adv"].get("realism") and f["adv"].get("realism")], float)
+        d = d[np.isfinite(d)]
+        print(f"fast vs exact, {label} ({len(both)} scenes): ego-at-fault agrees in {100 * same:.0f} %; "
+              f"|realism difference| mean {d.mean():.3f}, max {d.max():.3f}, within 0.05 in "
+              f"{100 * np.mean(d <= 0.05):.0f} %" if d.size else "")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--planners", default="idm")
     ap.add_argument("-o", "--out", default="runs/bench-stress")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--engine", choices=("local", "ray"), default="local")
+    ap.add_argument("--sampler", choices=("fast", "exact", "both"), default="fast",
+                    help="the adversary's sampler: the production fast path, the exact reference, or both")
     ap.add_argument("--quick", action="store_true", help="one seed per scenario (a smoke run, not the targets)")
     args = ap.parse_args()
     planners = [p for p in args.planners.split(",") if p]
     out = Path(args.out)
-    hashes: set[str] = set()
-    for names, seeds in PLAN:  # one grid per seed count; the store and the scene rollouts are shared
-        grid = parse_grid({"name": "bench-stress", "grid": {"scenarios": names, "planners": planners,
-                                                             "seeds": 1 if args.quick else seeds}},
-                          out / "bench-stress.toml")
-        run_batch(grid, BatchOptions(out=out, engine=args.engine, workers=args.workers))
-        hashes |= {p.hash for p in plan(grid)}
-    records = load_records(out, hashes)
-    summary = summarise(records)
-    print(format_table(summary, f"all kinds ({len(records) // max(len(planners), 1)} scenes per planner)"))
-    kinds = by_kind(records)
-    for kind, s in kinds.items():
-        print()
-        print(format_table(s, f"kind {kind}"))
-    for planner, row in kinds.get("combined", {}).items():
-        print(f"\ntargets, {planner}, combined cut-in + brake ({row['scenes']} scenes):")
-        for name, value, ok in targets(row):
-            print(f"  {'met ' if ok else 'MISS'} {name}: {value}")
-    (out / "bench_summary.json").write_text(json.dumps({"all": summary, "by_kind": kinds}, indent=2, default=float))
+    samplers = ["exact", "fast"] if args.sampler == "both" else [args.sampler]
+    results = {}
+    for sampler in samplers:
+        where = out / sampler if args.sampler == "both" else out
+        records, wall = run(planners, where, sampler, args)
+        results[sampler] = records
+        report(records, planners, where, f"{sampler} sampler")
+        print(f"\n{sampler} sampler: {wall / 60:.1f} min wall for this invocation's jobs ({args.workers} workers)\n")
+    if len(results) == 2:
+        agreement(results["exact"], results["fast"])
 
 
 if __name__ == "__main__":

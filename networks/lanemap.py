@@ -19,6 +19,7 @@ from shapely.geometry import LineString, Polygon
 
 from networks.errors import UserError
 from networks.lanewalk import walk
+from networks.permissions import EGO_VCLASS, check_vclass, describe, normalise
 from networks.polylines import SegmentTable, best_per_point
 
 SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local
@@ -28,7 +29,7 @@ _KNN = 16  # nearest segment midpoints looked at on the fast path
 _HEADING_PENALTY = 1e4  # ranks lanes facing the wrong way behind every lane facing the right way
 _OUTSIDE_PENALTY = 1e3  # ranks lanes the point is not inside (or internal ones) behind normal lanes containing it
 _NEIGHBOURS = np.array([-1, 0, 1])
-_CACHE: dict[tuple[str, int], LaneMap] = {}
+_CACHE: dict[tuple[str, int, str], LaneMap] = {}
 _CACHE_SIZE = 8
 
 
@@ -59,6 +60,66 @@ def _map_drivable_area(net_path: Path | None) -> list[Polygon]:
     return [] if area is None else _polygons(area)
 
 
+@dataclass(frozen=True, eq=False)
+class OtherLanes:
+    """The lanes the LaneMap's vClass may not drive (cycleways, footpaths, rail, bus-only lanes): kept for
+    queries and drawing, never in the LaneMap's own arrays, so no route, match or polygon uses them."""
+
+    lane_ids: list[str]
+    edge_ids: list[str]  # [K] the edge of each lane
+    classes: list[frozenset[str]]  # [K] the vehicle classes each lane admits
+    width: np.ndarray  # [K]
+    centerlines: list[np.ndarray] = field(repr=False)
+
+    def __len__(self) -> int:
+        return len(self.lane_ids)
+
+    def allowed(self, lane_id: str) -> str:
+        """The classes a lane admits, as text ('bicycle', 'pedestrian', 'rail ...', 'none')."""
+        return describe(self.classes[self.lane_ids.index(lane_id)])
+
+
+def _root_attrs(path: Path) -> dict[str, str]:
+    """Attributes of the net's root element (lefthand, version) without reading the rest."""
+    import gzip  # noqa: PLC0415
+    import xml.etree.ElementTree as ET  # noqa: PLC0415
+
+    opener = gzip.open if path.name.endswith(".gz") else open
+    try:
+        with opener(path, "rb") as fh:
+            _event, root = next(ET.iterparse(fh, events=("start",)))
+    except (ET.ParseError, OSError, EOFError, StopIteration):
+        return {}
+    return dict(root.attrib)
+
+
+def _drivable(lanes: list, vclass: str) -> list[bool]:
+    """Which lanes admit vclass; junction-internal lanes too, except chains that lead only to lanes it may
+    not drive (their connection permissions can be wider than the lane they reach)."""
+    memo: dict[int, frozenset[str]] = {}
+
+    def classes(lane) -> frozenset[str]:
+        perm = lane.getPermissions()
+        key = id(perm)
+        if key not in memo:
+            memo[key] = normalise(perm)
+        return memo[key]
+
+    ok = {lane.getID(): vclass in classes(lane) for lane in lanes}
+    internal_out: dict[str, list[str]] = {}
+    for lane in lanes:
+        lid = lane.getID()
+        if ok[lid] and lid.startswith(":"):
+            internal_out[lid] = [c.getViaLaneID() or c.getToLane().getID() for c in lane.getOutgoing()]
+    changed = True
+    while changed:  # drop internal lanes whose every successor was dropped (fixed point, short chains)
+        changed = False
+        for lid, outs in internal_out.items():
+            if ok[lid] and outs and not any(ok.get(t, False) for t in outs):
+                ok[lid], changed = False, True
+    return [ok[lane.getID()] for lane in lanes]
+
+
 def _as_points(xy: np.ndarray) -> np.ndarray:
     return np.asarray(xy, dtype=float).reshape(-1, 2)
 
@@ -77,13 +138,17 @@ class LaneMap:
     speed_limit: np.ndarray  # [L] m/s
     length: np.ndarray  # [L] centreline polyline length (m)
     sumo_length: np.ndarray  # [L] SUMO's lane length (lane positions are in these units)
-    left: np.ndarray  # [L] int, neighbour lane on the same edge or -1
-    right: np.ndarray  # [L]
+    left: np.ndarray  # [L] int, neighbour lane on the same edge to the left (geometric, also when lefthand) or -1
+    right: np.ndarray  # [L] to the right
     successors: list[np.ndarray]
     predecessors: list[np.ndarray]
     junction_shapes: list[np.ndarray]
     _centerlines: list[np.ndarray] = field(repr=False)
     _seg: SegmentTable = field(repr=False)
+    vclass: str = EGO_VCLASS  # the vehicle class whose lanes these are
+    edge_types: list[str] = field(default_factory=list)  # [E] SUMO edge type ('' where none; OSM: highway.*)
+    lefthand: bool = False  # left-hand traffic (the net's root says lefthand="true")
+    other_lanes: OtherLanes | None = None  # lanes vclass may not drive
     index: dict[str, int] = field(init=False, repr=False)
     edge_index: dict[str, int] = field(init=False, repr=False)
     heading_start: np.ndarray = field(init=False, repr=False)  # [L] lane direction at s = 0
@@ -97,36 +162,47 @@ class LaneMap:
         self.heading_end = self._seg.point(every, self.length, zero)[1]
 
     def __repr__(self) -> str:
-        return f"LaneMap({self.net_path}, {self.n_lanes} lanes, {int(self.is_internal.sum())} internal)"
+        others = len(self.other_lanes) if self.other_lanes is not None else 0
+        return (f"LaneMap({self.net_path}, {self.n_lanes} {self.vclass} lanes, {int(self.is_internal.sum())} internal, "
+                f"{others} others)")
 
     # --- construction -----------------------------------------------------------------------
 
     @classmethod
-    def from_net(cls, path: str | Path) -> LaneMap:
-        """Load a .net.xml once per (path, mtime) in this process."""
+    def from_net(cls, path: str | Path, vclass: str = EGO_VCLASS) -> LaneMap:
+        """Load a .net.xml once per (path, mtime, vclass) in this process: only the lanes `vclass` may drive
+        become the map's lanes (the rest go to `other_lanes`)."""
         path = Path(path).expanduser().resolve()
         try:
-            key = (str(path), path.stat().st_mtime_ns)
+            key = (str(path), path.stat().st_mtime_ns, check_vclass(vclass))
         except OSError as exc:
             raise UserError(f"network file not found: {path}") from exc
         if key not in _CACHE:
             if len(_CACHE) >= _CACHE_SIZE:
                 _CACHE.pop(next(iter(_CACHE)))
-            _CACHE[key] = cls._read(path)
+            _CACHE[key] = cls._read(path, vclass)
         return _CACHE[key]
 
     @classmethod
-    def _read(cls, path: Path) -> LaneMap:
+    def _read(cls, path: Path, vclass: str = EGO_VCLASS) -> LaneMap:
         import sumolib  # noqa: PLC0415 - heavy import, only needed when reading
 
         try:
             net = sumolib.net.readNet(str(path), withInternal=True)
         except (xml.sax.SAXException, OSError, ValueError, KeyError, TypeError) as exc:
             raise UserError(f"cannot read SUMO network {path}: {exc}") from exc
-        lanes = [lane for edge in net.getEdges(withInternal=True) for lane in edge.getLanes()]
-        if not lanes:
+        every = [lane for edge in net.getEdges(withInternal=True) for lane in edge.getLanes()]
+        if not every:
             raise UserError(f"SUMO network {path} has no lanes")
-        edges = net.getEdges(withInternal=True)
+        keep = _drivable(every, vclass)
+        lanes = [lane for lane, k in zip(every, keep) if k]
+        dropped = [lane for lane, k in zip(every, keep) if not k]
+        if not any(not lane.getID().startswith(":") for lane in lanes):
+            seen = sorted({describe(normalise(lane.getPermissions())) for lane in dropped})[:4]
+            raise UserError(f"SUMO network {path} has no road a {vclass} may drive ({len(every)} lanes, for: "
+                            f"{'; '.join(seen)})")
+        kept_edges = {lane.getEdge().getID() for lane in lanes}
+        edges = [e for e in net.getEdges(withInternal=True) if e.getID() in kept_edges]
         edge_ids = [e.getID() for e in edges]
         edge_pos = {e: i for i, e in enumerate(edge_ids)}
         lane_ids = [lane.getID() for lane in lanes]
@@ -138,6 +214,9 @@ class LaneMap:
         by_edge_index = {(int(e), int(k)): i for i, (e, k) in enumerate(zip(edge_of, lane_index))}
         left = np.array([by_edge_index.get((int(e), int(k) + 1), -1) for e, k in zip(edge_of, lane_index)])
         right = np.array([by_edge_index.get((int(e), int(k) - 1), -1) for e, k in zip(edge_of, lane_index)])
+        lefthand = _root_attrs(path).get("lefthand", "false").lower() in ("true", "1")
+        if lefthand:  # SUMO's lane 0 is at the kerb, on the left: index + 1 lies to the right
+            left, right = right, left
         succ: list[set[int]] = [set() for _ in range(n)]
         for i, lane in enumerate(lanes):
             for conn in lane.getOutgoing():
@@ -153,6 +232,8 @@ class LaneMap:
         seg = SegmentTable.build(centerlines, SEGMENT_MAX)
         junctions = []
         for node in net.getNodes():
+            if not any(e.getID() in kept_edges for e in node.getIncoming() + node.getOutgoing()):
+                continue  # a junction of cycleways, footpaths or rail only
             shape = node.getShape()
             if shape is not None and len(shape) >= 3:
                 junctions.append(np.asarray(shape, dtype=float)[:, :2])
@@ -174,6 +255,16 @@ class LaneMap:
             junction_shapes=junctions,
             _centerlines=centerlines,
             _seg=seg,
+            vclass=vclass,
+            edge_types=[e.getType() or "" for e in edges],
+            lefthand=lefthand,
+            other_lanes=OtherLanes(
+                lane_ids=[lane.getID() for lane in dropped],
+                edge_ids=[lane.getEdge().getID() for lane in dropped],
+                classes=[normalise(lane.getPermissions()) for lane in dropped],
+                width=np.array([lane.getWidth() for lane in dropped], dtype=float),
+                centerlines=[np.asarray(lane.getShape(), dtype=float)[:, :2] for lane in dropped],
+            ),
         )
 
     # --- per-lane accessors -----------------------------------------------------------------

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import heapq
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,24 +37,39 @@ def _edge_length(lm: LaneMap) -> dict[int, float]:
     return out
 
 
-def main_route(lm: LaneMap) -> list[str]:
-    """The longest of the shortest paths from a source edge (most lanes first) to a sink edge.
+@dataclass(frozen=True)
+class RouteChoice:
+    """The ego's main route and why it was chosen (recorded in result.json)."""
 
-    On a highway this is the main carriageway from its first to its last edge.
-    """
-    graph, length = edge_graph(lm), _edge_length(lm)
-    has_in = {e for outs in graph.values() for e in outs}
-    lanes = np.bincount(lm.edge_of[~lm.is_internal], minlength=len(lm.edge_ids))
-    sources = sorted((e for e in graph if e not in has_in), key=lambda e: -lanes[e]) or sorted(graph)
+    edges: list[str]
+    length: float  # m, summed edge lengths
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"edges": self.edges, "length_m": round(self.length, 1), "reason": self.reason}
+
+
+def _longest(graph: dict[int, set[int]], length: dict[int, float], lanes: np.ndarray,
+             allowed: set[int] | None) -> tuple[float, list[int]]:
+    """The longest of the shortest paths from a source edge (most lanes first) to any edge, within `allowed`."""
+    nodes = [e for e in graph if allowed is None or e in allowed]
+    if not nodes:
+        return -1.0, []
+    sub = {e: {f for f in graph[e] if allowed is None or f in allowed} for e in nodes}
+    has_in = {e for outs in sub.values() for e in outs}
+    sources = sorted((e for e in sub if e not in has_in), key=lambda e: -lanes[e]) or sorted(sub)
     best: tuple[float, list[int]] = (-1.0, [])
-    for src in [e for e in sources if lanes[e] == lanes[sources[0]]]:
+    starts = [e for e in sources if lanes[e] == lanes[sources[0]]]
+    if len(starts) > MAX_SOURCES:  # a big net without dead-end sources (a grid): an even sample keeps it fast
+        starts = starts[:: -(-len(starts) // MAX_SOURCES)]
+    for src in starts:
         dist, prev = {src: length[src]}, {src: -1}
         heap = [(length[src], src)]
         while heap:
             d, e = heapq.heappop(heap)
             if d > dist[e]:
                 continue
-            for f in graph.get(e, ()):
+            for f in sub.get(e, ()):
                 nd = d + length[f]
                 if nd < dist.get(f, np.inf):
                     dist[f], prev[f] = nd, e
@@ -65,9 +81,68 @@ def main_route(lm: LaneMap) -> list[str]:
                 path.append(e)
                 e = prev[e]
             best = (dist[end], path[::-1])
-    if not best[1]:
-        raise UserError("the network has no drivable edges")
-    return [lm.edge_ids[e] for e in best[1]]
+    return best
+
+
+MAX_SOURCES = 48  # source edges a route search starts from
+PREFERRED_SHARE = 0.5  # a preferred-class path is taken if at least this share of the longest path's length
+
+
+def _preferred_classes(lm: LaneMap, graph: dict[int, set[int]]) -> list[tuple[str, set[int]]]:
+    """Edge classes to try first: motorway-typed edges (OSM highway.motorway*, OpenDRIVE motorway), then the
+    fastest edges where speeds differ."""
+    tiers = []
+    motorway = {e for e in graph if "motorway" in (lm.edge_types[e] if lm.edge_types else "")}
+    if motorway:
+        tiers.append(("motorway-class edges (edge type contains 'motorway')", motorway))
+    speed = np.zeros(len(lm.edge_ids))
+    normal = np.flatnonzero(~lm.is_internal)
+    np.maximum.at(speed, lm.edge_of[normal], lm.speed_limit[normal])
+    top = float(speed.max(initial=0.0))
+    fast = {e for e in graph if speed[e] >= top - 0.5}
+    if 0 < len(fast) < len(graph):
+        tiers.append((f"the fastest edges ({top * 3.6:.0f} km/h)", fast))
+    return tiers
+
+
+def choose_route(lm: LaneMap) -> RouteChoice:
+    """The ego's route where none is named: the longest of the shortest paths from a source edge (most lanes
+    first) over the lanes the map's vClass may drive, on motorway-class (else the fastest) edges where such a
+    path is at least half as long as the longest path over all edges. On a highway: the main carriageway."""
+    graph, length = edge_graph(lm), _edge_length(lm)
+    lanes = np.bincount(lm.edge_of[~lm.is_internal], minlength=len(lm.edge_ids))
+    total, path = _longest(graph, length, lanes, None)
+    if not path:
+        raise UserError(f"network {lm.net_path} has no road a {lm.vclass} may drive")
+    reason = f"the longest {lm.vclass} path"
+    for what, edges in _preferred_classes(lm, graph):
+        d, p = _longest(graph, length, lanes, edges)
+        if p and d >= PREFERRED_SHARE * total:
+            total, path, reason = d, p, f"the longest {lm.vclass} path over {what}"
+            break
+    names = [lm.edge_ids[e] for e in path]
+    return RouteChoice(names, total, f"{reason}: {len(names)} edges, {total:.0f} m, from {names[0]} to {names[-1]}")
+
+
+def main_route(lm: LaneMap) -> list[str]:
+    """The edges of `choose_route`."""
+    return choose_route(lm).edges
+
+
+def check_route(lm: LaneMap, edges: list[str]) -> list[str]:
+    """A named route, checked: every edge exists for the map's vClass and each one leads to the next."""
+    if not edges:
+        raise UserError("the route names no edges")
+    missing = [e for e in edges if e not in lm.edge_index]
+    if missing:
+        others = set(lm.other_lanes.edge_ids) if lm.other_lanes is not None else set()
+        why = "is not for" if missing[0] in others else "does not exist in the network of"
+        raise UserError(f"route edge '{missing[0]}' {why} {lm.vclass} vehicles ({lm.net_path})")
+    graph = edge_graph(lm)
+    for a, b in zip(edges, edges[1:]):
+        if lm.edge_index[b] not in graph.get(lm.edge_index[a], ()):
+            raise UserError(f"the route has no {lm.vclass} connection from edge '{a}' to edge '{b}'")
+    return list(edges)
 
 
 def route_lanes(lm: LaneMap, edges: list[str]) -> np.ndarray:
@@ -94,6 +169,11 @@ def edge_sizes(lm: LaneMap, edges: list[str]) -> tuple[list[float], list[int]]:
     """Length (of the longest lane) and lane count of each edge."""
     lanes = [lm.lanes_of(e) for e in edges]
     return [float(lm.length[ln].max()) for ln in lanes], [len(ln) for ln in lanes]
+
+
+def edge_lane_indices(lm: LaneMap, edges: list[str]) -> list[list[int]]:
+    """SUMO lane indices of each edge's lanes the map's vClass may drive (1..n where lane 0 is a bike lane)."""
+    return [[int(i) for i in lm.lane_index[lm.lanes_of(e)]] for e in edges]
 
 
 def lane_sequence(lm: LaneMap, lane: int, allowed: set[int], ahead_m: float = 200.0) -> list[int]:

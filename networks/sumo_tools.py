@@ -20,7 +20,7 @@ class SumoToolError(RuntimeError):
     """A SUMO tool exited non-zero; the message carries the command and the tail of its stderr."""
 
 
-def _sumo_home() -> Path | None:
+def sumo_home() -> Path | None:
     """SUMO_HOME of the pip package if importable, else the environment's."""
     try:
         import sumo  # noqa: PLC0415 - optional, only the pip wheel provides it
@@ -34,7 +34,7 @@ def _sumo_home() -> Path | None:
 def find_tool(name: str) -> str:
     """Absolute path of a SUMO binary: the pip wheel first, then $SUMO_HOME/bin, then PATH."""
     exe = name + (".exe" if os.name == "nt" else "")
-    homes = [_sumo_home()]
+    homes = [sumo_home()]
     if os.environ.get("SUMO_HOME"):
         homes.append(Path(os.environ["SUMO_HOME"]))
     for home in homes:
@@ -49,7 +49,7 @@ def find_tool(name: str) -> str:
 def tool_env() -> dict[str, str]:
     """Environment for the tools: SUMO_HOME set so they find their data files (schemas, typemaps)."""
     env = dict(os.environ)
-    home = _sumo_home()
+    home = sumo_home()
     if home is not None and "SUMO_HOME" not in env:
         env["SUMO_HOME"] = str(home)
     return env

@@ -9,7 +9,7 @@ import numpy as np
 from networks.errors import UserError
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import edge_sizes, main_route, route_lanes, side_flows
+from networks.routes import choose_route, edge_lane_indices, edge_sizes, route_lanes, side_flows
 from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -34,6 +34,7 @@ class Scene:
     ego_speed: float
     params: VehicleParams
     warnings: list[str] = field(default_factory=list)  # the ego's start, clamped to what the network offers
+    route_reason: str = ""  # why this main route (result.json records it)
 
 
 def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
@@ -42,7 +43,8 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     check_lane_change_model(scn.lane_change)
     net = resolve_network(scn.network)
     lm = LaneMap.from_net(net)
-    edges = main_route(lm)
+    choice = choose_route(lm)
+    edges = choice.edges
     lanes = route_lanes(lm, edges)
     lengths, counts = edge_sizes(lm, edges)
     s, k = scn.ego_start, 0
@@ -50,18 +52,20 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
         s -= lengths[k]
         k += 1
     clamped = float(np.clip(s, 10.0, max(lengths[k] - 20.0, 10.0)))
-    lane = int(np.clip(scn.ego_lane, 0, counts[k] - 1))
+    drivable = lm.lane_index[lm.lanes_of(edges[k])]  # SUMO indices of the lanes the ego may drive
+    lane = int(drivable[np.argmin(np.abs(drivable - scn.ego_lane))])
     warnings = []
     if abs(clamped - s) > 1e-6:
         at = sum(lengths[:k]) + clamped
         warnings.append(f"ego_start {scn.ego_start:g} m is off the main route ({sum(lengths):.0f} m long, the ego "
                         f"needs 10 m behind and 20 m ahead on its edge): clamped to {at:.0f} m")
     if lane != scn.ego_lane:
-        warnings.append(f"ego_lane {scn.ego_lane} does not exist on edge {edges[k]} ({counts[k]} lanes): "
-                        f"clamped to lane {lane}")
+        what = "does not exist" if scn.ego_lane > int(drivable.max()) else f"is not for {lm.vclass} vehicles"
+        warnings.append(f"ego_lane {scn.ego_lane} {what} on edge {edges[k]} ({lm.vclass} lanes "
+                        f"{', '.join(map(str, drivable))}): clamped to lane {lane}")
     lane_idx = lm.index[f"{edges[k]}_{lane}"]
     speed = scn.ego_speed if scn.ego_speed is not None else 0.8 * float(lm.speed_limit[lane_idx])
-    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings)
+    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, choice.reason)
 
 
 def check_fits(scn: NominalScenario, where: str) -> None:
@@ -84,10 +88,11 @@ def write_demand(scene: Scene, path: Path) -> Path:
     lm, scn = scene.lanemap, scene.scenario
     lengths, counts = edge_sizes(lm, scene.route_edges)
     start = sum(lengths[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
-    first = lm.index[f"{scene.route_edges[0]}_0"]
+    first = int(lm.lanes_of(scene.route_edges[0])[0])
     speed = 0.8 * float(lm.speed_limit[first])
     density = scn.density if scn.flow is None else scn.flow / (3.6 * speed)
     demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
+                    edge_lane_index=edge_lane_indices(lm, scene.route_edges),
                     speed=speed, density=density,
                     keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
                     extra_sources=_side_sources(scene, scn.side_traffic * density * speed * 3.6),

@@ -33,13 +33,15 @@ class EgoStart:
 class Demand:
     route_edges: list[str]  # main route, first to last edge
     edge_lengths: list[float]
-    edge_lanes: list[int]
+    edge_lanes: list[int]  # lanes per edge the background may drive
     speed: float  # typical free-flow speed on the route, m/s
     density: float = 20.0  # vehicles / km / lane
     extra_sources: list[tuple[list[str], float]] = field(default_factory=list)  # (route edges, vehicles/hour)
     keep_clear: tuple[float, float] = (0.0, 0.0)  # route positions [s0, s1] left empty for the ego
     keep_clear_lane: int = -1  # lane index kept clear (-1: all lanes)
     ego: EgoStart | None = None
+    edge_lane_index: list[list[int]] = field(default_factory=list)  # their SUMO indices ([] : 0..edge_lanes-1;
+    # a bicycle lane at index 0 of an OSM road makes them 1..n)
 
 
 def _attrs(d: dict[str, str]) -> str:
@@ -51,7 +53,8 @@ def _prefill(demand: Demand, rng: np.random.Generator) -> list[tuple[int, int, f
     spacing = 1000.0 / max(demand.density, 1e-6)
     out, offset = [], 0.0
     for k, (length, lanes) in enumerate(zip(demand.edge_lengths, demand.edge_lanes)):
-        for lane in range(lanes):
+        indices = demand.edge_lane_index[k] if demand.edge_lane_index else range(lanes)
+        for lane in indices:
             pos = rng.uniform(5.0, spacing)
             while pos < length - 10.0:
                 s0, s1 = demand.keep_clear

@@ -20,8 +20,8 @@ def add_parser(sub) -> None:
                        description="Run a planner-driven ego in SUMO traffic, print the nuPlan-style score "
                                    "and write OUT/<run-id>/ (result.json, runlog.npz, fcd.xml).")
     p.add_argument("--network", default=DEFAULT_NETWORK,
-                   help=f"preset ({', '.join(PRESETS)}), a .net.xml path, or a nuPlan map as MAP.gpkg@X,Y,R "
-                        f"(default {DEFAULT_NETWORK})")
+                   help=f"preset ({', '.join(PRESETS)}), a .net.xml, .osm or .xodr path, or a nuPlan map as "
+                        f"MAP.gpkg@X,Y,R (default {DEFAULT_NETWORK})")
     p.add_argument("--planner", default="idm",
                    help="idm, keep-lane, diffusion-dit, diffusion-ssds or package.module:Class (default idm)")
     p.add_argument("--traffic-model", default=DEFAULT_TRAFFIC_MODEL,

@@ -40,8 +40,8 @@ def add_parser(sub) -> None:
     p.add_argument("--traffic-model", action="append", default=None, metavar="A,B",
                    help="SUMO traffic model(s) replacing each scene's own (idm, eidm, krauss, acc, w99, ...)")
     p.add_argument("--network", action="append", default=None, metavar="NET",
-                   help="network(s) replacing each scene's own: presets, .net.xml files or MAP.gpkg@X,Y,R; "
-                        "an ego_start or ego_lane the network cannot offer is clamped with a warning")
+                   help="network(s) replacing each scene's own: presets, .net.xml, .osm or .xodr files or "
+                        "MAP.gpkg@X,Y,R; an ego_start or ego_lane the network cannot offer is clamped with a warning")
     p.add_argument("--guidance", default=None, metavar="FILE",
                    help="[guidance] TOML for the ego's diffusion planner (e.g. planners/guidance/presets/keep-lane.toml)")
     p.add_argument("--seeds", type=number(Bound(1, MAX_RUNS, integer=True)), default=1, help="the first N seeds of each scenario (default 1)")

@@ -6,6 +6,8 @@ and that fix then has a test of its own.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -27,7 +29,10 @@ PINNED = {
 
 @pytest.mark.slow
 def test_a_short_stress_scene_gives_the_pinned_numbers(tmp_path):
-    rec = run_scene(load_scenario("combined-straight").with_duration(2.0), "diffusion-dit", tmp_path)
+    scn = load_scenario("combined-straight").with_duration(2.0)
+    # the reference sampler: the fast path (the default) has its own agreement tests (test_guidance_fast.py)
+    scn = dataclasses.replace(scn, guidance={**scn.guidance, "dps": {**scn.guidance.get("dps", {}), "exact": True}})
+    rec = run_scene(scn, "diffusion-dit", tmp_path)
     adv, no = RunLog.load(tmp_path / "adv" / "runlog.npz"), RunLog.load(tmp_path / "no-adv" / "runlog.npz")
     a, e = int(np.flatnonzero(adv.role == ROLE_ADVERSARY)[0]), adv.ego_index
     got = {"no_adv_score": rec["no_adv"]["score"], "adv_score": rec["adv"]["score"],

@@ -10,7 +10,7 @@ import numpy as np
 from networks.highway import HighwayParams
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import edge_sizes, main_route, route_lanes, side_flows
+from networks.routes import edge_lane_indices, edge_sizes, main_route, route_lanes, side_flows
 from sumo_bridge.demand import Demand, write_route_file
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -40,6 +40,7 @@ def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> 
     lengths, counts = edge_sizes(lm, main)
     speed = 0.8 * float(lm.speed_limit[lm.lanes_of(main[0])[0]])
     demand = Demand(route_edges=main, edge_lengths=lengths, edge_lanes=counts, speed=speed, density=spec.density,
+                    edge_lane_index=edge_lane_indices(lm, main),
                     extra_sources=side_flows(lm, main, spec.density * speed * 3.6 * 0.5, rng))
     history = AgentHistory(dt)
     routes: dict[str, np.ndarray] = {}

@@ -162,7 +162,8 @@ def _local_path(text: str, base: Path) -> Path:
 # ---------------------------------------------------------------- tables
 
 def check_network(text: str, base: Path, where: str) -> str:
-    """A preset name, a .net.xml path or MAP.gpkg@X,Y,R, checked without building; paths made absolute."""
+    """A preset name, a .net.xml / .osm / .xodr path or MAP.gpkg@X,Y,R, checked without building (an import
+    converts when the scene is prepared); paths made absolute."""
     if text in PRESETS:
         return text
     if text.endswith(NET_SUFFIXES):
@@ -170,6 +171,12 @@ def check_network(text: str, base: Path, where: str) -> str:
             return str(check_net_file(_local_path(text, base)))
         except UserError as err:
             raise UserError(f"{where}: {err}") from None
+    from networks.imports import import_kind  # noqa: PLC0415
+
+    if import_kind(text):
+        path = _local_path(text, base)
+        _require(path.is_file(), where, f"network file not found: {path}")
+        return str(path)
     from networks.nuplan.spec import is_nuplan_spec, parse_spec  # noqa: PLC0415
 
     if is_nuplan_spec(text):
@@ -182,7 +189,7 @@ def check_network(text: str, base: Path, where: str) -> str:
         _require(path.is_file(), where, f"nuPlan map not found: {path}")
         return f"{path}{at}{crop}"
     raise UserError(f"{where}: unknown network {text!r}: expected a preset ({', '.join(PRESETS)}), "
-                    "a .net.xml path or a nuPlan map MAP.gpkg@X,Y,R")
+                    "a .net.xml, .osm or .xodr path or a nuPlan map MAP.gpkg@X,Y,R")
 
 
 def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:

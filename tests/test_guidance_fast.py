@@ -1,0 +1,208 @@
+"""The fast guided-sampling path (issue 15): vectorised functions against their loop references (values,
+gradients, finite differences), the fast denoiser bit for bit against the model, the fast DPS sampler's final
+energies against the exact sampler's on fixed seeds with the library's `replan` preset."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from networks.lanemap import LaneMap
+from networks.presets import resolve_network
+from networks.routes import main_route, route_lanes
+from planners.diffusion.batch import model_batch
+from planners.diffusion.fast import encode, plan_denoiser
+from planners.diffusion.planner import observation_tensors, shipped_weights
+from planners.guidance import planner as guided_planner
+from planners.guidance.common import recompute_headings
+from planners.guidance.dps import guidance_step
+from planners.guidance.energies import CollisionAvoidance, LaneChange
+from planners.guidance.energies.base import headings_from_positions
+from planners.guidance.planner import GuidedDiffusionPlanner
+from planners.guidance.sampling import scene_from_raw
+from scenarios.stress.spec import load_scenario
+from sumo_bridge.history import AgentHistory
+from sumo_bridge.observation import ObservationBuilder
+from sumo_bridge.planner import PlannerContext
+from sumo_bridge.states import VehicleStates
+from sumo_bridge.vehicle import VehicleParams
+
+from .guidance_helpers import constant_velocity, scene
+
+torch.set_num_threads(1)
+
+
+def headings_reference(pos: torch.Tensor, first: torch.Tensor, min_step: float = 0.05) -> torch.Tensor:
+    """The loop the vectorised headings_from_positions replaced (one torch.where per time step)."""
+    d = pos[..., 1:, :] - pos[..., :-1, :]
+    n = d.norm(dim=-1, keepdim=True)
+    out, prev = [], first
+    for k in range(d.shape[-2]):
+        cur = torch.where(n[..., k, :] > min_step, d[..., k, :] / n[..., k, :].clamp(min=1e-9), prev)
+        out.append(cur)
+        prev = cur
+    return torch.stack(out, dim=-2)
+
+
+def guidance_step_reference(x0, energy, sc, rows, lr, inner=1, max_step=2.0, smooth_s=0.0):
+    """The masked full-gradient DPS step the row-restricted guidance_step replaced."""
+    from planners.diffusion.normalise import traj_from_model, traj_to_model
+    from planners.guidance.common import energy_step, row_mask
+
+    mask = row_mask(x0, rows)[..., 0]
+    m = traj_from_model(x0).detach()
+    for _ in range(inner):
+        pos = m[..., :2].clone().requires_grad_(True)
+        with torch.enable_grad():
+            (g,) = torch.autograd.grad(energy(torch.cat([pos, m[..., 2:]], -1), sc).sum(), pos, allow_unused=True)
+        delta = energy_step(g, lr, getattr(energy, "order", 0), sc.dt, max_step, smooth_s) * mask[..., None]
+        m = torch.cat([m[..., :2] + delta, m[..., 2:]], -1)
+    return traj_to_model(m)
+
+
+def _wiggly(B=2, A=5, T=40, seed=0, dtype=torch.float64):
+    """Positions with standing stretches (steps shorter than min_step) so the carry-forward is exercised."""
+    g = torch.Generator().manual_seed(seed)
+    step = torch.randn(B, A, T, 2, generator=g, dtype=dtype) * 0.3
+    step[:, :, 5:12] *= 0.01  # standing still for a while
+    step[:, 1, :3] = 0.0  # standing from the start: `first` is carried
+    pos = torch.cat([torch.zeros(B, A, 1, 2, dtype=dtype), torch.cumsum(step, -2)], -2)
+    first = torch.nn.functional.normalize(torch.randn(B, A, 2, generator=g, dtype=dtype), dim=-1)
+    return pos, first
+
+
+def test_vectorised_headings_equal_the_loop_and_their_gradients():
+    pos, first = _wiggly()
+    assert torch.equal(headings_from_positions(pos, first), headings_reference(pos, first))
+    pos32, first32 = pos.float(), first.float()
+    assert torch.equal(headings_from_positions(pos32, first32), headings_reference(pos32, first32))
+    p, f = pos[:1, :2, :12].clone().requires_grad_(True), first[:1, :2].clone().requires_grad_(True)
+    w = torch.randn(1, 2, 11, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    gn = torch.autograd.grad((headings_from_positions(p, f) * w).sum(), (p, f))
+    gr = torch.autograd.grad((headings_reference(p, f) * w).sum(), (p, f))
+    for a, b in zip(gn, gr):  # the same terms, summed in another order by autograd
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-14)
+    # finite differences away from the min_step threshold (the carry-forward switch is not differentiable)
+    moving = torch.cumsum(torch.full((1, 2, 12, 2), 0.4, dtype=torch.float64), -2)
+    moving = moving + 0.05 * torch.randn(moving.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    assert torch.autograd.gradcheck(lambda q, fi: headings_from_positions(q, fi),
+                                    (moving.requires_grad_(True), f.detach().clone().requires_grad_(True)))
+
+
+def test_recompute_headings_and_row_restricted_step_equal_the_references():
+    sc = scene([(0, 0), (8, 3.5), (30, 0), (-12, -3.5)], [20.0, 18.0, 19.0, 21.0], dtype=torch.float32,
+               smap=None)
+    traj = constant_velocity(sc, lateral=[0.0, -3.0, 0.4, 0.2])
+    from planners.diffusion.normalise import traj_to_model
+
+    x0 = traj_to_model(traj)
+    energy = LaneChange(1, always=True)
+    from planners.guidance.composition import Weighted
+
+    energy = Weighted([(1.0, energy), (1.0, CollisionAvoidance(agent=1, margin=3.0))])
+    for inner, smooth in ((1, 0.0), (2, 0.3)):
+        new = guidance_step(x0, energy, sc, (1,), 0.3, inner, 2.0, smooth)
+        ref = guidance_step_reference(x0, energy, sc, (1,), 0.3, inner, 2.0, smooth)
+        assert torch.equal(new, ref)
+    h = recompute_headings(new, sc, (1, 2))
+    from planners.diffusion.normalise import traj_from_model
+
+    m = traj_from_model(new)
+    cur = sc.current[[1, 2]]
+    pos = torch.cat([cur[None, :, None, :2], m[:, [1, 2], :, :2]], 2)
+    assert torch.equal(traj_from_model(h)[:, [1, 2], :, 2:4], headings_reference(pos, cur[None, :, 2:4]))
+
+
+@pytest.fixture(scope="module")
+def dit():
+    return GuidedDiffusionPlanner(shipped_weights("dit"), "dit")
+
+
+@pytest.fixture(scope="module")
+def road():
+    lm = LaneMap.from_net(resolve_network("highway-3lane"))
+    edges = main_route(lm)
+    return lm, edges, route_lanes(lm, edges), lm.index[f"{edges[0]}_1"]
+
+
+def _history(lm, lane1, adv_lane, adv_ahead, steps=25, k0=0):
+    """Ego on lane 1 at 22 m/s; the adversary `adv_ahead` m ahead on adv_lane at 20 m/s; two bystanders."""
+    h = AgentHistory(0.1)
+    right = lm.right[lane1]
+    lanes = np.array([lane1, adv_lane, lane1, right])
+    for k in range(k0, k0 + steps):
+        t = 0.1 * k
+        s = np.array([100.0 + 22.0 * t, 100.0 + adv_ahead + 20.0 * t, 160.0 + 21.0 * t, 90.0 + 22.0 * t])
+        xy, hd = lm.to_xy(lanes, s, np.zeros(4))
+        h.append(t, VehicleStates(["ego", "adv", "lead", "right"], xy[:, 0], xy[:, 1], hd,
+                                  np.array([22.0, 20.0, 21.0, 22.0]), np.zeros(4), np.array([5.176, 4.8, 4.8, 4.8]),
+                                  np.array([2.297, 1.9, 1.9, 1.9])))
+    return h
+
+
+def test_fast_denoiser_is_the_model_bit_for_bit(dit, road):
+    model, stats = dit.model, dit.stats
+    lm, _, route, lane1 = road
+    obs = ObservationBuilder(lm).build(_history(lm, lane1, lm.left[lane1], 10.0), "ego", route, first=("adv",),
+                                       config=dit.observation_config)
+    raw = observation_tensors(obs, model.cfg.agents)
+    with torch.no_grad():
+        b = model_batch(raw, stats, model.cfg.agents)
+        ctx = model.encode(b)
+        assert all(torch.equal(a, c) for a, c in zip(model.encode(b), encode(model, b, fused=True)))
+    grad_ctx = model.encode(b)  # what the guided samplers always encoded with: autograd on, unfused attention
+    assert all(torch.equal(a.detach(), c) for a, c in zip(grad_ctx, encode(model, b, fused=False)))
+    with torch.no_grad():
+        ref = plan_denoiser(model, ctx, b["current_n"], b["agent_mask"], exact=True)
+        fast = plan_denoiser(model, ctx, b["current_n"], b["agent_mask"])
+        x = torch.randn(1, model.cfg.agents, model.cfg.future, 4, generator=torch.Generator().manual_seed(0))
+        for t in (1.0, 0.1, 1e-3):
+            assert torch.equal(ref(x, t), fast(x, t))
+
+
+def _final_energies(spec, model_pl, observations):
+    """Final energy of each guided plan over the observations in order (triggers latch as in a run)."""
+    out = []
+    inner = guided_planner.guided_sample
+
+    def measured(sp, mdl, b, sc, *a, **kw):
+        x = inner(sp, mdl, b, sc, *a, **kw)
+        with torch.no_grad():
+            out.append(float(sp.energy(x, sc)))
+        return x
+
+    guided_planner.guided_sample = measured
+    try:
+        for obs in observations:
+            model_pl.sample(obs)
+    finally:
+        guided_planner.guided_sample = inner
+    return np.array(out)
+
+
+@pytest.mark.parametrize("stage, adv_lane, ahead", [("cut-in", "left", 9.0), ("brake", "ego", 25.0)])
+def test_fast_dps_final_energies_match_the_exact_sampler(road, stage, adv_lane, ahead):
+    """combined-straight's guidance (cut in, then brake and hold; collision with bystanders), `replan` preset:
+    the fast path's final energy within 5 % (or 0.05) of the exact path's on every plan of fixed seeds."""
+    lm, edges, route, lane1 = road
+    lane = lm.left[lane1] if adv_lane == "left" else lane1
+    scn = load_scenario("combined-straight")
+    got = {}
+    for exact in (True, False):
+        spec = scn.guidance_spec()
+        spec.dps = dataclasses.replace(spec.dps, exact=exact)
+        energies = []
+        for seed in (0, 1):
+            pl = GuidedDiffusionPlanner(shipped_weights("dit"), "dit", guidance=dataclasses.replace(spec))
+            pl.reset(PlannerContext(resolve_network("highway-3lane"), lm, edges, route, 0.1, VehicleParams(), seed))
+            builder = ObservationBuilder(lm)
+            observations = [builder.build(_history(lm, lane1, lane, ahead, k0=2 * j), "ego", route, first=("adv",),
+                                          config=pl.observation_config) for j in range(3)]
+            energies.append(_final_energies(pl.guidance, pl, observations))
+        got[exact] = np.concatenate(energies)
+    ee, ef = got[True], got[False]
+    assert np.all(np.isfinite(ef)) and ee.max() > 0.0
+    close = (np.abs(ef - ee) <= 0.05 * np.abs(ee)) | (np.abs(ef - ee) <= 0.05)
+    assert close.all(), (stage, ee.round(3).tolist(), ef.round(3).tolist())
