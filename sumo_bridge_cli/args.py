@@ -58,14 +58,7 @@ def writable_file(path: str | Path, flag: str = "-o") -> Path:
     p = Path(path)
     if p.is_dir():
         raise UserError(f"{flag} {p}: cannot write the file: it is a directory")
-    parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UserError(f"{flag} {p}: cannot write the file: {parent} is a file, not a directory")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"{flag} {p}: cannot write the file: cannot create {parent} ({err.strerror or err})") from None
-    _probe(parent, flag)
+    writable_dir(p.parent if str(p.parent) else Path("."), flag)
     if p.exists() and not os.access(p, os.W_OK):
         raise UserError(f"{flag} {p}: cannot write the file (permission denied)")
     return p
