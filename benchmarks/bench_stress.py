@@ -5,8 +5,9 @@ Run: python benchmarks/bench_stress.py [--planners idm,diffusion-dit] [-o runs/b
 One batch (the batch engine: scene rollouts once for all planners, resumable with the same -o) into
 OUT/results.sqlite; prints the Table 2 layout overall and per kind, and each target with its measured value.
 `--sampler exact` drives the adversary with the reference sampler (`[guidance.dps] exact = true` added to each
-library scene); `both` runs exact into OUT/exact and fast into OUT/fast in this invocation and prints the wall
-time of each and their per-scene agreement (ego at fault, adversary realism) - issue 15's check.
+library scene); `both` runs fast into OUT/fast and then exact into OUT/exact in this invocation (the exact one
+on `--exact-kinds` with `--exact-planners`, to bound its time) and prints the wall time of each and their
+per-scene agreement (ego at fault, adversary realism) - issue 15's check.
 """
 from __future__ import annotations
 
@@ -53,10 +54,13 @@ def scene_files(names: list[str], sampler: str, out: Path) -> list[str]:
     return [str(d / f"{name}.toml") for name in names]
 
 
-def run(planners: list[str], out: Path, sampler: str, args) -> tuple[list[dict], float]:
+KINDS = {"combined": 0, "cut_in": 1, "lead_brake": 2, "intersection": 3}  # index into PLAN
+
+
+def run(planners: list[str], out: Path, sampler: str, args, kinds: list[str]) -> tuple[list[dict], float]:
     hashes: set[str] = set()
     tic = time.perf_counter()
-    for names, seeds in PLAN:  # one grid per seed count; the store and the scene rollouts are shared
+    for names, seeds in [PLAN[KINDS[k]] for k in kinds]:  # one grid per seed count; store and rollouts shared
         grid = parse_grid({"name": "bench-stress", "grid": {"scenarios": scene_files(names, sampler, out),
                                                              "planners": planners,
                                                              "seeds": 1 if args.quick else seeds}},
@@ -106,17 +110,23 @@ def main() -> None:
     ap.add_argument("--engine", choices=("local", "ray"), default="local")
     ap.add_argument("--sampler", choices=("fast", "exact", "both"), default="fast",
                     help="the adversary's sampler: the production fast path, the exact reference, or both")
+    ap.add_argument("--kinds", default=",".join(KINDS), help="scene kinds (default all)")
+    ap.add_argument("--exact-kinds", default=None, help="with --sampler both: kinds of the exact run (default --kinds)")
+    ap.add_argument("--exact-planners", default=None, help="with --sampler both: planners of the exact run")
     ap.add_argument("--quick", action="store_true", help="one seed per scenario (a smoke run, not the targets)")
     args = ap.parse_args()
-    planners = [p for p in args.planners.split(",") if p]
+    split = lambda text: [p for p in text.split(",") if p]  # noqa: E731
+    planners, kinds = split(args.planners), split(args.kinds)
     out = Path(args.out)
-    samplers = ["exact", "fast"] if args.sampler == "both" else [args.sampler]
+    samplers = ["fast", "exact"] if args.sampler == "both" else [args.sampler]
     results = {}
     for sampler in samplers:
         where = out / sampler if args.sampler == "both" else out
-        records, wall = run(planners, where, sampler, args)
+        mine = split(args.exact_planners or args.planners) if sampler == "exact" else planners
+        these = split(args.exact_kinds or args.kinds) if sampler == "exact" else kinds
+        records, wall = run(mine, where, sampler, args, these)
         results[sampler] = records
-        report(records, planners, where, f"{sampler} sampler")
+        report(records, mine, where, f"{sampler} sampler")
         print(f"\n{sampler} sampler: {wall / 60:.1f} min wall for this invocation's jobs ({args.workers} workers)\n")
     if len(results) == 2:
         agreement(results["exact"], results["fast"])
