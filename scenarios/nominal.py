@@ -25,6 +25,9 @@ SCENE_BOUNDS: dict[str, Bound] = {
 }
 
 
+UNSET_OMITTED = ("routes",)  # fields left out of a scene's identity while they are None
+
+
 @dataclass
 class NominalScenario:
     network: str = DEFAULT_NETWORK  # preset name or .net.xml path
@@ -40,9 +43,15 @@ class NominalScenario:
     model_overrides: dict[str, str] = field(default_factory=dict)
     warmup: float = 0.0  # s of background traffic before the ego departs (lets side traffic arrive)
     side_traffic: float = 0.0  # flow from every other source (ramps, side streets), as a share of the main flow
+    routes: str | None = None  # the user's SUMO route file: the background demand instead of the generated one
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields; those added later are left out while unset, so earlier scene keys stay valid."""
+        d = asdict(self)
+        for key in UNSET_OMITTED:
+            if d[key] is None:
+                del d[key]
+        return d
 
     def check(self, where: str = "scene") -> "NominalScenario":
         """Every numeric field within SCENE_BOUNDS (None allowed where the field is optional)."""

@@ -91,6 +91,8 @@ def write_demand(scene: Scene, path: Path) -> Path:
     first = int(lm.lanes_of(scene.route_edges[0])[0])
     speed = 0.8 * float(lm.speed_limit[first])
     density = scn.density if scn.flow is None else scn.flow / (3.6 * speed)
+    if scn.routes is not None:  # the user's route file is the background: nothing generated beside the ego
+        density = 0.0  # (side flows scale with it)
     demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
                     edge_lane_index=edge_lane_indices(lm, scene.route_edges),
                     speed=speed, density=density,
@@ -104,7 +106,8 @@ def write_demand(scene: Scene, path: Path) -> Path:
 def start_session(scene: Scene, route_file: Path, fcd_path: Path | None = None, gui: bool = False,
                   traci: bool = False) -> SumoSession:
     scn = scene.scenario
-    session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file], seed=scn.seed,
+    extra = [Path(scn.routes)] if scn.routes is not None else []
+    session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file, *extra], seed=scn.seed,
                                         lane_change=scn.lane_change, fcd_path=fcd_path, gui=gui, traci=traci))
     session.start()
     return session

@@ -32,6 +32,9 @@ def add_parser(sub) -> None:
     p.add_argument("--density", type=number(B["density"]), default=18.0, help="background vehicles per km per lane (default 18)")
     p.add_argument("--flow", type=number(B["flow"]), default=None,
                    help="background vehicles per hour per lane; overrides --density (k = q / v)")
+    p.add_argument("--routes", default=None, metavar="FILE.rou.xml",
+                   help="your SUMO route file as the background demand instead of the generated one (its vehicles "
+                        "keep their own vTypes; --density, --flow and --traffic-model then apply to nothing)")
     p.add_argument("--guidance", default=None, metavar="FILE",
                    help="TOML file with a [guidance] table (sampler, energies) for the diffusion planners")
     p.add_argument("-o", "--out", default="runs", help="output directory (default ./runs)")
@@ -51,8 +54,15 @@ def execute(args) -> int:
     from scenarios.report import score_table
     from scenarios.runner import run_nominal
 
+    routes = None
+    if args.routes is not None:
+        from networks.files import check_xml
+
+        routes = str(check_xml(Path(args.routes).resolve(), "routes", "--routes file",
+                               "give a SUMO route file (<routes>...</routes>)"))
     scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
-                          duration=args.duration, seed=args.seed, density=args.density, flow=args.flow)
+                          duration=args.duration, seed=args.seed, density=args.density, flow=args.flow,
+                          routes=routes)
     if args.guidance is not None and not Path(args.guidance).is_file():
         raise UserError(f"guidance file {args.guidance} does not exist")
     if args.gui:

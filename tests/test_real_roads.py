@@ -192,3 +192,25 @@ def test_left_hand_traffic_neighbours_are_geometric(tmp_path):
         _s, d = lm.frenet(xy, [mid])
         assert np.sign(d[0]) == sign
     assert main(["run", "--network", str(tmp_path / "l.net.xml"), "--duration", "1", "--out", str(tmp_path)]) == 0
+
+
+def test_your_own_route_file_is_the_background(tmp_path, capsys):
+    """`run --routes FILE`: the file's vehicles are the traffic, nothing is generated beside the ego."""
+    from sumo_bridge.runlog import RunLog
+
+    edges = prepare_scene(NominalScenario(network="highway-3lane")).route_edges
+    routes = tmp_path / "mine.rou.xml"
+    routes.write_text(f'<routes>\n  <flow id="mine" begin="0" end="60" vehsPerHour="3600" from="{edges[0]}" '
+                      f'to="{edges[-1]}" departLane="random" departSpeed="max"/>\n</routes>\n')
+    out = tmp_path / "runs"
+    assert main(["run", "--network", "highway-3lane", "--routes", str(routes), "--duration", "4", "-o", str(out),
+                 "--quiet"]) == 0
+    (run_dir,) = out.iterdir()
+    ids = [str(i) for i in RunLog.load(run_dir / "runlog.npz").agent_ids]
+    assert any(i.startswith("mine") for i in ids) and not any(i.startswith(("bg", "in")) for i in ids), ids
+    assert json.loads((run_dir / "result.json").read_text())["config"]["scenario"]["routes"] == str(routes)
+    capsys.readouterr()
+    (tmp_path / "bad.rou.xml").write_text("<additional></additional>\n")
+    assert main(["run", "--routes", str(tmp_path / "bad.rou.xml"), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.rou.xml" in err[0] and "<routes>" in err[0]

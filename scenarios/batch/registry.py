@@ -72,7 +72,9 @@ def scene_params(params: dict) -> dict:
     """Every scene field a rollout depends on, defaults filled in: the scene key is computed over this."""
     from scenarios.nominal import NominalScenario
 
-    skip = {"network", "traffic_model", "model_overrides"}
+    from scenarios.nominal import UNSET_OMITTED
+
+    skip = {"network", "traffic_model", "model_overrides", *UNSET_OMITTED}
     d = {f.name: f.default for f in dataclasses.fields(NominalScenario) if f.name not in skip}
     return {**d, **params}
 
