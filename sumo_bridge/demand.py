@@ -92,7 +92,7 @@ def write_route_file(path: Path, demand: Demand, traffic_model: str, seed: int,
         lines.append(f'  <vehicle id="bg{n}" type="{BACKGROUND_TYPE}" route="r{edge_k}" depart="0" '
                      f'departLane="{lane}" departPos="{pos:.1f}" departSpeed="max"/>')
     flow = demand.density * demand.edge_lanes[0] * demand.speed * 3.6
-    sources = [(f'route="r0"', flow)] + [(f'from="{e[0]}" to="{e[-1]}"', q) for e, q in demand.extra_sources]
+    sources = [('route="r0"', flow)] + [(f'from="{e[0]}" to="{e[-1]}"', q) for e, q in demand.extra_sources]
     for j, (where, vph) in enumerate(sources):
         if vph < 0.5:  # an empty road: SUMO rejects a flow of 0 vehicles per hour
             continue

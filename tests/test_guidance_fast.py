@@ -21,7 +21,6 @@ from planners.guidance.dps import guidance_step
 from planners.guidance.energies import CollisionAvoidance, LaneChange
 from planners.guidance.energies.base import headings_from_positions
 from planners.guidance.planner import GuidedDiffusionPlanner
-from planners.guidance.sampling import scene_from_raw
 from scenarios.stress.spec import load_scenario
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder

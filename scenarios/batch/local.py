@@ -154,7 +154,7 @@ class LocalPool:
                     if rec is None:
                         continue
                     busy.remove(slot)
-                    task, slot.task = slot.task, None
+                    slot.task = None
                     if rec.ok and slot.proc.is_alive():
                         idle.append(slot)
                     else:  # the worker exits after a failure by itself (or was killed at the hard timeout)
