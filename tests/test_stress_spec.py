@@ -91,7 +91,10 @@ def test_library_networks_and_energies_per_kind():
 
 
 def test_scene_keys_cover_nominal_scenario():
-    assert set(SCENE_KEYS) == {f.name for f in dataclasses.fields(NominalScenario)}
+    from scenarios.nominal import UNSET_OMITTED
+
+    # `routes` is `run --routes` only so far: a scene file cannot name a route file yet
+    assert set(SCENE_KEYS) == {f.name for f in dataclasses.fields(NominalScenario)} - set(UNSET_OMITTED)
 
 
 def test_load_from_path_and_defaults(tmp_path):
