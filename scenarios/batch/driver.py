@@ -7,7 +7,6 @@ rows, so a batch killed at any point finishes the rest without redoing, duplicat
 """
 from __future__ import annotations
 
-import math
 import os
 import re
 import shutil
@@ -18,6 +17,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from networks.bounds import TIMEOUT_S, WORKERS
 from networks.errors import UserError
 
 from scenarios.rollout import Rollout
@@ -119,10 +119,10 @@ def _clean_orphans(runs_dir: Path, store: ResultStore) -> None:
 
 
 def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
-    if opts.workers is not None and opts.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {opts.workers}")
-    if opts.timeout_s is not None and not (math.isfinite(opts.timeout_s) and opts.timeout_s > 0):
-        raise UserError(f"--timeout must be a positive number of seconds, got {opts.timeout_s}")
+    if opts.workers is not None:
+        WORKERS.check("--workers", opts.workers)  # the CLI's bounds, for callers from Python
+    if opts.timeout_s is not None:
+        TIMEOUT_S.check("--timeout", opts.timeout_s)
     out = Path(opts.out)
     try:
         lock = lock_batch_dir(out)

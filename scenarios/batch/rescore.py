@@ -8,14 +8,13 @@ no longer holds its scene's rollout: that rollout is deterministic and is recomp
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from networks.files import load_json
+from networks.files import load_json, write_text_atomic
 from networks.lanemap import LaneMap
 from sumo_bridge.runlog import RunLog
 
@@ -91,9 +90,7 @@ def _stress_record(scorer: _Scorer, job_dir: Path, job_config: dict) -> dict:
     record["versions"] = adv.result["versions"]
     adv.result["stress"]["metrics"] = record["adv"]
     write_result(adv.run_dir, adv.result)
-    tmp = job_dir / "record.json.tmp"
-    tmp.write_text(json.dumps(record, indent=1, default=float))
-    os.replace(tmp, job_dir / "record.json")
+    write_text_atomic(job_dir / "record.json", json.dumps(record, indent=1, default=float))
     return record
 
 
