@@ -35,8 +35,12 @@ def add_parser(sub) -> None:
     p.add_argument("--routes", default=None, metavar="FILE.rou.xml",
                    help="your SUMO route file as the background demand instead of the generated one (its vehicles "
                         "keep their own vTypes; --density, --flow and --traffic-model then apply to nothing)")
-    p.add_argument("--guidance", default=None, metavar="FILE",
-                   help="TOML file with a [guidance] table (sampler, energies) for the diffusion planners")
+    p.add_argument("--guidance", default=None, metavar="NAME|FILE",
+                   help="ego guidance for the diffusion planners: a preset (defend, speed-band, keep-lane) or a TOML "
+                        "file with a [guidance] table (sampler, energies)")
+    p.add_argument("--scenario", default=None, metavar="FILE.xosc",
+                   help="replay an OpenSCENARIO file instead (e.g. one `sumo-bridge export` wrote): its road, its "
+                        "scripted vehicles non-reactive, the ego driven by --planner from the file's initial state")
     p.add_argument("-o", "--out", default="runs", help="output directory (default ./runs)")
     p.add_argument("--plan-timeout", type=number(TIMEOUT_S), default=DEFAULT_PLAN_TIMEOUT_S, metavar="SECONDS",
                    help="budget of each planner reset()/plan(); past it the ego brakes on a fallback for the rest "
@@ -63,14 +67,18 @@ def execute(args) -> int:
     scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
                           duration=args.duration, seed=args.seed, density=args.density, flow=args.flow,
                           routes=routes)
-    if args.guidance is not None and not Path(args.guidance).is_file():
-        raise UserError(f"guidance file {args.guidance} does not exist")
+    if args.guidance is not None:
+        from planners.guidance.named import guidance_path
+
+        args.guidance = str(guidance_path(args.guidance))
     if args.gui:
         from scenarios.replay import have_display
 
         if not have_display():
             raise UserError("--gui: no display for sumo-gui (DISPLAY is not set); run headless and watch it "
                             "later with `sumo-bridge replay RUN --gui` where there is a display")
+    if args.scenario is not None:
+        return run_scenario_file(args)
     writable_dir(args.out)
     outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui,
                           guidance=args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout)
@@ -79,4 +87,19 @@ def execute(args) -> int:
     if outcome.result["end_reason"] == "timeout":
         print(f"sumo-bridge: note: the run reached its --timeout of {args.timeout:g} s after "
               f"{outcome.result['duration_s']:.1f} s of simulated time; scored over what ran", file=sys.stderr)
+    return 0
+
+
+def run_scenario_file(args) -> int:
+    """`run --scenario`: the .xosc's road and script, the ego under --planner (scenarios.openscenario.replay)."""
+    from scenarios.openscenario.replay import run_scenario
+    from scenarios.report import score_table
+
+    if args.gui or args.routes is not None:
+        raise UserError(f"--scenario: {'--gui' if args.gui else '--routes'} does not apply to a scenario replay")
+    writable_dir(args.out)
+    outcome = run_scenario(args.scenario, planner=args.planner, out=args.out, progress=not args.quiet,
+                           guidance=args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout)
+    print(score_table(outcome.result))
+    print(f"run directory: {outcome.run_dir}")
     return 0

@@ -34,6 +34,11 @@ def time_steps(steps: int = 10, t_start: float = 1.0, t_end: float = 1e-3, sched
     return [t_start] + [sde.t_of_lambda(l) for l in ls[1:-1]] + [t_end]
 
 
+def model_calls(steps: int, final_denoise: bool = True) -> int:
+    """Denoiser calls of `sample` over steps + 1 times: one per step, and the final x0 estimate."""
+    return steps + int(final_denoise)
+
+
 @torch.no_grad()
 def sample(denoise: Denoiser, x_T: torch.Tensor, times: list[float], on_x0: Hook | None = None,
            on_step: Hook | None = None, final_denoise: bool = True) -> torch.Tensor:

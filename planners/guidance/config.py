@@ -8,7 +8,8 @@
     [guidance.dapse]           # DAPSEConfig fields, on top of a preset
     preset = "fast"
     [[guidance.energy]]
-    type = "lane_change"       # target_speed | ttc | lane_change | braking | drivable_area | combined | collision
+    type = "lane_change"       # target_speed | speed_band | ttc | ttc_guard | lane_change | braking |
+                               # drivable_area | combined | collision
     weight = 1.0
     agent = 1                  # model row of the adversary (1..10; 0 is the ego)
     trigger_distance = 30.0
@@ -31,7 +32,8 @@ from .composition import Weighted
 from .dapse import PRESETS, DAPSEConfig
 from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
-from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange, TargetSpeed, combined
+from .named import guidance_path
+from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange, SpeedBand, TargetSpeed, TTCGuard, combined
 
 SAMPLERS = ("none", "dps", "dapse")
 
@@ -59,6 +61,12 @@ def _real(v) -> float:
     return float(v)
 
 
+def _flag(v) -> bool:
+    if not isinstance(v, bool):
+        raise TypeError("not true or false")
+    return v
+
+
 def _count(v) -> int:
     if Bound(1, 64, integer=True).problem(v) is not None:
         raise ValueError("must be an integer >= 1 and <= 64")
@@ -69,13 +77,15 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     # name -> (constructor, {key: converter}); keys not listed are rejected
     "target_speed": (TargetSpeed, {"v_low": _real, "v_high": _real, "rows": _rows, "settle_s": _real}),
     "ttc": (TTC, {"agent": _row, "lead": _row, "lt": _real, "ld": _real, "v_min": _real, "form": str}),
-    "lane_change": (LaneChange, {"agent": _row, "trigger_distance": _real, "always": bool, "ramp_s": _real}),
+    "lane_change": (LaneChange, {"agent": _row, "trigger_distance": _real, "always": _flag, "ramp_s": _real}),
     "braking": (Braking, {"agent": _row, "decel": _real, "v_min": _real, "trigger_distance": _real,
-                          "keep_in_lane": _real, "plan_dt": _real, "always": bool, "hold": bool}),
+                          "keep_in_lane": _real, "plan_dt": _real, "always": _flag, "hold": _flag}),
     "drivable_area": (DrivableArea, {"rows": _rows, "circles": _count}),
     "combined": (combined, {"agent": _row, "order": str, "d_comb": _real, "decel": _real, "v_min": _real,
-                            "keep_in_lane": _real, "ramp_s": _real, "plan_dt": _real, "hold": bool}),
-    "collision": (CollisionAvoidance, {"margin": _real, "agent": _row}),
+                            "keep_in_lane": _real, "ramp_s": _real, "plan_dt": _real, "hold": _flag}),
+    "collision": (CollisionAvoidance, {"margin": _real, "agent": _row, "lateral": _flag}),
+    "ttc_guard": (TTCGuard, {"lead": _row, "lt": _real, "ld": _real, "v_min": _real, "lateral": _flag}),
+    "speed_band": (SpeedBand, {"factor": _real, "half": _real, "margin": _real, "settle_s": _real, "rows": _rows}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),
             "braking": ("agent",), "combined": ("agent",)}
@@ -177,8 +187,6 @@ def parse_guidance(doc: dict, where: str = "guidance") -> GuidanceSpec:
 
 
 def load_guidance(path: str | Path) -> GuidanceSpec:
-    """`--guidance FILE`: a TOML file with a [guidance] table (a scenario file may hold one too)."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"guidance file {path} does not exist")
+    """`--guidance FILE` or a preset's name: a TOML file with a [guidance] table (a scenario file may hold one)."""
+    path = guidance_path(path)
     return parse_guidance(load_toml(path, "guidance file"), str(path))

@@ -15,8 +15,20 @@ the covariance); "tweedie" (the model's x0 prediction = E[x0 | x_t]) with r_t = 
 makes the scheme exact at convergence, which tests/test_guidance_dapse.py checks analytically.
 
 Langevin runs in the model's normalised units, where r_t = r_scale * sigma_t/alpha_t (DAPS' r_t = sigma_VE).
-eta is relative: the absolute step is eta * r_t^2 * decay_i, so the reconstruction term is stable at every
-level; decay runs linearly from 1 to eta_end over levels. Only the guided rows move; the others keep x0_hat.
+Step size (`eta_scale`): "none" is the paper's update as written - one absolute eta, decaying linearly from 1
+to eta_end over levels as DAPS does; "r2" (the project's stabilised variant) makes the step eta * r_t^2 *
+decay_i, so the reconstruction term contracts by the same factor at every level whatever r_t is. Only the
+guided rows move; the others keep x0_hat.
+
+Presets, and what each is (docs/guidance.md#presets; model calls after the encoder: `model_calls`):
+- "paper": the paper's Eq. (dapse) as written - annealed levels, reverse-ODE x0_hat, Langevin with full
+  noise, absolute eta, r_t = sigma/alpha uncapped, no energy clip, VP re-noise, ends on the last Langevin
+  sample;
+- "default": the stabilised DAPSE - eta scaled by r_t^2, r_t capped at r_max (10 m), the energy step clipped
+  to 1 m per waypoint, a final re-noise + short reverse ODE;
+- "fast": deterministic energy descent for 10 Hz replanning - no Langevin noise, explicit energy steps in
+  metres, ends on the last descent iterate (a MAP-like point, not a posterior sample);
+- "accurate": "default" with more levels, ODE and Langevin steps.
 """
 from __future__ import annotations
 
@@ -42,10 +54,11 @@ class DAPSEConfig:
     J: int = 10
     eta: float = 0.1
     eta_end: float = 0.5
+    eta_scale: str = "r2"  # "r2": step eta * r_t^2 (stabilised); "none": eta as written in the paper
     beta: float = 1.0
     r_scale: float = 1.0
-    r_max: float = 0.5  # cap on r_t (normalised; 0.5 = 10 m): sigma/alpha is ~150 at t = 1
-    energy_clip: float = 1.0  # metres per waypoint per Langevin step for the energy term (explicit step size)
+    r_max: float | None = 0.5  # cap on r_t (normalised; 0.5 = 10 m): sigma/alpha is ~150 at t = 1
+    energy_clip: float | None = 1.0  # metres per waypoint per Langevin step for the energy term (explicit step size)
     energy_lr: float | None = None  # explicit energy step lr * T * dE/dp (metres, as DPS) in place of eta * beta
     noise_scale: float = 1.0  # Langevin noise factor: 1 = the paper's sampler; < 1 trades diversity for smoothness
     smooth_s: float = 0.0  # > 0 (with energy_lr): Gaussian smoothing of each energy step along time, as DPS
@@ -61,12 +74,20 @@ class DAPSEConfig:
             raise ValueError(f"dapse final {self.final!r}: denoise or langevin")
         if self.x0_hat not in ("ode", "tweedie"):
             raise ValueError(f"dapse x0_hat {self.x0_hat!r}: ode or tweedie")
+        if self.eta_scale not in ("r2", "none"):
+            raise ValueError(f"dapse eta_scale {self.eta_scale!r}: r2 or none")
         if self.levels < 1 or self.J < 0 or self.ode_steps < 1:
             raise ValueError("dapse needs levels >= 1, J >= 0, ode_steps >= 1")
 
 
 PRESETS = {
-    # 10 Hz replanning: 2 levels x 2 ODE steps, 4 model calls after the encoder (the unguided plan is 10).
+    # the paper's update as written (Eq. dapse), sized for a planner: 4 levels x 2 ODE steps x 10 Langevin steps.
+    # eta = 1e-3 (normalised units, 1 = 20 m): the reconstruction term contracts by eta/r_t^2 per step, which
+    # must stay < 1 at the last level (r = sigma/alpha = 0.077 at t = 0.02: 0.08 with the decay to 0.5).
+    "paper": dict(levels=4, t_max=1.0, t_min=0.02, ode_steps=2, J=10, eta=1e-3, eta_end=0.5, eta_scale="none",
+                  r_max=None, energy_clip=None, noise_scale=1.0, final="langevin", x0_hat="ode"),
+    # 10 Hz replanning: deterministic energy descent, 2 levels x 2 ODE steps (model_calls: 6 after the encoder;
+    # the unguided plan is 10).
     # Measured on the shipped DiT / SSDS (guidance-eval target speed): with noise_scale = 1 the Langevin jitter
     # (r_t ~ metres per waypoint) dominates a stiff speed energy, so the planner preset damps the noise and takes
     # explicit energy steps; it ends on the Langevin sample, because the re-noise + reverse ODE of "denoise"
@@ -88,7 +109,23 @@ def levels(cfg: DAPSEConfig) -> list[float]:
 
 
 def r_of(cfg: DAPSEConfig, t: float) -> float:
-    return cfg.r_t(t) if cfg.r_t is not None else min(cfg.r_max, cfg.r_scale * sde.sigma(t) / sde.alpha(t))
+    if cfg.r_t is not None:
+        return cfg.r_t(t)
+    r = cfg.r_scale * sde.sigma(t) / sde.alpha(t)
+    return r if cfg.r_max is None else min(cfg.r_max, r)
+
+
+def step_size(cfg: DAPSEConfig, r: float, level: int, n_levels: int) -> float:
+    """The Langevin step at one level: eta decaying linearly to eta_end, times r_t^2 when stabilised."""
+    decay = 1.0 + (cfg.eta_end - 1.0) * (level / max(1, n_levels - 1))
+    return cfg.eta * decay * (r ** 2 if cfg.eta_scale == "r2" else 1.0)
+
+
+def model_calls(cfg: DAPSEConfig) -> int:
+    """Denoiser calls of one sample after the encoder (tests count them against dapse_sample's)."""
+    per_level = 1 if cfg.x0_hat == "tweedie" else solver.model_calls(cfg.ode_steps)
+    final = solver.model_calls(cfg.final_steps) if cfg.final == "denoise" else 0
+    return cfg.levels * per_level + final
 
 
 def ode_x0(denoise, x: torch.Tensor, t: float, steps: int, t_end: float = 1e-3) -> torch.Tensor:
@@ -161,9 +198,8 @@ def dapse_sample(denoise, x_T: torch.Tensor, energy: EnergyFn | None, cfg: DAPSE
     x0 = x_T
     for i, t in enumerate(ts):
         x0_hat = counted(x, t) if cfg.x0_hat == "tweedie" else ode_x0(counted, x, t, cfg.ode_steps)
-        decay = 1.0 + (cfg.eta_end - 1.0) * (i / max(1, len(ts) - 1))
         r = r_of(cfg, t)
-        eta = cfg.eta * r ** 2 * decay
+        eta = step_size(cfg, r, i, len(ts))
         clip = None if cfg.energy_clip is None else cfg.energy_clip / clip_scale
         x0 = langevin(x0_hat, x0_hat, energy, r, eta, cfg.beta, cfg.J, mask, generator, clip, cfg.noise_scale,
                       cfg.energy_lr, clip_scale, order, smooth_s=cfg.smooth_s)

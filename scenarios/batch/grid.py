@@ -6,7 +6,7 @@
     plan_timeout_s = 5                # per planner call (reset, plan); default 30 s, capped by the job's timeout
     [grid]
     scenarios = ["nominal", "combined-*", "my_scenes/*.toml"]  # nominal, stress library names, globs, files
-    guidance = ["none", "keep-lane.toml"]  # [guidance] files steering a diffusion ego (other planners: none)
+    guidance = ["none", "defend", "my.toml"]  # ego [guidance]: presets by name or files (other planners: none)
     planners = ["idm"]
     networks = ["highway-3lane", {family = "highway", lanes = [2, 3], curvature = ["straight", "s-curve"]}]
     traffic_models = ["idm", "krauss", {model = "idm", tau = {min = 1.0, max = 2.0, num = 3}}]
@@ -264,17 +264,18 @@ def _seeds(raw: Any, max_runs: int = MAX_RUNS) -> list[int]:
 
 
 def _guidance(grid: dict, base_dir: Path) -> list[str | None]:
-    """The ego-guidance levels: [guidance] TOML files (relative to the grid) or "none", each checked."""
+    """The ego-guidance levels: [guidance] TOML files (relative to the grid), preset names or "none", each checked."""
+    from planners.guidance.named import guidance_path
+
     out: list[str | None] = []
     for i, v in enumerate(_names(grid, "guidance", "none")):
         if v == "none":
             out.append(None)
             continue
-        path = Path(v).expanduser()
-        path = (path if path.is_absolute() else base_dir / path).resolve()
-        from planners.guidance.config import load_guidance  # torch: only when a guidance file is named
-
         try:
+            path = guidance_path(v, base_dir)
+            from planners.guidance.config import load_guidance  # torch: only when a guidance file is named
+
             load_guidance(path)
         except UserError as err:
             raise fail(f"guidance[{i}]", str(err)) from None

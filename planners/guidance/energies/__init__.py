@@ -5,7 +5,7 @@ from .collision import CollisionAvoidance
 from .combined import combined
 from .drivable import DrivableArea
 from .lane_change import LaneChange
-from .speed import TargetSpeed
-from .ttc import TTC
+from .speed import SpeedBand, TargetSpeed
+from .ttc import TTC, TTCGuard
 
-__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "DrivableArea", "LaneChange", "TargetSpeed", "TTC"]
+__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "DrivableArea", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]

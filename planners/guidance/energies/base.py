@@ -114,6 +114,19 @@ def with_current(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
     return torch.cat([cur[None, :, None].expand(traj.shape[0], -1, 1, -1), traj[:, rows, :, :2]], dim=2)
 
 
+def along_path(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+    """traj with the rows' waypoints free to move only along their own path: the gradient of an energy of the
+    result is the tangential part of the original's (headings from the waypoints, detached). A defender
+    that answers a threat by braking or speeding up, never by swerving off its lane (the lane energy keeps
+    the lateral)."""
+    rows = list(rows)
+    h = unit_headings(traj, scene, rows).detach()
+    p = traj[:, rows, :, :2]
+    p0 = p.detach()
+    moved = p0 + ((p - p0) * h).sum(-1, keepdim=True) * h
+    return traj.index_copy(1, torch.as_tensor(rows), torch.cat([moved, traj[:, rows, :, 2:]], -1))
+
+
 def step_velocity(pos: torch.Tensor, dt: float) -> torch.Tensor:
     """Backward-difference velocities [..., T, 2] of positions [..., T+1, 2]: v(k) = (p(k) - p(k-1)) / dt."""
     return (pos[..., 1:, :] - pos[..., :-1, :]) / dt

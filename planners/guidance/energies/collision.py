@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .base import Scene, Stateless, coverage_circles
+from .base import Scene, Stateless, along_path, coverage_circles
+from .ttc import neighbours
 
 
 def circle_clearance(ego_c: torch.Tensor, ego_r: torch.Tensor, oth_c: torch.Tensor, oth_r: torch.Tensor) -> torch.Tensor:
@@ -26,15 +27,18 @@ class CollisionAvoidance(Stateless):
     margin: float = 1.0
     agent: int = 0
     heading_grad: bool = False  # as DrivableArea: bodies translate with their waypoints by default
+    lateral: bool = True  # False: the guarded row may only brake or speed up along its path (base.along_path)
 
     @property
     def rows(self) -> tuple[int, ...]:
         return (self.agent,)
 
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
-        others = [int(i) for i in torch.nonzero(scene.agent_mask).flatten() if int(i) not in (0, self.agent)]
+        others = neighbours(scene, (0, self.agent))
         if not others:
             return traj.new_zeros(traj.shape[0])
+        if not self.lateral:
+            traj = along_path(traj, scene, [self.agent])
         ec, er = coverage_circles(traj, scene, [self.agent], heading_grad=self.heading_grad)
         oc, orad = coverage_circles(traj, scene, others, heading_grad=self.heading_grad)
         clear = circle_clearance(ec[:, 0], er[0], oc, orad)

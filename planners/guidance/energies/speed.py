@@ -34,3 +34,46 @@ class TargetSpeed(Stateless):
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
         start = int(round(self.settle_s / scene.dt))
         return speed_band(with_current(traj, scene, self.rows), self.v_low, self.v_high, scene.dt, start).sum(1)
+
+
+@dataclass
+class SpeedBand:
+    """The band f v0 +- half around the ego's speed v0 at the first plan after reset (latched): the closed-loop
+    form of guidance-eval's target-speed task, whose band follows the scene's current speed - re-read every
+    plan it would walk the speed down by f per plan. `margin` aims that far inside the band (DPS and DAPSE land
+    on the edge they step towards)."""
+
+    factor: float = 0.8
+    half: float = 1.0
+    margin: float = 0.4
+    settle_s: float = 0.0
+    rows: tuple[int, ...] = (0,)
+    v0: float | None = None
+    order = 1
+
+    def __post_init__(self) -> None:
+        if self.half < 0 or self.margin < 0 or self.factor < 0:
+            raise ValueError("speed_band: factor, half and margin must be >= 0")
+
+    @property
+    def active(self) -> bool:
+        return True
+
+    @property
+    def band(self) -> tuple[float, float]:
+        """The goal band (m/s); the energy's is `margin` inside it."""
+        v0 = 0.0 if self.v0 is None else self.v0
+        return self.factor * v0 - self.half, self.factor * v0 + self.half
+
+    def update(self, scene: Scene) -> None:
+        if self.v0 is None:
+            self.v0 = float(scene.speed[0])
+
+    def reset(self) -> None:
+        self.v0 = None
+
+    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+        lo, hi = self.band
+        m = min(self.margin, 0.5 * (hi - lo))
+        start = int(round(self.settle_s / scene.dt))
+        return speed_band(with_current(traj, scene, self.rows), lo + m, hi - m, scene.dt, start).sum(1)
