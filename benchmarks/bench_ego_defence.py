@@ -110,7 +110,7 @@ def main() -> None:
         hashes |= {p.hash for p in plan(grid)}
     wall = time.perf_counter() - tic
     records = load_records(out, hashes)
-    print(format_table(summarise(records), f"ego defence: all kinds"))
+    print(format_table(summarise(records), "ego defence: all kinds"))
     kinds = by_kind(records)
     for kind, s in kinds.items():
         print()
