@@ -53,6 +53,10 @@ def run_nominal(scn: NominalScenario, planner: str = "idm", out: str | Path = "r
     of closed-loop stepping, after which the run ends with reason "timeout" and is scored over what ran.
     """
     wall = time.perf_counter()
+    if guidance is not None:  # a preset's name or a file
+        from planners.guidance.named import guidance_path
+
+        guidance = str(guidance_path(guidance))
     agent = GuardedPlanner(load_planner(planner, guidance), plan_timeout)
     scene = prepare_scene(scn)
     run = make_run_dir(out, name or f"{_slug(planner)}-{_slug(scn.network)}-s{scn.seed}", stamp=stamp)

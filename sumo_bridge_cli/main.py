@@ -12,7 +12,7 @@ from networks.errors import UserError
 
 from .args import Parser, install_signal_handlers
 
-SUBCOMMANDS = ["stress", "run", "collect", "train", "render", "replay", "batch", "report", "convert-nuplan", "guidance-eval"]
+SUBCOMMANDS = ["stress", "run", "collect", "train", "render", "replay", "batch", "report", "convert-nuplan", "guidance-eval", "export"]
 
 
 def build_parser() -> Parser:

@@ -42,8 +42,9 @@ def add_parser(sub) -> None:
     p.add_argument("--network", action="append", default=None, metavar="NET",
                    help="network(s) replacing each scene's own: presets, .net.xml, .osm or .xodr files or "
                         "MAP.gpkg@X,Y,R; an ego_start or ego_lane the network cannot offer is clamped with a warning")
-    p.add_argument("--guidance", default=None, metavar="FILE",
-                   help="[guidance] TOML for the ego's diffusion planner (e.g. planners/guidance/presets/keep-lane.toml)")
+    p.add_argument("--guidance", action="append", default=None, metavar="G,G",
+                   help="ego guidance for the diffusion planners, one table row each: none (unguided), a preset "
+                        "(defend, speed-band, keep-lane) or a [guidance] TOML file; e.g. --guidance none,defend")
     p.add_argument("--seeds", type=number(Bound(1, MAX_RUNS, integer=True)), default=1, help="the first N seeds of each scenario (default 1)")
     p.add_argument("--duration", type=number(SCENE_BOUNDS["duration"]), default=None, help="override every scenario's duration (s)")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
@@ -60,6 +61,12 @@ def add_parser(sub) -> None:
     p.add_argument("--list", action="store_true", help="list the scenario library and exit")
     p.add_argument("-o", "--out", default="runs/stress", help="output directory (default ./runs/stress)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--export", nargs="?", const="at-fault", default=None, choices=("at-fault", "all"),
+                   help="after the batch, write OUT/scenarios/<job>/ (scenario.xosc + road.xodr) for every Adv run "
+                        "whose ego had an at-fault collision (or every Adv run: --export all), from the store")
+    from .report import add_html_flags
+
+    add_html_flags(p, workers=False)  # --html, --max-gifs: the store's report and site in OUT/report
     p.set_defaults(func=execute)
 
 
@@ -84,8 +91,9 @@ def stress_grid(args) -> dict:
         grid["traffic_models"] = _split(args.traffic_model)
     if args.network:
         grid["networks"] = _split(args.network)
-    if args.guidance is not None:
-        grid["guidance"] = [str(Path(args.guidance).resolve())]
+    if args.guidance is not None:  # names and files, resolved (and checked) by the grid
+        grid["guidance"] = [g if g == "none" or "/" not in g and not Path(g).is_file() else str(Path(g).resolve())
+                            for g in _split(args.guidance)]
     return grid
 
 
@@ -105,8 +113,9 @@ def execute(args) -> int:
     if (out / "stress.jsonl").is_file():
         raise UserError(f"{out} holds a stress.jsonl from an older sumo-bridge, which this version does not read; "
                         f"re-run into a new directory (-o) or remove {out / 'stress.jsonl'}")
-    if args.guidance is not None and not Path(args.guidance).is_file():
-        raise UserError(f"guidance file {args.guidance} does not exist")
+    from .report import html_options
+
+    html = html_options(args)
     grid_table = stress_grid(args)
     data = {"name": "stress", "grid": grid_table}
     if args.plan_timeout is not None:
@@ -130,4 +139,14 @@ def execute(args) -> int:
             print(f"failed ({r['error_kind']}) {r['scenario']} seed {r['seed']} {r['planner']}: {r['error']}")
     print(summary.line())
     print(f"tables: {out / 'table.txt'}; runs: {out / 'runs'}; again: sumo-bridge report {out}")
+    if args.export:
+        from scenarios.openscenario.batch import export_store
+
+        done = export_store(out, args.export)
+        print(f"scenarios: {len(done)} Adv run(s) exported to {out / 'scenarios'} (sumo-bridge run --scenario "
+              f"{out / 'scenarios'}/<job>/scenario.xosc)")
+    if args.html:
+        from scenarios.report_html import build_html_report
+
+        print(build_html_report(out, **html)[1].line())  # the workers are --workers
     return 1 if summary.failed else 0

@@ -51,11 +51,30 @@ def test_png_has_the_style_size_and_the_ego_colour_at_the_ego(run_dir, tmp_path,
     # on the map (legend and speed strip aside) the ego's colour is only where the ego is
     r.render(k)
     mask = np.abs(img.astype(float) - _rgb(S.ego)).max(-1) <= 12
-    mask[int(r.ax.get_window_extent().height) + 1:] = False
-    lg = r.ax.get_legend().get_window_extent()
-    mask[int(S.height_px - lg.y1) - 1: int(S.height_px - lg.y0) + 2, int(lg.x0) - 1: int(lg.x1) + 2] = False
+    box = r.ax.get_window_extent()  # the legend is outside the map, so nothing on the map but the ego is masked
+    mask[: int(S.height_px - box.y1) + 1] = False
+    mask[int(S.height_px - box.y0) - 1:] = False
     rows, cols = np.nonzero(mask)
     assert len(rows) > 50 and np.hypot(cols - px[0], rows - px[1]).max() < 40
+
+
+def test_legend_is_outside_the_map_and_the_strip_and_styles_differ_in_greyscale(adv_run):
+    run, _ = adv_run
+    r = FrameRenderer(load_run(run))
+    r.render(30)
+    renderer = r.canvas.get_renderer()
+    legend = r.legend.get_window_extent(renderer)
+    others = [r.ax.get_window_extent(renderer), r.strip.ax.get_window_extent(renderer),
+              r.strip.title.get_window_extent(renderer)]
+    for other in others:
+        assert not legend.overlaps(other), (legend, other)
+    title = r.strip.title.get_window_extent(renderer)
+    assert title.x1 <= S.width_px and not title.overlaps(r.ax.get_window_extent(renderer))
+    grey = {n: np.dot(to_rgb(getattr(S, n)), [0.299, 0.587, 0.114]) for n in ("ego", "adversary", "background")}
+    assert min(abs(grey[a] - grey[b]) for a, b in (("ego", "adversary"), ("ego", "background"),
+                                                     ("adversary", "background"))) > 0.1
+    assert r._ego_plan.get_linestyle() != r._adv_plan.get_linestyle()
+    assert r._ego_plan.get_marker() != r._adv_plan.get_marker()
 
 
 def test_camera_keeps_the_ego_in_view_every_frame(run_dir):

@@ -1,8 +1,14 @@
 """Drawing one frame of a run: a figure built once, whose per-frame artists are updated in place.
 
 The map, legend and the strip's curves are added once; a frame only moves the camera, replaces the
-vehicle boxes, plans, predictions and guidance targets and rewrites two texts. The frame comes back as
-an [H, W, 3] uint8 array straight from the Agg canvas, so the pixel size is exactly the style's.
+vehicle boxes, plans, predictions and guidance targets and rewrites two texts. Everything that does not
+change (the legend row, the strip's axes, curves, band and score line: most of the figure's text) is
+rasterised once and restored per frame, and only the map and the strip's cursor are drawn again, which
+keeps a GIF frame cheap. The frame comes back as an [H, W, 3] uint8 array straight from the Agg canvas, so
+the pixel size is exactly the style's.
+
+Layout, top to bottom: the legend row (outside the map), the map, the score line, the status band, the
+speed strip; no two of them overlap whatever the score line says.
 """
 from __future__ import annotations
 
@@ -23,12 +29,13 @@ from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_EGO  # noqa: E402
 from . import camera  # noqa: E402
 from .data import RunView  # noqa: E402
 from .layers import draw_map  # noqa: E402
-from .strip import ScoreStrip  # noqa: E402
+from .strip import ScoreStrip, band_handles  # noqa: E402
 from .style import DEFAULT_STYLE, Style  # noqa: E402
 
-MAP_AXES = (0.0, 0.27, 1.0, 0.73)  # left, bottom, width, height in figure fractions
-STRIP_AXES = (0.07, 0.06, 0.9, 0.15)
-BAND_AXES = (0.07, 0.215, 0.9, 0.025)
+LEGEND_TOP = 0.995  # the legend row hangs from here (figure fraction) down to the map
+MAP_AXES = (0.0, 0.30, 1.0, 0.615)  # left, bottom, width, height in figure fractions
+STRIP_AXES = (0.07, 0.06, 0.9, 0.16)
+BAND_AXES = (0.07, 0.232, 0.9, 0.025)  # the score line sits between the band and the map
 
 
 def _finite_rows(xy: np.ndarray) -> np.ndarray:
@@ -57,33 +64,44 @@ class FrameRenderer:
         # draw order: ego on top, then the adversary, background below (so the ego's colour is visible)
         prio = np.select([log.role == ROLE_EGO, log.role == ROLE_ADVERSARY], [2, 1], 0)
         self._order = np.argsort(prio, kind="stable")
-        self._boxes = PolyCollection([], edgecolors="none", zorder=5)
+        outline = {ROLE_EGO: (style.ego_outline, 1.4), ROLE_ADVERSARY: (style.adversary_outline, 1.4)}
+        self._edges = np.array([outline.get(int(r), ("none", 0.0))[0] for r in log.role], dtype=object)
+        self._edge_widths = np.array([outline.get(int(r), ("none", 0.0))[1] for r in log.role])
+        self._boxes = PolyCollection([], zorder=5)
         self._fronts = LineCollection([], colors=style.front_edge, linewidths=1.5, zorder=5.5)
         self._preds = LineCollection([], colors=style.prediction, linewidths=1.2, zorder=3)
         for a in (self._boxes, self._fronts, self._preds):
             self.ax.add_collection(a, autolim=False)
-        (self._ego_plan,) = self.ax.plot([], [], color=style.ego_plan, lw=2.0, zorder=4, solid_capstyle="round")
-        (self._adv_plan,) = self.ax.plot([], [], color=style.adv_plan, lw=2.0, zorder=4, solid_capstyle="round")
+        (self._ego_plan,) = self.ax.plot([], [], **plan_style(style, "ego", log.dt), zorder=4)
+        (self._adv_plan,) = self.ax.plot([], [], **plan_style(style, "adv", log.dt), zorder=4.1)
         (self._guide,) = self.ax.plot([], [], color=style.guide_path, lw=1.6, ls="--", zorder=2)
         self._status = self.ax.text(0.01, 0.97, "", transform=self.ax.transAxes, va="top", ha="left",
                                     fontsize=9, color=style.text, family="monospace", zorder=10,
                                     bbox=dict(facecolor="white", alpha=0.75, edgecolor="none", pad=2))
-        self._legend()
         self.strip = ScoreStrip(self.fig, view, style, STRIP_AXES, BAND_AXES)
+        self.legend = self._legend()
+        self.ax.set_animated(True)  # drawn per frame over the static background (see render)
+        self._background = None
 
-    def _legend(self) -> None:
+    def _legend(self):
+        """One row (two when long) above the map: nothing covers the road or the strip's text."""
         s, ov = self.style, self.view.overlays
-        handles = [Patch(color=s.ego, label="ego"), Patch(color=s.background, label="background"),
-                   Line2D([], [], color=s.ego_plan, lw=2, label="ego plan")]
+        handles = [Patch(facecolor=s.ego, edgecolor=s.ego_outline, label="ego"),
+                   Patch(color=s.background, label="background"),
+                   Line2D([], [], **plan_style(s, "ego", 0.5), label="ego plan")]
         if self.view.adversary_index is not None:
-            handles.insert(1, Patch(color=s.adversary, label="adversary"))
+            handles.insert(1, Patch(facecolor=s.adversary, edgecolor=s.adversary_outline, label="adversary"))
         if "adv_plan" in ov:
-            handles.append(Line2D([], [], color=s.adv_plan, lw=2, label="adversary plan"))
+            handles.append(Line2D([], [], **plan_style(s, "adv", 0.5), label="adversary plan"))
         if "neighbor_pred" in ov:
             handles.append(Line2D([], [], color=s.prediction, lw=1, label="predictions"))
         if "guide_path" in ov:
             handles.append(Line2D([], [], color=s.guide_path, lw=1.5, ls="--", label="guidance target"))
-        self.ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.8, ncol=min(len(handles), 4))
+        handles += band_handles(s)
+        ncol = len(handles) if len(handles) <= 7 else -(-len(handles) // 2)
+        return self.fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, LEGEND_TOP), ncol=ncol,
+                               fontsize=s.font_pt, frameon=False, handlelength=2.4, columnspacing=1.2,
+                               borderaxespad=0.0, handletextpad=0.5, borderpad=0.2, labelspacing=0.3)
 
     # --- per frame -------------------------------------------------------------------------
 
@@ -102,11 +120,17 @@ class FrameRenderer:
         log, ov, s = self.view.log, self.view.overlays, self.style
         self.set_camera(k)
         order = self._order
-        present = order[np.isfinite(log.x[k, order]) & np.isfinite(log.y[k, order])]
+        x0, x1, y0, y1 = self.limits[k]
+        pad = 0.5 * float(np.nanmax(log.length, initial=10.0)) + 1.0  # a box whose centre is off-screen may show
+        xs, ys = log.x[k, order], log.y[k, order]
+        present = order[np.isfinite(xs) & np.isfinite(ys) & (xs > x0 - pad) & (xs < x1 + pad) & (ys > y0 - pad)
+                        & (ys < y1 + pad)]  # only what the camera sees: a long network has hundreds of cars
         corners = box_corners(log.x[k, present], log.y[k, present], log.heading[k, present],
                               log.length[present], log.width[present])  # [n, 4, 2]
         self._boxes.set_verts(list(corners))
         self._boxes.set_facecolor(list(self._colours[present]))
+        self._boxes.set_edgecolor(list(self._edges[present]))
+        self._boxes.set_linewidth(self._edge_widths[present])
         self._fronts.set_segments(list(corners[:, [0, 3]]))
         plan = _finite_rows(log.ego_plan[k])
         self._ego_plan.set_data(plan[:, 0], plan[:, 1])
@@ -134,7 +158,23 @@ class FrameRenderer:
         return "  ".join(parts)
 
     def render(self, k: int) -> np.ndarray:
-        """Frame k as an [H, W, 3] uint8 image."""
+        """Frame k as an [H, W, 3] uint8 image: the static background restored, the map and cursor drawn."""
         self._update(int(k))
-        self.canvas.draw()
+        if self._background is None:
+            self.canvas.draw()  # every artist not marked animated: legend, strip, band, score line
+            self._background = self.canvas.copy_from_bbox(self.fig.bbox)
+        else:
+            self.canvas.restore_region(self._background)
+        self.fig.draw_artist(self.ax)
+        self.strip.draw_animated()
         return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
+
+
+def plan_style(style: Style, who: str, dt: float) -> dict:
+    """Line2D keywords of a plan: solid with circles (ego) or dashed with triangles (adversary), a marker
+    each `plan_marker_every_s` of plan (plans are recorded at the step dt)."""
+    every = max(1, int(round(style.plan_marker_every_s / dt)))
+    colour, dash, marker = ((style.ego_plan, style.ego_plan_dash, style.ego_plan_marker) if who == "ego" else
+                            (style.adv_plan, style.adv_plan_dash, style.adv_plan_marker))
+    return dict(color=colour, lw=2.0, ls=(0, dash) if dash else "-", marker=marker, markevery=every, ms=5.0,
+                markeredgecolor=style.text, markeredgewidth=0.6, solid_capstyle="round", dash_capstyle="butt")

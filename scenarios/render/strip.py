@@ -2,13 +2,15 @@
 
 Curves and the band are drawn once; a frame moves the cursor and the guidance speed profile only.
 The band colours each step by what the nuPlan metrics see there: collision, TTC under the bound, fine,
-or no ego; the title line gives the run's final score and the multipliers that failed.
+or no ego; the title line gives the run's final score and the multipliers that failed. The band's key is
+in the figure's legend row (band_handles), not beside the title line, where a long score line ran into it.
 """
 from __future__ import annotations
 
 import numpy as np
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from scenarios.metrics._common import ego_overlaps
 from scenarios.metrics.ttc import TTC_BOUND, time_to_collision
@@ -17,6 +19,27 @@ from .data import RunView
 from .style import Style
 
 BAND_OK, BAND_TTC, BAND_COLLISION, BAND_ABSENT = 0, 1, 2, 3
+
+
+def band_handles(style: Style) -> list[Patch]:
+    """Legend entries of the status band."""
+    return [Patch(color=style.band_ok, label="band: ok"), Patch(color=style.band_ttc, label=f"TTC < {TTC_BOUND:g} s"),
+            Patch(color=style.band_collision, label="collision")]
+
+
+def fit_text(artist, width_px: float) -> None:
+    """Cut a figure text (with an ellipsis) until its drawn width fits `width_px`: measured, since the
+    monospace font matplotlib finds varies by machine."""
+    renderer = artist.figure.canvas.get_renderer()
+    full = artist.get_text()
+    lo, hi = 0, len(full)
+    if artist.get_window_extent(renderer).width <= width_px:
+        return
+    while lo < hi:  # the longest prefix that fits, ellipsis included
+        mid = (lo + hi + 1) // 2
+        artist.set_text(full[:mid] + "…")
+        lo, hi = (mid, hi) if artist.get_window_extent(renderer).width <= width_px else (lo, mid - 1)
+    artist.set_text(full[:lo] + "…")
 
 
 def status_band(view: RunView) -> np.ndarray:
@@ -59,14 +82,15 @@ class ScoreStrip:
         ax.set_facecolor("white")
         ax.plot(log.t, log.speed[:, e], color=style.ego, lw=1.4, label="ego speed")
         if a is not None:
-            ax.plot(log.t, log.speed[:, a], color=style.adversary, lw=1.2, label="adversary speed")
+            ax.plot(log.t, log.speed[:, a], color=style.adversary, lw=1.2, ls=(0, style.adv_plan_dash),
+                    label="adversary speed")
         vmax = np.nanmax(np.concatenate([log.speed[:, e], log.speed[:, a] if a is not None else []]))
         ax.set_xlim(t0, t1)
         ax.set_ylim(0.0, max(5.0, 1.15 * float(np.nan_to_num(vmax))))
-        ax.set_ylabel("m/s", fontsize=7, labelpad=1)
-        ax.tick_params(labelsize=7, pad=1, length=2)
-        (self._speed_guide,) = ax.plot([], [], color=style.guide_speed, lw=1.2, ls="--")
-        self._cursor = ax.axvline(t0, color=style.text, lw=1.0)
+        ax.set_ylabel("m/s", fontsize=style.font_pt, labelpad=1)
+        ax.tick_params(labelsize=style.font_pt, pad=1, length=2)
+        (self._speed_guide,) = ax.plot([], [], color=style.guide_speed, lw=1.2, ls="--", animated=True)
+        self._cursor = ax.axvline(t0, color=style.text, lw=1.0, animated=True)
         for ev in view.log.events:
             if "collision" in str(ev.get("kind", "")):
                 ax.axvline(float(ev["t"]), color=style.band_collision, lw=0.8, ls=":")
@@ -77,11 +101,14 @@ class ScoreStrip:
         band_ax.imshow(colours[status_band(view)][None], aspect="auto", interpolation="nearest",
                        extent=(t0 - 0.5 * log.dt, t1 + 0.5 * log.dt, 0, 1))
         band_ax.set_xlim(t0, t1)
-        fig.text(band_rect[0], band_rect[1] + band_rect[3] + 0.008, score_line(view.result), fontsize=7.5,
-                 color=style.text, family="monospace", va="bottom")
-        fig.text(band_rect[0] + band_rect[2], band_rect[1] + band_rect[3] + 0.008,
-                 "band: ok / TTC<%.2fs / collision" % TTC_BOUND, fontsize=6.5, color=style.text, ha="right",
-                 va="bottom")
+        self.title = fig.text(band_rect[0], band_rect[1] + band_rect[3] + 0.006, score_line(view.result),
+                              fontsize=style.font_pt, color=style.text, family="monospace", va="bottom")
+        fit_text(self.title, band_rect[2] * style.width_px)
+
+    def draw_animated(self) -> None:
+        """Draw the per-frame artists (cursor, guidance speed) over the restored static strip."""
+        self.ax.draw_artist(self._speed_guide)
+        self.ax.draw_artist(self._cursor)
 
     def update(self, k: int) -> None:
         log, ov = self.view.log, self.view.overlays

@@ -114,6 +114,22 @@ def by_factor(records: list[dict], factor: str) -> dict[str, dict]:
     return {lv: summarise([r for r in records if str(r["factors"].get(factor)) == lv]) for lv in levels}
 
 
+def row_cells(row: dict, mode: str) -> dict[str, str]:
+    """One table row's figures as text, unpadded (score, its CI half-width, percentages without the sign,
+    realism with its floor, ...): what format_table prints and the HTML report shows, so the two agree."""
+    m = row[mode]
+    adv_mode = mode == "adv"
+    return {"score": f"{m['score']:.2f}",
+            "ci": f"{m['score_ci95']:.2f}" if np.isfinite(m["score_ci95"]) else "",
+            "ttc": f"{m['ttc_in_bound_pct']:.0f}", "ego_at_fault": f"{m['ego_at_fault_pct']:.0f}",
+            "comfort": f"{m['comfort_pct']:.0f}",
+            "realism": _with_floor(m.get("realism"), m.get("realism_floor")) if adv_mode else "-",
+            "network": _with_floor(m.get("realism_network"), m.get("realism_floor_network")) if adv_mode else "-",
+            "pooled": f"{m['realism_pooled']['mean']:.2f}" if adv_mode and m.get("realism_pooled") else "-",
+            "ctrl": _num(m.get("controlled_s"), 1) if adv_mode else "-",
+            "adv_at_fault": f"{m['adversary_at_fault_pct']:.0f} %" if adv_mode and row["scenes"] else "-"}
+
+
 def format_table(summary: dict, title: str = "") -> str:
     """The layout of the paper's Table 2: planners x {No-Adv, Adv}; score as mean +- 95 % CI half-width."""
     head = (f"{'planner':<18} {'mode':<7} {'score (95% CI)':>15} {'TTC in bound':>13} {'ego at-fault':>13} "
@@ -122,17 +138,11 @@ def format_table(summary: dict, title: str = "") -> str:
     lines = ([title] if title else []) + [head, "-" * len(head)]
     for planner, row in summary.items():
         for mode, label in (("no_adv", "No-Adv"), ("adv", "Adv")):
-            m = row[mode]
-            adv_mode = mode == "adv"
-            real = _with_floor(m.get("realism"), m.get("realism_floor")) if adv_mode else "-"
-            net = _with_floor(m.get("realism_network"), m.get("realism_floor_network")) if adv_mode else "-"
-            pooled = f"{m['realism_pooled']['mean']:.2f}" if adv_mode and m.get("realism_pooled") else "-"
-            ctrl = _num(m.get("controlled_s"), 1) if adv_mode else "-"
-            adv = f"{m['adversary_at_fault_pct']:.0f} %" if adv_mode and row["scenes"] else "-"
-            ci = f"+-{m['score_ci95']:>5.2f}" if np.isfinite(m["score_ci95"]) else " " * 7
-            lines.append(f"{planner:<18} {label:<7} {m['score']:>7.2f} {ci} "
-                         f"{m['ttc_in_bound_pct']:>11.0f} % {m['ego_at_fault_pct']:>11.0f} % {m['comfort_pct']:>6.0f} % "
-                         f"{real:>15} {net:>15} {pooled:>7} {ctrl:>6} {adv:>13}")
+            c = row_cells(row, mode)
+            ci = f"+-{c['ci']:>5}" if c["ci"] else " " * 7
+            lines.append(f"{planner:<18} {label:<7} {c['score']:>7} {ci} "
+                         f"{c['ttc']:>11} % {c['ego_at_fault']:>11} % {c['comfort']:>6} % "
+                         f"{c['realism']:>15} {c['network']:>15} {c['pooled']:>7} {c['ctrl']:>6} {c['adv_at_fault']:>13}")
         lines.append(f"{'':<18} scenes {row['scenes']}, skipped (no candidate) {row['skipped']}"
                      + (f", failed {row['errors']}" if row["errors"] else ""))
     return "\n".join(lines)
