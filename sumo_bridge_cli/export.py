@@ -18,8 +18,8 @@ def add_parser(sub) -> None:
     p.add_argument("run", metavar="RUN", help="a run directory (of `sumo-bridge run`, or runs/<job>/adv of a batch)")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--background", choices=BACKGROUND_MODES, default="near",
-                   help=f"background vehicles to script: all, those within --radius of the ego at some step "
-                        f"(near, default) or none")
+                   help="background vehicles to script: all, those within --radius of the ego at some step "
+                        "(near, default) or none")
     p.add_argument("--radius", type=number(Bound(0.0, 1e5)), default=NEAR_RADIUS_M,
                    help=f"metres for --background near (default {NEAR_RADIUS_M:g})")
     p.set_defaults(func=execute)
