@@ -21,7 +21,7 @@ import numpy as np
 
 from planners.guidance.named import guidance_path
 from scenarios.batch import BatchOptions, parse_grid, plan, run_batch
-from scenarios.stress.table import by_kind, format_table, load_records, summarise
+from scenarios.stress.table import by_kind, format_table, summarise
 
 import bench_stress  # the same scenes and seeds as the stress bench
 
@@ -49,7 +49,21 @@ def strength_file(s: float, out: Path) -> str:
 
 
 def run_result(rec: dict, mode: str) -> dict:
-    return json.loads((Path(rec[mode]["run"]) / "result.json").read_text())
+    return json.loads((Path(rec["run_dir"]) / rec[mode]["run"] / "result.json").read_text())
+
+
+def stored_records(out: Path, hashes: set[str]) -> list[dict]:
+    """The stress records of this invocation's jobs, each with its job's run directory."""
+    from scenarios.batch.store import ResultStore
+    from scenarios.stress.table import records_from_rows
+
+    with ResultStore(out, create=False) as store:
+        rows = [r for r in store.rows() if r["config_hash"] in hashes]
+    recs = []
+    for r in rows:
+        for rec in records_from_rows([r]):
+            recs.append({**rec, "run_dir": str(out / r["run_dir"])})
+    return recs
 
 
 def costs(records: list[dict]) -> dict[str, dict]:
@@ -109,7 +123,7 @@ def main() -> None:
         run_batch(grid, BatchOptions(out=out, workers=args.workers))
         hashes |= {p.hash for p in plan(grid)}
     wall = time.perf_counter() - tic
-    records = load_records(out, hashes)
+    records = stored_records(out, hashes)
     print(format_table(summarise(records), "ego defence: all kinds"))
     kinds = by_kind(records)
     for kind, s in kinds.items():

@@ -8,8 +8,8 @@
     [guidance.dapse]           # DAPSEConfig fields, on top of a preset
     preset = "fast"
     [[guidance.energy]]
-    type = "lane_change"       # target_speed | speed_band | ttc | ttc_guard | lane_change | braking |
-                               # drivable_area | combined | collision
+    type = "lane_change"       # target_speed | speed_band | ttc | ttc_guard | headway | lane_change |
+                               # braking | drivable_area | combined | collision
     weight = 1.0
     agent = 1                  # model row of the adversary (1..10; 0 is the ego)
     trigger_distance = 30.0
@@ -33,7 +33,7 @@ from .dapse import PRESETS, DAPSEConfig
 from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
 from .named import guidance_path
-from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange, SpeedBand, TargetSpeed, TTCGuard, combined
+from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, HeadwayGuard, LaneChange, SpeedBand, TargetSpeed, TTCGuard, combined
 
 SAMPLERS = ("none", "dps", "dapse")
 
@@ -85,6 +85,7 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
                             "keep_in_lane": _real, "ramp_s": _real, "plan_dt": _real, "hold": _flag}),
     "collision": (CollisionAvoidance, {"margin": _real, "agent": _row, "lateral": _flag}),
     "ttc_guard": (TTCGuard, {"lead": _row, "lt": _real, "ld": _real, "v_min": _real, "lateral": _flag}),
+    "headway": (HeadwayGuard, {"d0": _real, "time_gap": _real, "lat_margin": _real, "cv_s": _real}),
     "speed_band": (SpeedBand, {"factor": _real, "half": _real, "margin": _real, "settle_s": _real, "rows": _rows}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),

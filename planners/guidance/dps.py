@@ -66,20 +66,26 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
     """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`.
 
     Only those rows' positions carry gradients: the other rows are the scene the energy reacts to, so
-    autograd builds no graph through them (the step on them was masked to zero anyway).
+    autograd builds no graph through them (the step on them was masked to zero anyway). A weighted sum of
+    position and speed energies takes each group's step in its own order (composition.Weighted.by_order).
     """
     idx = torch.as_tensor(sorted(set(int(r) for r in rows)), dtype=torch.long)
     m = traj_from_model(x0).detach()
-    order = getattr(energy, "order", 0)
+    groups = energy.by_order() if hasattr(energy, "by_order") else [(getattr(energy, "order", 0), energy)]
     for _ in range(inner):
-        with torch.enable_grad():
-            p = m[:, idx, :, :2].clone().requires_grad_(True)
-            pos = m[..., :2].index_copy(1, idx, p)
-            e = energy(torch.cat([pos, m[..., 2:]], -1), scene).sum()
-            (g,) = torch.autograd.grad(e, p, allow_unused=True)
-        if g is None:
+        delta, moved_any = None, False
+        for order, part in groups:
+            with torch.enable_grad():
+                p = m[:, idx, :, :2].clone().requires_grad_(True)
+                pos = m[..., :2].index_copy(1, idx, p)
+                e = part(torch.cat([pos, m[..., 2:]], -1), scene).sum()
+                (g,) = torch.autograd.grad(e, p, allow_unused=True)
+            if g is None:
+                continue
+            d = energy_step(g, lr, order, scene.dt, max_step, smooth_s)
+            delta, moved_any = d if delta is None else delta + d, True
+        if not moved_any:
             break
-        delta = energy_step(g, lr, order, scene.dt, max_step, smooth_s)
         moved = m[:, idx]
         m = m.index_copy(1, idx, torch.cat([moved[..., :2] + delta, moved[..., 2:]], -1))
     return traj_to_model(m)

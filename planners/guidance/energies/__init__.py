@@ -4,8 +4,9 @@ from .braking import Braking
 from .collision import CollisionAvoidance
 from .combined import combined
 from .drivable import DrivableArea
+from .headway import HeadwayGuard
 from .lane_change import LaneChange
 from .speed import SpeedBand, TargetSpeed
 from .ttc import TTC, TTCGuard
 
-__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "DrivableArea", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]
+__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "DrivableArea", "HeadwayGuard", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]

@@ -33,6 +33,11 @@ class CollisionAvoidance(Stateless):
     def rows(self) -> tuple[int, ...]:
         return (self.agent,)
 
+    @property
+    def order(self) -> int:
+        """Along the path only, the answer to a contact at 3 s is braking from now on: a velocity-level step."""
+        return 0 if self.lateral else 1
+
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
         others = neighbours(scene, (0, self.agent))
         if not others:
