@@ -56,3 +56,24 @@ def test_levels_and_presets():
     assert ts[0] == 1.0 and abs(ts[-1] - 0.02) < 1e-12 and all(a > b for a, b in zip(ts, ts[1:]))
     for p in PRESETS.values():
         DAPSEConfig(**p)
+
+
+# The "paper" preset (the paper's update as written, sized for a planner: 4 levels x 10 Langevin steps, absolute
+# eta = 1e-3, r_t = sigma/alpha uncapped, full noise) on the same toy, measured with 4000 samples (seed 0) and
+# stated in docs/guidance.md: 40 steps of size 1e-3 barely tilt the prior - the mean stays 0.54 from the tilted
+# mean and the covariance (sqrt of the determinant ratio) is 0.73 of the tilted one. The Tweedie variant above,
+# run to convergence, is exact.
+PAPER_TOY = {"mean_error": 0.54, "cov_ratio": 0.73}
+
+
+def test_paper_preset_errors_on_the_gaussian_toy_are_as_stated():
+    cov = torch.linalg.inv(torch.eye(2, dtype=torch.float64) / S0 ** 2 + BETA * A)
+    mean = cov @ (MU0 / S0 ** 2 + BETA * A @ C)
+    cfg = DAPSEConfig(**{**PRESETS["paper"], "beta": BETA})
+    g = torch.Generator().manual_seed(0)
+    x = dapse_sample(denoise, torch.randn(4000, 2, dtype=torch.float64, generator=g), energy, cfg, generator=g,
+                     clip_scale=1.0)
+    err = float((x.mean(0) - mean).norm())
+    ratio = float((torch.det(torch.cov(x.T)) / torch.det(cov)).sqrt())
+    assert err == pytest.approx(PAPER_TOY["mean_error"], abs=0.03)
+    assert ratio == pytest.approx(PAPER_TOY["cov_ratio"], abs=0.03)
