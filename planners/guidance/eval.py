@@ -3,7 +3,7 @@
 Held-out scenes are the validation shards of a data directory (whole simulations the model never saw).
 Per scene one initial noise is drawn and shared by every sampler, so "deviation from unguided" measures
 the guidance, not the sampling noise. Tasks and goals (issue 5):
-- target_speed (ego; none / DPS / DAPSE): band [f v0 - h, f v0 + h]; met if every speed over 0.5 s after
+- target_speed (ego; none / DPS / DAPSE fast, paper and default presets): band [f v0 - h, f v0 + h]; met if every speed over 0.5 s after
   settle_s lies inside the band;
 - lane_change (adversary = nearest neighbour 2-6 m beside the ego lane within 30 m; DPS, ramp_s 3 as the
   scenario library): met if it comes within 0.5 m of the ego lane centreline within the horizon;
@@ -130,6 +130,7 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
     idx = np.linspace(0, n - 1, min(cfg.scenes, n)).round().astype(int)
     rows: dict[tuple[str, str], dict[str, list]] = {}
     fast = replace(DAPSEConfig(**PRESETS["fast"]), beta=1.0)
+    paper, default = DAPSEConfig(**PRESETS["paper"]), DAPSEConfig(**PRESETS["default"])  # evaluated beside fast
     dps = DPSConfig(**DPS_PRESETS[cfg.dps_preset])
     fig_done = figure is None
 
@@ -156,7 +157,7 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
         def run(task, sampler, energy, goal, dapse_cfg=fast, trace=None, metric=None):
             energy.reset()
             energy.update(scene)
-            spec = GuidanceSpec(sampler, energy, dps, dapse_cfg)
+            spec = GuidanceSpec(sampler.split("-")[0], energy, dps, dapse_cfg)
             tic = time.perf_counter()
             x = guided_sample(spec, model, b, scene, torch.Generator().manual_seed(int(i)), x_T=x_T, trace=trace)
             ms = 1e3 * (time.perf_counter() - tic)
@@ -185,9 +186,9 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
             # towards, where half of them fall a hair outside the goal's band
             m = min(cfg.aim_margin, 0.5 * (hi - lo))
             mk = lambda: TargetSpeed(lo + m, hi - m, (0,), cfg.settle_s)
-            for sampler in ("dps", "dapse"):
+            for sampler, dcfg in (("dps", fast), ("dapse", fast), ("dapse-paper", paper), ("dapse-default", default)):
                 trace = DAPSETrace() if sampler == "dapse" and not fig_done else None
-                run("target_speed", sampler, mk(), speed_goal, trace=trace)
+                run("target_speed", sampler, mk(), speed_goal, dapse_cfg=dcfg, trace=trace)
                 if trace is not None:
                     _figure(figure, trace, scene, (lo, hi))
                     fig_done = True
