@@ -18,6 +18,7 @@ from scenarios.batch import BatchOptions, load_grid, run_batch
 from scenarios.report_html import build_html_report
 from scenarios.stress.table import load_records
 from sumo_bridge_cli.main import main
+from .cli_helpers import one_line_error
 
 pytestmark = pytest.mark.slow  # SUMO scenes and diffusion sampling: -m 'not slow' skips them
 
@@ -201,22 +202,16 @@ def test_the_page_opens_in_a_headless_browser(site, tmp_path):
     assert len(colours) > 50 and counts.max() < 0.9 * counts.sum()  # text, tables and the header, not blank
 
 
-def _one_line_error(capsys, argv, *words):
-    assert main(argv) == 2
-    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
-    assert len(err) == 1 and err[0].startswith("sumo-bridge: error:"), err
-    for w in words:
-        assert w in err[0], err[0]
 
 
 def test_bad_input_is_one_line_and_exit_2(batch, tmp_path, capsys):
-    _one_line_error(capsys, ["report", str(batch), "--max-gifs", "3"], "--max-gifs", "--html")
-    _one_line_error(capsys, ["report", str(batch), "--html", "--max-gifs", "-1"], "--max-gifs")
-    _one_line_error(capsys, ["report", str(tmp_path / "nope"), "--html"], "no results store")
+    one_line_error(capsys, ["report", str(batch), "--max-gifs", "3"], "--max-gifs", "--html")
+    one_line_error(capsys, ["report", str(batch), "--html", "--max-gifs", "-1"], "--max-gifs")
+    one_line_error(capsys, ["report", str(tmp_path / "nope"), "--html"], "no results store")
     blocker = tmp_path / "file"
     blocker.write_text("")
-    _one_line_error(capsys, ["report", str(batch), "--html", "-o", str(blocker)], "-o", "cannot write")
-    _one_line_error(capsys, ["stress", "--max-gifs", "2", "-o", str(tmp_path / "s")], "--max-gifs", "--html")
+    one_line_error(capsys, ["report", str(batch), "--html", "-o", str(blocker)], "-o", "cannot write")
+    one_line_error(capsys, ["stress", "--max-gifs", "2", "-o", str(tmp_path / "s")], "--max-gifs", "--html")
 
 
 def _records_with_hash(batch: Path) -> list[dict]:

@@ -22,6 +22,7 @@ from scenarios.scene import prepare_scene
 from sumo_bridge.observation import LaneSegments
 from sumo_bridge_cli.main import main
 from tests.test_metrics import make_log, track
+from .cli_helpers import one_line_error
 
 pytestmark = pytest.mark.slow
 
@@ -77,13 +78,6 @@ def write_osm(path: Path, motorway: bool = True) -> Path:
     return path
 
 
-def _one_line_error(capsys, args: list[str], *words: str) -> str:
-    assert main(args) == 2
-    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert len(err) == 1 and "Traceback" not in err[0], err
-    for w in words:
-        assert w in err[0], err[0]
-    return err[0]
 
 
 def test_lanemap_keeps_only_lanes_a_car_may_drive(mixed_net):
@@ -163,11 +157,11 @@ def edge_len(lm: LaneMap, edges: list[str]) -> list[float]:
 
 def test_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
     foot = write_osm(tmp_path / "foot.osm", motorway=False)
-    _one_line_error(capsys, ["run", "--network", str(foot), "--out", str(tmp_path)], "foot.osm", "no road")
+    one_line_error(capsys, ["run", "--network", str(foot), "--out", str(tmp_path)], "foot.osm", "no road")
     garbage = tmp_path / "garbage.osm"
     garbage.write_bytes(b"\x00\x01 not an osm file")
-    _one_line_error(capsys, ["run", "--network", str(garbage), "--out", str(tmp_path)], "garbage.osm", "netconvert")
-    _one_line_error(capsys, ["run", "--network", str(tmp_path / "missing.xodr"), "--out", str(tmp_path)],
+    one_line_error(capsys, ["run", "--network", str(garbage), "--out", str(tmp_path)], "garbage.osm", "netconvert")
+    one_line_error(capsys, ["run", "--network", str(tmp_path / "missing.xodr"), "--out", str(tmp_path)],
                     "missing.xodr")
     # a hand-written net of footpaths only: LaneMap refuses it on one line
     d = tmp_path / "paths"
@@ -175,7 +169,7 @@ def test_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
     (d / "p.nod.xml").write_text('<nodes><node id="a" x="0" y="0"/><node id="b" x="500" y="0"/></nodes>')
     (d / "p.edg.xml").write_text('<edges><edge id="p" from="a" to="b" allow="pedestrian bicycle"/></edges>')
     run_tool("netconvert", ["-n", "p.nod.xml", "-e", "p.edg.xml", "--no-warnings", "-o", "p.net.xml"], cwd=d)
-    _one_line_error(capsys, ["run", "--network", str(d / "p.net.xml"), "--out", str(tmp_path)], "no road",
+    one_line_error(capsys, ["run", "--network", str(d / "p.net.xml"), "--out", str(tmp_path)], "no road",
                     "passenger")
 
 

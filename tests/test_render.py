@@ -10,6 +10,7 @@ from scenarios.render import DEFAULT_STYLE, FrameRenderer, frame_steps, load_run
 from scenarios.render.camera import follow
 from sumo_bridge_cli.main import main
 from tests.render_helpers import make_run, with_adversary
+from .cli_helpers import one_line_error
 
 pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
 
@@ -144,21 +145,15 @@ def test_plots_on_synthetic_data(tmp_path):
     assert plots.mean_std([np.nan, 1.0, 3.0]) == (2.0, 1.0)
 
 
-def _one_line_error(capsys, argv, *words):
-    assert main(argv) == 2
-    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
-    assert len(err) == 1 and err[0].startswith("sumo-bridge: error:"), err
-    for w in words:
-        assert w in err[0], err[0]
 
 
 def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, capsys):
-    _one_line_error(capsys, ["render", str(tmp_path), "-o", str(tmp_path / "a.png")], "not a run directory")
-    _one_line_error(capsys, ["render", str(tmp_path / "nope"), "-o", str(tmp_path / "a.png")], "not a run directory")
-    _one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.mp4")], "unsupported", ".gif")
-    _one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.png"), "--at", "99"], "outside the run")
-    _one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.gif"), "--at", "1"], "--at")
+    one_line_error(capsys, ["render", str(tmp_path), "-o", str(tmp_path / "a.png")], "not a run directory")
+    one_line_error(capsys, ["render", str(tmp_path / "nope"), "-o", str(tmp_path / "a.png")], "not a run directory")
+    one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.mp4")], "unsupported", ".gif")
+    one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.png"), "--at", "99"], "outside the run")
+    one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.gif"), "--at", "1"], "--at")
     blocker = tmp_path / "file"
     blocker.write_text("")
-    _one_line_error(capsys, ["render", str(run_dir), "-o", str(blocker / "a.png")], "cannot write")
-    _one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.gif"), "--fps", "0"], "--fps")
+    one_line_error(capsys, ["render", str(run_dir), "-o", str(blocker / "a.png")], "cannot write")
+    one_line_error(capsys, ["render", str(run_dir), "-o", str(tmp_path / "a.gif"), "--fps", "0"], "--fps")
