@@ -107,6 +107,8 @@ def main() -> None:
     ap.add_argument("-o", "--out", default="runs/bench-defence")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="one seed per scenario (a smoke run)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per scenario (default: the stress bench's)")
+    ap.add_argument("--no-latency", action="store_true", help="skip the one-process latency check")
     args = ap.parse_args()
     split = lambda text: [p for p in text.split(",") if p]  # noqa: E731
     out = Path(args.out)
@@ -118,7 +120,8 @@ def main() -> None:
     for kind in split(args.kinds):
         names, seeds = bench_stress.PLAN[bench_stress.KINDS[kind]]
         grid = parse_grid({"name": "bench-defence", "grid": {"scenarios": names, "planners": planners,
-                                                              "guidance": levels, "seeds": 1 if args.quick else seeds}},
+                                                              "guidance": levels,
+                                                              "seeds": 1 if args.quick else args.seeds or seeds}},
                           out / "bench-defence.toml")
         run_batch(grid, BatchOptions(out=out, workers=args.workers))
         hashes |= {p.hash for p in plan(grid)}
@@ -166,7 +169,7 @@ def main() -> None:
             for name, value, ok in checks:
                 print(f"  {'met ' if ok else 'MISS'} {name}: {value}")
     print(f"\nbatch wall {wall / 60:.1f} min ({args.workers} workers)")
-    lat = one_process_latency(planners, [None, "defend"])
+    lat = {} if args.no_latency else one_process_latency(planners, [None, "defend"])
     print("one process, same nominal scene: " + ", ".join(f"{k} {v:.0f} ms" for k, v in lat.items()))
     (out / "bench_summary.json").write_text(json.dumps({"by_kind": kinds, "latency_one_process": lat}, indent=2,
                                                        default=float))
