@@ -70,6 +70,8 @@ def costs(records: list[dict]) -> dict[str, dict]:
     """Per planner label: progress (m, No-Adv and Adv), plan latency (ms per call, No-Adv runs), min TTC."""
     out: dict[str, dict] = {}
     for r in records:
+        if "no_adv" not in r:  # skipped: no adversary candidate
+            continue
         d = out.setdefault(r["planner"], {"progress_no_adv": [], "progress_adv": [], "plan_ms": [], "min_ttc_adv": []})
         no = run_result(r, "no_adv")
         d["progress_no_adv"].append(no["metrics"]["ego_progress_m"])

@@ -93,6 +93,24 @@ def test_along_path_keeps_only_the_tangential_gradient():
     assert CollisionAvoidance(lateral=False).order == 1 and CollisionAvoidance().order == 0
 
 
+def test_a_braking_step_on_a_curve_stays_on_the_path():
+    """Velocity steps integrate into chords; a tangential energy's waypoints stay on their own arc."""
+    R, T = 150.0, 80
+    sc = scene([(0, 0), (0, 0)], [25.0, 18.0])
+    s_ego = 25.0 * 0.1 * torch.arange(1, T + 1, dtype=torch.float64)
+    s_nb = 15.0 + 18.0 * 0.1 * torch.arange(1, T + 1, dtype=torch.float64)
+    arc = lambda s: torch.stack([R * torch.sin(s / R), R - R * torch.cos(s / R)], -1)  # noqa: E731
+    sc.current[1, :2] = arc(torch.tensor([15.0], dtype=torch.float64))[0]
+    h = lambda s: torch.stack([torch.cos(s / R), torch.sin(s / R)], -1)  # noqa: E731
+    traj = torch.cat([torch.stack([arc(s_ego), arc(s_nb)])[None], torch.stack([h(s_ego), h(s_nb)])[None]], -1)
+    e = HeadwayGuard(cv_s=0.0)
+    out = traj_from_model(guidance_step(traj_to_model(traj), e, sc, (0,), 0.3, inner=3, max_step=4.0))
+    assert float(e(out, sc)) < float(e(traj, sc))
+    moved = (out[0, 0, :, :2] - traj[0, 0, :, :2]).norm(dim=-1)
+    off_arc = ((out[0, 0, :, :2] - torch.tensor([0.0, R], dtype=torch.float64)).norm(dim=-1) - R).abs()
+    assert moved.max() > 3.0 and off_arc.max() < 0.1  # metres back along the arc, centimetres off it
+
+
 def test_mixed_orders_step_each_group_in_its_own_order():
     """Lane keeping (positions) with a speed band (velocities): stepped together in velocities, the lane
     residual integrates into a lateral overshoot; per group, both energies go down."""
@@ -101,7 +119,7 @@ def test_mixed_orders_step_each_group_in_its_own_order():
     lane, band = LaneChange(0, always=True), SpeedBand(factor=0.8, half=1.0, margin=0.0)
     band.update(sc)
     both = Weighted([(1.0, lane), (1.0, band)])
-    assert [o for o, _ in both.by_order()] == [0, 1]
+    assert [k for k, _ in both.by_order()] == [(0, False), (1, False)]
     out = traj_from_model(guidance_step(traj_to_model(traj), both, sc, (0,), 0.3))
     for e in (lane, band):
         assert float(e(out, sc)) < float(e(traj, sc))

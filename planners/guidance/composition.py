@@ -33,11 +33,13 @@ class Weighted:
         """1 if any term is a velocity-level energy (samplers then step in velocities)."""
         return max((getattr(e, "order", 0) for _, e in self.terms), default=0)
 
-    def by_order(self) -> "list[tuple[int, Weighted]]":
-        """The terms grouped by the order their steps are taken in: a position energy with a gradient on every
-        waypoint (lane keeping) stepped in velocities integrates T gradients into a lateral overshoot."""
-        orders = sorted({getattr(e, "order", 0) for _, e in self.terms})
-        return [(o, Weighted([(w, e) for w, e in self.terms if getattr(e, "order", 0) == o])) for o in orders]
+    def by_order(self) -> "list[tuple[tuple[int, bool], Weighted]]":
+        """The terms grouped by how their steps are taken: (order, tangential). A position energy with a gradient
+        on every waypoint (lane keeping) stepped in velocities integrates T gradients into a lateral overshoot;
+        a tangential one (the ego defence) moves each waypoint along its own path only."""
+        key = lambda e: (getattr(e, "order", 0), bool(getattr(e, "tangential", False)))  # noqa: E731
+        keys = sorted({key(e) for _, e in self.terms})
+        return [(k, Weighted([(w, e) for w, e in self.terms if key(e) == k])) for k in keys]
 
     def update(self, scene: Scene) -> None:
         for _, e in self.terms:

@@ -21,7 +21,7 @@ from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
 from .common import energy_step, recompute_headings
-from .energies.base import Energy, Scene
+from .energies.base import Energy, Scene, unit_headings
 
 
 @dataclass
@@ -71,10 +71,11 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
     """
     idx = torch.as_tensor(sorted(set(int(r) for r in rows)), dtype=torch.long)
     m = traj_from_model(x0).detach()
-    groups = energy.by_order() if hasattr(energy, "by_order") else [(getattr(energy, "order", 0), energy)]
+    groups = energy.by_order() if hasattr(energy, "by_order") else \
+        [((getattr(energy, "order", 0), bool(getattr(energy, "tangential", False))), energy)]
     for _ in range(inner):
         delta, moved_any = None, False
-        for order, part in groups:
+        for (order, tangential), part in groups:
             with torch.enable_grad():
                 p = m[:, idx, :, :2].clone().requires_grad_(True)
                 pos = m[..., :2].index_copy(1, idx, p)
@@ -82,13 +83,41 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
                 (g,) = torch.autograd.grad(e, p, allow_unused=True)
             if g is None:
                 continue
-            d = energy_step(g, lr, order, scene.dt, max_step, smooth_s)
+            if tangential:  # a step in arc length along the waypoints' own path (a chord would leave a curve)
+                d = slide_step(m, scene, idx, g, lr, order, max_step, smooth_s)
+            else:
+                d = energy_step(g, lr, order, scene.dt, max_step, smooth_s)
             delta, moved_any = d if delta is None else delta + d, True
         if not moved_any:
             break
         moved = m[:, idx]
         m = m.index_copy(1, idx, torch.cat([moved[..., :2] + delta, moved[..., 2:]], -1))
     return traj_to_model(m)
+
+
+def slide_along(path: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Points at arc lengths s [..., T] along polylines path [..., T+1, 2] (linear, extrapolated past the end)."""
+    seg = path[..., 1:, :] - path[..., :-1, :]
+    length = seg.norm(dim=-1)
+    cum = torch.cat([torch.zeros_like(length[..., :1]), torch.cumsum(length, -1)], -1)
+    s = s.clamp(min=0.0)
+    i = (torch.searchsorted(cum.contiguous(), s.contiguous()) - 1).clamp(0, seg.shape[-2] - 1)
+    frac = (s - cum.gather(-1, i)) / length.gather(-1, i).clamp(min=1e-9)
+    return path.gather(-2, i[..., None].expand(*i.shape, 2)) + frac[..., None] * seg.gather(-2, i[..., None].expand(*i.shape, 2))
+
+
+def slide_step(m: torch.Tensor, scene: Scene, idx: torch.Tensor, g: torch.Tensor, lr: float, order: int,
+               max_step: float, smooth_s: float) -> torch.Tensor:
+    """The explicit step of a tangential energy taken on each row's arc length: the gradient's tangential part
+    (a scalar per waypoint) is stepped as energy_step does, and each waypoint slides along the polyline
+    through the current position and the waypoints by that much."""
+    h = unit_headings(m, scene, idx.tolist())
+    gs = (g * h).sum(-1, keepdim=True)
+    ds = energy_step(torch.cat([gs, torch.zeros_like(gs)], -1), lr, order, scene.dt, max_step, smooth_s)[..., 0]
+    cur = scene.current[idx, :2].to(m)[None, :, None].expand(m.shape[0], -1, 1, -1)
+    path = torch.cat([cur, m[:, idx, :, :2]], 2)
+    s0 = torch.cumsum((path[..., 1:, :] - path[..., :-1, :]).norm(dim=-1), -1)
+    return slide_along(path, s0 + ds) - m[:, idx, :, :2]
 
 
 def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: Scene, cfg: DPSConfig = DPSConfig(),

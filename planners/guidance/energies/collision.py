@@ -38,6 +38,10 @@ class CollisionAvoidance(Stateless):
         """Along the path only, the answer to a contact at 3 s is braking from now on: a velocity-level step."""
         return 0 if self.lateral else 1
 
+    @property
+    def tangential(self) -> bool:
+        return not self.lateral
+
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
         others = neighbours(scene, (0, self.agent))
         if not others:

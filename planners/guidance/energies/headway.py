@@ -40,6 +40,7 @@ class HeadwayGuard(Stateless):
     cv_s: float = 3.0
     rows: tuple[int, ...] = (0,)
     order = 1  # a function of the ego's speed profile: the samplers step in velocities
+    tangential = True  # ... along the ego's own path (base.along_path)
 
     def __post_init__(self) -> None:
         if self.d0 < 0 or self.time_gap < 0 or self.cv_s < 0:

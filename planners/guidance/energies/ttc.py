@@ -106,6 +106,10 @@ class TTCGuard(Stateless):
     rows: tuple[int, ...] = (0,)
     order = 1
 
+    @property
+    def tangential(self) -> bool:
+        return not self.lateral
+
     def __post_init__(self) -> None:
         if self.lt <= 0 or self.ld <= 0 or self.v_min <= 0:
             raise ValueError("ttc_guard: lt, ld and v_min must be > 0")
