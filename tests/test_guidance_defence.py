@@ -145,7 +145,7 @@ def test_presets_by_name_and_bad_names():
     assert guidance_path("defend").name == "defend.toml"
     spec = load_guidance("defend")
     assert spec.sampler == "dps" and set(spec.energy.rows) == {0}  # the ego's row only
-    with pytest.raises(UserError, match="neither a file nor a preset; presets: .*defend"):
+    with pytest.raises(UserError, match="guidance file defnd does not exist and is not a preset name; presets: .*defend"):
         guidance_path("defnd")
     with pytest.raises(UserError, match="lateral = 'no'.*wrong type"):
         from planners.guidance.config import parse_guidance

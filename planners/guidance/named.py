@@ -23,4 +23,5 @@ def guidance_path(value: str | Path, base_dir: Path | None = None) -> Path:
     preset = PRESET_DIR / f"{value}.toml"
     if "/" not in str(value) and preset.is_file():
         return preset
-    raise UserError(f"guidance {str(value)!r} is neither a file nor a preset; presets: {', '.join(preset_names())}")
+    raise UserError(f"guidance file {value} does not exist and is not a preset name; presets: "
+                    f"{', '.join(preset_names())}")
