@@ -1,8 +1,8 @@
 """Headway guard for the ego: keep a time gap to whatever will be in front of it, as IDM's desired gap does.
 
 Per neighbour j and step k: lon, lat = neighbour minus ego box centre in the ego's frame at k (its sampled
-heading channels). A neighbour is in front when 0 < lon and |lat| < (W_ego + W_j)/2 + lat_margin (soft edge, no
-gradient through the indicator); then the gap lon - (L_ego + L_j)/2 must reach d0 + time_gap * v_ego(k).
+heading channels). A neighbour is in front when 0 < lon and |lat| < (W_ego + W_j)/2 + lat_margin (a hard
+indicator, no gradient through it); then the gap lon - (L_ego + L_j)/2 must reach d0 + time_gap * v_ego(k).
 E = sum_j mean_k in_front * relu(required - gap)^2. Two hypotheses of where each neighbour goes: its row of
 the ego's own joint sample, and its observed velocity held for `cv_s` seconds - the model's prediction lags a
 cut-in that the neighbour's lateral velocity already shows. Nothing else is read: no roles, no identities.
@@ -19,14 +19,16 @@ from .ttc import neighbours
 
 
 def headway_deficit(ego: torch.Tensor, heading: torch.Tensor, v_ego: torch.Tensor, others: torch.Tensor,
-                    half_w: torch.Tensor, half_l: torch.Tensor, d0: float, time_gap: float, lat_margin: float,
-                    edge: float = 0.1) -> torch.Tensor:
+                    half_w: torch.Tensor, half_l: torch.Tensor, d0: float, time_gap: float,
+                    lat_margin: float) -> torch.Tensor:
     """Energy [B] from ego box centres [B, T, 2], unit headings [B, T, 2] (detached), speeds [B, T], neighbour
     centres [B, N, T, 2] and the pair's half widths / half lengths [N]."""
     d = others - ego[:, None]
     lon = (d * heading[:, None]).sum(-1)
     lat = d[..., 1] * heading[:, None, :, 0] - d[..., 0] * heading[:, None, :, 1]
-    inside = torch.sigmoid((half_w[None, :, None] + lat_margin - lat.abs()) / edge) * (lon > 0)
+    # a hard corridor: any soft edge leaks - times a squared deficit of ~25 m, a car beside the ego in the next
+    # lane (|lat| ~ 3 m) brakes it to a stop in dense traffic (measured: No-Adv 94 -> 66)
+    inside = ((lat.abs() < half_w[None, :, None] + lat_margin) & (lon > 0)).to(lon.dtype)
     required = d0 + time_gap * v_ego[:, None]
     deficit = torch.relu(required - (lon - half_l[None, :, None]))
     return (inside.detach() * deficit ** 2).mean(-1).sum(-1)
