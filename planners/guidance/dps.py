@@ -74,7 +74,7 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
     groups = energy.by_order() if hasattr(energy, "by_order") else \
         [((getattr(energy, "order", 0), bool(getattr(energy, "tangential", False))), energy)]
     for _ in range(inner):
-        delta, moved_any = None, False
+        delta = None
         for (order, tangential), part in groups:
             with torch.enable_grad():
                 p = m[:, idx, :, :2].clone().requires_grad_(True)
@@ -87,8 +87,8 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
                 d = slide_step(m, scene, idx, g, lr, order, max_step, smooth_s)
             else:
                 d = energy_step(g, lr, order, scene.dt, max_step, smooth_s)
-            delta, moved_any = d if delta is None else delta + d, True
-        if not moved_any:
+            delta = d if delta is None else delta + d
+        if delta is None:
             break
         moved = m[:, idx]
         m = m.index_copy(1, idx, torch.cat([moved[..., :2] + delta, moved[..., 2:]], -1))
