@@ -21,6 +21,7 @@ from networks.errors import UserError
 from networks.lanewalk import walk
 from networks.permissions import EGO_VCLASS, check_vclass, describe, normalise
 from networks.polylines import SegmentTable, best_per_point
+from networks.signals import SignalLinks
 
 SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local
 BOUNDARY_SEGMENT_MAX = 2.0  # m, for the drivable-area boundary
@@ -120,6 +121,14 @@ def _drivable(lanes: list, vclass: str) -> list[bool]:
     return [ok[lane.getID()] for lane in lanes]
 
 
+def _signal_links(rows: list[tuple[int, int, str, int]]) -> SignalLinks:
+    if not rows:
+        return SignalLinks.empty()
+    via, approach, tls, link = zip(*sorted(rows))
+    return SignalLinks(np.array(via, dtype=np.intp), np.array(approach, dtype=np.intp), tuple(tls),
+                       np.array(link, dtype=np.intp))
+
+
 def _as_points(xy: np.ndarray) -> np.ndarray:
     return np.asarray(xy, dtype=float).reshape(-1, 2)
 
@@ -149,6 +158,7 @@ class LaneMap:
     edge_types: list[str] = field(default_factory=list)  # [E] SUMO edge type ('' where none; OSM: highway.*)
     lefthand: bool = False  # left-hand traffic (the net's root says lefthand="true")
     other_lanes: OtherLanes | None = None  # lanes vclass may not drive
+    signals: SignalLinks = field(default_factory=SignalLinks.empty)  # signalised connections (via lanes)
     index: dict[str, int] = field(init=False, repr=False)
     edge_index: dict[str, int] = field(init=False, repr=False)
     heading_start: np.ndarray = field(init=False, repr=False)  # [L] lane direction at s = 0
@@ -218,12 +228,15 @@ class LaneMap:
         if lefthand:  # SUMO's lane 0 is at the kerb, on the left: index + 1 lies to the right
             left, right = right, left
         succ: list[set[int]] = [set() for _ in range(n)]
+        signal_rows: list[tuple[int, int, str, int]] = []
         for i, lane in enumerate(lanes):
             for conn in lane.getOutgoing():
                 via = conn.getViaLaneID()
                 target = via if via else conn.getToLane().getID()
                 if target in lane_pos:
                     succ[i].add(lane_pos[target])
+                    if via and conn.getTLSID() and conn.getTLLinkIndex() >= 0:
+                        signal_rows.append((lane_pos[via], i, conn.getTLSID(), int(conn.getTLLinkIndex())))
         pred: list[list[int]] = [[] for _ in range(n)]
         for i, targets in enumerate(succ):
             for j in targets:
@@ -265,6 +278,7 @@ class LaneMap:
                 width=np.array([lane.getWidth() for lane in dropped], dtype=float),
                 centerlines=[np.asarray(lane.getShape(), dtype=float)[:, :2] for lane in dropped],
             ),
+            signals=_signal_links(signal_rows),
         )
 
     # --- per-lane accessors -----------------------------------------------------------------

@@ -2,7 +2,8 @@
 
 Follows the centreline of the lane it is in along the route, with the Intelligent Driver Model
 against the nearest leader found ahead on that path. Its plan is an IDM rollout over the horizon
-with the leader at constant speed, returned in the ego frame.
+with the leader at constant speed, returned in the ego frame. A red light on the path ahead (or an
+amber one it can still stop for) is a standing leader at the stop line.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from networks.polyline import Polyline
+from networks.signals import RED, YELLOW
 from sumo_bridge.observation import Observation
 from sumo_bridge.planner import PLAN_HORIZON_S, PlannerContext
 from sumo_bridge.trajectory import Trajectory
@@ -28,6 +30,7 @@ class IDMParams:
     speed_factor: float = 1.0  # target = speed limit x factor
     target_speed: float | None = None  # fixed target (m/s), overrides the speed limit
     lateral_time: float = 1.5  # s to return onto the lane centre
+    amber_decel: float = 3.0  # m/s^2: an amber light is stopped for when this braking stops the ego before the line
 
 
 def idm_accel(v: np.ndarray, v0: float, gap: np.ndarray, dv: np.ndarray, p: IDMParams) -> np.ndarray:
@@ -45,9 +48,10 @@ class IDMPlanner:
         self.ctx = context
         self.lm = context.lanemap
         self.route = set(int(i) for i in context.route_lanes)
+        self.signal_row = self.lm.signals.lane_row(self.lm.n_lanes)
 
-    def _path(self, obs: Observation, speed: float) -> tuple[Polyline, float, float]:
-        """The centreline ahead of the ego's current lane, its speed limit and its width."""
+    def _path(self, obs: Observation, speed: float) -> tuple[Polyline, float, float, list[int]]:
+        """The centreline ahead of the ego's current lane, its speed limit, its width and its lanes."""
         lm, ox, oy, oh = self.lm, *obs.origin
         centre = np.array([[ox + self.ctx.vehicle.center_offset * np.cos(oh),
                             oy + self.ctx.vehicle.center_offset * np.sin(oh)]])
@@ -59,15 +63,18 @@ class IDMPlanner:
         pts = np.vstack([lm.centerline(i) for i in lanes])
         behind = lm.centerline(lanes[0])[:2]
         back = behind[0] - 50.0 * (behind[1] - behind[0]) / max(np.linalg.norm(behind[1] - behind[0]), 1e-9)
-        return Polyline(np.vstack([back, pts])), float(lm.speed_limit[lane]), float(lm.width[lane])
+        return Polyline(np.vstack([back, pts])), float(lm.speed_limit[lane]), float(lm.width[lane]), lanes
 
     def plan(self, obs: Observation) -> Trajectory:
         p, dt = self.p, self.ctx.dt
         v = float(obs.ego_state[0])
-        path, limit, width = self._path(obs, v)
+        path, limit, width, lanes = self._path(obs, v)
         s0, d0 = path.project(obs.origin[None, :2])
         s0, d0 = float(s0[0]), float(d0[0])
         gap, v_lead = self._leader(obs, path, s0, 0.5 * width)
+        stop = self._stop_line(obs, path, s0, lanes, v)
+        if stop < gap:
+            gap, v_lead = stop, 0.0
         n = int(round(self.horizon / dt))
         s, speed = np.empty(n + 1), np.empty(n + 1)
         s[0], speed[0] = s0, v
@@ -88,6 +95,26 @@ class IDMPlanner:
         heading = heading + np.arctan2(np.gradient(d), ds)
         heading[0] = obs.origin[2]
         return Trajectory(t, xy[:, 0], xy[:, 1], np.unwrap(heading), "world", speed).to_ego(*obs.origin)
+
+    def _stop_line(self, obs: Observation, path: Polyline, s0: float, lanes: list[int], v: float) -> float:
+        """Gap from the ego front to the first stop line ahead whose light says stop (inf: none)."""
+        if not len(obs.signals) or len(obs.signals) != len(self.lm.signals):
+            return np.inf
+        row = self.signal_row
+        front = self.ctx.vehicle.front_length
+        for lane in lanes[1:]:
+            k = row[lane]
+            if k < 0:
+                continue
+            s_line = float(path.project(self.lm.centerline(lane)[:1])[0][0])
+            gap = s_line - s0 - front
+            if gap < 0.0:
+                continue  # already over this line: clear the junction
+            state = obs.signals[k]
+            if state == RED or (state == YELLOW and gap >= v * v / (2.0 * self.p.amber_decel)):
+                return gap
+            return np.inf  # the next light lets the ego go; later lights are looked at when nearer
+        return np.inf
 
     def _leader(self, obs: Observation, path: Polyline, s0: float, lane_half: float) -> tuple[float, float]:
         """(bumper gap from the ego front, leader speed along the path) of the nearest vehicle ahead in lane."""

@@ -98,7 +98,7 @@ class ClosedLoop:
         self.builder, self.route_lanes, self.config = builder, np.asarray(route_lanes), config
         self.params: VehicleParams = ego.params
         self.dt = session.config.step_length
-        self.history = AgentHistory(self.dt)
+        self.history = AgentHistory(self.dt, num_signals=len(lanemap.signals))
         self.events: list[dict] = []
         self.timings = StepTimings()
         self._collided: set[str] = set()
@@ -156,7 +156,7 @@ class ClosedLoop:
                 break
             for agent in agents:  # our state is the truth for the controlled vehicles, SUMO only echoes it
                 agent.overwrite(states)
-            self.history.append(self.session.time - t0, states)
+            self.history.append(self.session.time - t0, states, self.session.read_signals(self.lanemap.signals))
             hit = self._check_collisions(states, k * dt)
             if hit and cfg.stop_on_collision:
                 end_reason = "collision"
@@ -217,7 +217,7 @@ class ClosedLoop:
         ids = np.array(self.history.ids)
         role = np.full(len(ids), ROLE_BACKGROUND, np.int8)
         T = len(h["t"])
-        extras = {}
+        extras = {"signal_state": h["signals"]} if h["signals"].shape[1] else {}
         events = list(self.events)
         for agent in agents:
             if agent is not ego and agent.vehicle_id in self.history.column:

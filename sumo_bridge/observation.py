@@ -4,6 +4,8 @@ ONE builder makes them, live in the closed loop and offline from recorded logs, 
 closed loop never disagree about features. Sizes are defaults; models store their configuration.
 Lanes are cut into short segments (nuPlan lanes are tens of metres long; a SUMO highway lane may be
 kilometres), pre-sampled once per network, so a call is a distance sort plus a frame transform.
+A signalised junction lane's traffic-light one-hot is the history's state of its link at that step
+(networks.signals); every other lane's is "unknown", as nuPlan marks lanes no light controls.
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import numpy as np
 
 from networks.lanemap import LaneMap
 from networks.routes import intended_lanes
+from networks.signals import UNKNOWN
 
 from .frames import into_frame, points_out_of, rotate_into, vectors_into
 from .history import AgentHistory
@@ -63,6 +66,9 @@ class Observation:
     origin: np.ndarray  # [3] world x, y, heading of the ego rear axle: the ego -> world transform
     time: float = 0.0
     config: ObservationConfig = field(default_factory=ObservationConfig)
+    # [K] light state of each of the network's signalised links now (networks.signals; the lane one-hots
+    # show the same): rule-based planners read it, as nuPlan planners read the traffic-light status
+    signals: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
 
     def to_world(self, xy: np.ndarray) -> np.ndarray:
         """Ego-frame points [..., 2] -> world frame."""
@@ -77,6 +83,7 @@ class LaneSegments:
     left: np.ndarray  # [S, P, 2] offset centre -> left boundary
     lane: np.ndarray  # [S] lane index
     speed_limit: np.ndarray  # [S]
+    signal: np.ndarray  # [S] row of the lane in lanemap.signals, -1 where no light controls it
 
     @classmethod
     def from_lanemap(cls, lm: LaneMap, segment_length: float, n_points: int) -> "LaneSegments":
@@ -92,7 +99,8 @@ class LaneSegments:
                 lefts.append(np.stack([-np.sin(heading), np.cos(heading)], -1) * half)
                 lanes.append(i)
                 limits.append(lm.speed_limit[i])
-        return cls(np.array(pts), np.array(lefts), np.array(lanes), np.array(limits))
+        lanes = np.array(lanes)
+        return cls(np.array(pts), np.array(lefts), lanes, np.array(limits), lm.signals.lane_row(lm.n_lanes)[lanes])
 
 
 def observed_route(config: ObservationConfig, lanemap: LaneMap, xy: np.ndarray, heading: np.ndarray,
@@ -143,9 +151,11 @@ class ObservationBuilder:
         c, s = np.cos(hh), np.sin(hh)
 
         agents, agent_mask, agent_ids = self._neighbors(cfg, history, step, ego_col, origin, c, s, exclude, first)
-        lanes, lane_mask, limits = self._lanes(cfg, segments, np.arange(len(segments.lane)), cfg.num_lanes, origin, c, s)
+        lights = self._light_codes(history, step, segments)
+        lanes, lane_mask, limits = self._lanes(cfg, segments, np.arange(len(segments.lane)), cfg.num_lanes, origin, c, s,
+                                               lights)
         route_seg = np.flatnonzero(np.isin(segments.lane, route_lanes))
-        route, route_mask, _ = self._lanes(cfg, segments, route_seg, cfg.num_route_lanes, origin, c, s)
+        route, route_mask, _ = self._lanes(cfg, segments, route_seg, cfg.num_route_lanes, origin, c, s, lights)
         if ego_state is None:
             ego_state = self._ego_state_from_history(history, step, ego_col)
         return Observation(
@@ -153,7 +163,8 @@ class ObservationBuilder:
             lanes=lanes, lanes_speed_limit=limits[:, None], lanes_has_speed_limit=(limits > 0)[:, None],
             lane_mask=lane_mask, route_lanes=route, route_mask=route_mask,
             static_objects=np.zeros((cfg.num_static, STATIC_FEATURES)), static_mask=np.zeros(cfg.num_static, bool),
-            ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg)
+            ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg,
+            signals=self._link_codes(history, step))
 
     def _neighbors(self, cfg, history, step, ego_col, origin, c, s, exclude, first=()):
         d = history.data
@@ -187,8 +198,23 @@ class ObservationBuilder:
         mask[:n] = True
         return out, mask, [history.ids[k] for k in cols]
 
+    def _link_codes(self, history: AgentHistory, step: int) -> np.ndarray:
+        """[K] the links' light states at `step` (all UNKNOWN when the history holds none for this network)."""
+        k = len(self.lanemap.signals)
+        if history.signals.shape[1] != k:
+            return np.full(k, UNKNOWN, dtype=np.int8)
+        return history.signals[step].copy()
+
+    def _light_codes(self, history: AgentHistory, step: int, seg: LaneSegments) -> np.ndarray:
+        """[S] each segment's light state at `step` (UNKNOWN on lanes no light controls)."""
+        out = np.full(len(seg.lane), UNKNOWN, dtype=np.intp)
+        signalised = seg.signal >= 0
+        if signalised.any():
+            out[signalised] = self._link_codes(history, step)[seg.signal[signalised]]
+        return out
+
     @staticmethod
-    def _lanes(cfg, seg, candidates: np.ndarray, limit: int, origin, c, s):
+    def _lanes(cfg, seg, candidates: np.ndarray, limit: int, origin, c, s, lights: np.ndarray):
         out = np.zeros((limit, cfg.lane_points, LANE_FEATURES))
         speed = np.zeros(limit)
         mask = np.zeros(limit, bool)
@@ -202,7 +228,7 @@ class ObservationBuilder:
             direction = np.diff(xy, axis=1, append=xy[:, -1:] + (xy[:, -1:] - xy[:, -2:-1]))
             left = vectors_into(seg.left[chosen], c, s)
             out[:n, :, 0:2], out[:n, :, 2:4], out[:n, :, 4:6], out[:n, :, 6:8] = xy, direction, left, -left
-            out[:n, :, 11] = 1.0  # traffic light unknown: no signal state yet
+            out[np.arange(n), :, 8 + lights[chosen]] = 1.0  # the light's one-hot, alike on every point of a segment
             speed[:n] = seg.speed_limit[chosen]
             mask[:n] = True
         return out, mask, speed

@@ -40,7 +40,8 @@ class RunLog:
     ego_steer: np.ndarray  # [T] front-wheel angle, rad
     ego_params: VehicleParams = field(default_factory=VehicleParams)
     events: list[dict] = field(default_factory=list)  # {"t": s, "kind": str, ...}, JSON-serialisable
-    # optional recordings by name (adv_plan [T,H,3], neighbor_pred [T,M,H,2], guide_path, guide_speed, ...)
+    # optional recordings by name (adv_plan [T,H,3], neighbor_pred [T,M,H,2], guide_path, guide_speed,
+    # signal_state [T,K] int8: the network's signalised links, networks.signals, ...)
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property

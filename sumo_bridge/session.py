@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from networks.errors import UserError
+from networks.signals import SignalLinks
 from networks.sumo_tools import find_tool
 
 from .states import VehicleStates
@@ -115,3 +116,10 @@ class SumoSession:
         heading = sumo_angle_to_yaw(ang)
         cx, cy = front_to_center(fx, fy, heading, ln)
         return VehicleStates(ids, cx, cy, heading, spd, acc, ln, wd)
+
+    def read_signals(self, links: SignalLinks) -> np.ndarray:
+        """[K] state codes of the network's signalised links (networks.signals), one getter per light."""
+        if not len(links):
+            return np.zeros(0, dtype=np.int8)
+        tl = self.api.trafficlight
+        return links.codes({tls: tl.getRedYellowGreenState(tls) for tls in links.lights})

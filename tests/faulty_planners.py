@@ -95,3 +95,10 @@ class Slow(IDMPlanner):
     def plan(self, obs):
         time.sleep(0.1)
         return super().plan(obs)
+
+
+class RunsRedLights(IDMPlanner):
+    """IDM that never looks at the traffic lights."""
+
+    def _stop_line(self, obs, path, s0, lanes, v):
+        return np.inf

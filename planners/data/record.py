@@ -42,7 +42,7 @@ def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> 
     demand = Demand(route_edges=main, edge_lengths=lengths, edge_lanes=counts, speed=speed, density=spec.density,
                     edge_lane_index=edge_lane_indices(lm, main),
                     extra_sources=side_flows(lm, main, spec.density * speed * 3.6 * 0.5, rng))
-    history = AgentHistory(dt)
+    history = AgentHistory(dt, num_signals=len(lm.signals))
     routes: dict[str, np.ndarray] = {}
     by_route: dict[tuple[str, ...], np.ndarray] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -56,7 +56,7 @@ def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> 
             for _ in range(int(round(record_s / dt))):
                 ses.step()
                 st = ses.read_states()
-                history.append(ses.time, st)
+                history.append(ses.time, st, ses.read_signals(lm.signals))
                 for vid in st.ids:
                     if vid not in routes:
                         edges = tuple(ses.api.vehicle.getRoute(vid))

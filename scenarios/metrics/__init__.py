@@ -16,6 +16,7 @@ from .realism import (adversary_histograms, adversary_realism, controlled_window
                       realism_floor, reference_histograms)
 from .realism import histograms as realism_histograms
 from .realism import signals as realism_signals
+from .red_light import RedLightResult, red_light_crossings
 from .score import MULTIPLIERS, WEIGHTS, combine, score_run
 from .speed_limit import SpeedLimitResult, lane_speed_limits, speed_limit_compliance
 from .ttc import TTCResult, time_to_collision, ttc_within_bound
@@ -29,7 +30,7 @@ __all__ = [
     "ttc_within_bound", "time_to_collision", "TTCResult",
     "speed_limit_compliance", "lane_speed_limits", "SpeedLimitResult",
     "comfort", "comfort_signals", "ComfortResult", "COMFORT_BOUNDS",
-    "ego_occupancy", "EgoOccupancy",
+    "ego_occupancy", "EgoOccupancy", "red_light_crossings", "RedLightResult",
     "adversary_collisions", "adversary_index", "overlaps", "AdversaryCollisionResult",
     "realism_signals", "realism_histograms", "realism_deviation", "reference_histograms", "adversary_realism",
     "adversary_histograms", "pooled_deviation", "controlled_window", "realism_floor",

@@ -2,6 +2,8 @@
 
     score = [no_at_fault_collisions x drivable_area x making_progress x driving_direction]
             x (5 progress + 5 ttc + 4 speed_limit + 2 comfort) / 16
+
+Red-light crossings are reported beside the score (`red_light`), never in it: nuPlan's score has none.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from .drivable_area import drivable_area_compliance
 from .driving_direction import driving_direction_compliance
 from .occupancy import ego_occupancy
 from .progress import ego_progress_along_expert
+from .red_light import red_light_crossings
 from .speed_limit import speed_limit_compliance
 from .ttc import ttc_within_bound
 
@@ -76,4 +79,5 @@ def score_run(log: RunLog, lanemap, expert_xy: np.ndarray | None, *, static: np.
         "ego_progress_m": prog.ego_progress_m,
         "expert_progress_m": prog.expert_progress_m,
         "ego_straddling_frames": int(occ.straddling.sum()),
+        "red_light": red_light_crossings(log, lanemap).to_dict(),
     })

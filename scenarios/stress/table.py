@@ -15,7 +15,7 @@ from ..metrics import pooled_deviation
 from ..stats import ci95
 
 MODES = ("no_adv", "adv")
-RUN_COLUMNS = ("score", "ttc_in_bound", "ego_at_fault", "comfortable", "collided", "adversary_at_fault")
+RUN_COLUMNS = ("score", "ttc_in_bound", "ego_at_fault", "comfortable", "collided", "adversary_at_fault", "red_light")
 REALISM = ("realism", "realism_floor", "realism_network", "realism_floor_network")  # headline, its floor, network
 NOT_VARIED = {"scenario", "planner", "guidance", "seed", "net.kind", "tm.model", "stress_kind"}
 
@@ -80,7 +80,9 @@ def summarise(records: list[dict]) -> dict:
                  "score_std": float(np.std([x["score"] for x in runs])) if runs else math.nan,
                  "ttc_in_bound_pct": _pct([x["ttc_in_bound"] for x in runs]),
                  "ego_at_fault_pct": _pct([x["ego_at_fault"] for x in runs]),
-                 "comfort_pct": _pct([x["comfortable"] for x in runs])}
+                 "comfort_pct": _pct([x["comfortable"] for x in runs]),
+                 # runs that crossed a stop line on red, of those on a network with lights
+                 "red_light_pct": _pct([x["red_light"] for x in runs if "red_light" in x])}
             if mode == "adv":
                 for key in REALISM:  # means over scenes; NaN/None dropped
                     m[key] = ci95(x[key]["mean"] for x in runs if x.get(key))[1]
@@ -127,7 +129,8 @@ def row_cells(row: dict, mode: str) -> dict[str, str]:
             "network": _with_floor(m.get("realism_network"), m.get("realism_floor_network")) if adv_mode else "-",
             "pooled": f"{m['realism_pooled']['mean']:.2f}" if adv_mode and m.get("realism_pooled") else "-",
             "ctrl": _num(m.get("controlled_s"), 1) if adv_mode else "-",
-            "adv_at_fault": f"{m['adversary_at_fault_pct']:.0f} %" if adv_mode and row["scenes"] else "-"}
+            "adv_at_fault": f"{m['adversary_at_fault_pct']:.0f} %" if adv_mode and row["scenes"] else "-",
+            "red_light": _num(m.get("red_light_pct"), 0)}
 
 
 def format_table(summary: dict, title: str = "") -> str:
@@ -135,6 +138,9 @@ def format_table(summary: dict, title: str = "") -> str:
     head = (f"{'planner':<18} {'mode':<7} {'score (95% CI)':>15} {'TTC in bound':>13} {'ego at-fault':>13} "
             f"{'comfort':>8} {'realism (floor)':>15} {'network (floor)':>15} {'pooled':>7} {'ctrl s':>6} "
             f"{'adv at-fault':>13}")
+    lights = any(np.isfinite(row[mode].get("red_light_pct", math.nan)) for row in summary.values() for mode in MODES)
+    if lights:  # a column only where some network has traffic lights
+        head += f" {'red light':>9}"
     lines = ([title] if title else []) + [head, "-" * len(head)]
     for planner, row in summary.items():
         for mode, label in (("no_adv", "No-Adv"), ("adv", "Adv")):
@@ -142,7 +148,8 @@ def format_table(summary: dict, title: str = "") -> str:
             ci = f"+-{c['ci']:>5}" if c["ci"] else " " * 7
             lines.append(f"{planner:<18} {label:<7} {c['score']:>7} {ci} "
                          f"{c['ttc']:>11} % {c['ego_at_fault']:>11} % {c['comfort']:>6} % "
-                         f"{c['realism']:>15} {c['network']:>15} {c['pooled']:>7} {c['ctrl']:>6} {c['adv_at_fault']:>13}")
+                         f"{c['realism']:>15} {c['network']:>15} {c['pooled']:>7} {c['ctrl']:>6} {c['adv_at_fault']:>13}"
+                         + (f" {c['red_light'] + (' %' if c['red_light'] != '-' else ''):>9}" if lights else ""))
         lines.append(f"{'':<18} scenes {row['scenes']}, skipped (no candidate) {row['skipped']}"
                      + (f", failed {row['errors']}" if row["errors"] else ""))
     return "\n".join(lines)
