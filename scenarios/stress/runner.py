@@ -87,9 +87,13 @@ def stress_metrics(out: RunOutcome, nominal: RunLog | None = None) -> dict:
 def run_columns(metrics: dict) -> dict:
     """Score, TTC verdict, at-fault and comfort of one run's result.json metrics."""
     ttc = metrics["metrics"]["ttc"]
-    return {"score": 100.0 * metrics["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
-            "ego_at_fault": len(metrics["at_fault_collisions"]) > 0,
-            "comfortable": float(metrics["weighted"]["comfort"]) >= 1.0, "collided": len(metrics["collisions"]) > 0}
+    row = {"score": 100.0 * metrics["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
+           "ego_at_fault": len(metrics["at_fault_collisions"]) > 0,
+           "comfortable": float(metrics["weighted"]["comfort"]) >= 1.0, "collided": len(metrics["collisions"]) > 0}
+    red = metrics.get("red_light") or {}
+    if red.get("evaluated"):  # only where the network has lights (and the result is new enough to say)
+        row["red_light"] = int(red["violations"]) > 0
+    return row
 
 
 def realism_columns(log: RunLog, nominal: RunLog) -> dict:
