@@ -1,4 +1,8 @@
-"""Planner names -> planner instances. Built-in names, or any `package.module:Class`."""
+"""Planner names -> planner instances. Built-in names, or any `package.module:Class`.
+
+A diffusion planner may name another checkpoint: `diffusion-dit@PATH` (a training run's export beside the
+shipped weights, in one table).
+"""
 from __future__ import annotations
 
 import importlib
@@ -22,17 +26,17 @@ def _example() -> Planner:
 
 
 def _diffusion(decoder: str) -> Callable[..., Planner]:
-    def make(guidance: str | None = None) -> Planner:
+    def make(guidance: str | None = None, weights: Path | None = None) -> Planner:
         from .diffusion.planner import DiffusionPlanner, shipped_weights
 
-        if not shipped_weights(decoder).is_file():
+        if weights is None and not shipped_weights(decoder).is_file():
             raise UserError(f"no shipped weights for diffusion-{decoder} at {shipped_weights(decoder)}; "
                             f"train them with `sumo-bridge train --decoder {decoder} --card ...`")
         if guidance is None:
-            return DiffusionPlanner(decoder=decoder)
+            return DiffusionPlanner(weights, decoder=decoder)
         from .guidance.planner import GuidedDiffusionPlanner
 
-        return GuidedDiffusionPlanner(decoder=decoder, guidance=guidance)
+        return GuidedDiffusionPlanner(weights, decoder=decoder, guidance=guidance)
 
     return make
 
@@ -44,13 +48,31 @@ BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example,
 GUIDABLE = ("diffusion-dit", "diffusion-ssds")
 
 
+def split_weights(spec: str) -> tuple[str, Path | None]:
+    """`diffusion-dit@PATH` -> ("diffusion-dit", PATH); any other spec -> (spec, None). A missing file is a
+    UserError naming it."""
+    base, sep, path = spec.partition("@")
+    if not sep or base not in GUIDABLE:
+        return spec, None
+    weights = Path(path).expanduser()
+    if not weights.is_file():
+        raise UserError(f"planner {spec!r}: no checkpoint file {weights}")
+    return base, weights
+
+
+def is_guidable(spec: str) -> bool:
+    """A diffusion planner (on the shipped or another checkpoint): --guidance steers it."""
+    return spec.partition("@")[0] in GUIDABLE and (spec in GUIDABLE or "@" in spec)
+
+
 def planner_checkpoints(spec: str) -> list[Path]:
     """The weight files a planner loads, so a run's identity can cover their content: the shipped weights
     for the diffusion planners; a `package.module:Class` may list its own in a `checkpoints` attribute."""
-    if spec in GUIDABLE:
+    if is_guidable(spec):
         from .diffusion.planner import shipped_weights
 
-        return [shipped_weights(spec.removeprefix("diffusion-"))]
+        base, weights = split_weights(spec)
+        return [weights or shipped_weights(base.removeprefix("diffusion-"))]
     if ":" in spec:
         module_name, _, cls_name = spec.partition(":")
         cls = getattr(importlib.import_module(module_name), cls_name, None)
@@ -63,10 +85,11 @@ def load_planner(spec: str, guidance: str | None = None) -> Planner:
 
     `guidance`: a TOML file with a [guidance] table, for the diffusion planners only.
     """
-    if guidance is not None and spec not in GUIDABLE:
+    if guidance is not None and not is_guidable(spec):
         raise UserError(f"--guidance steers the diffusion planners only ({', '.join(GUIDABLE)}), not {spec!r}")
-    if spec in GUIDABLE:
-        return BUILTIN[spec](guidance)
+    if is_guidable(spec):
+        base, weights = split_weights(spec)
+        return BUILTIN[base](guidance, weights)
     if spec in BUILTIN:
         return BUILTIN[spec]()
     if ":" not in spec:

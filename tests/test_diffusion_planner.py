@@ -21,6 +21,22 @@ def test_shipped_weights_load_with_their_model_card(decoder):
     assert planner.observation_config.num_neighbors == 16  # the model's own sizes, restored from the checkpoint
 
 
+def test_a_diffusion_planner_on_another_checkpoint(tmp_path):
+    import shutil
+
+    from networks.errors import UserError
+    from planners.registry import is_guidable, planner_checkpoints
+
+    mine = tmp_path / "mine.pt"
+    shutil.copy(shipped_weights("ssds"), mine)
+    spec = f"diffusion-ssds@{mine}"
+    assert is_guidable(spec) and planner_checkpoints(spec) == [mine]
+    assert load_planner(spec).model.cfg.decoder == "ssds"
+    with pytest.raises(UserError, match="no checkpoint file"):
+        load_planner(f"diffusion-dit@{tmp_path / 'missing.pt'}")
+    assert not is_guidable("idm@x") and not is_guidable("diffusion-dit2")
+
+
 @pytest.mark.parametrize("decoder", ["dit", "ssds"])
 def test_shipped_planner_drives_10s_on_highway_3lane(tmp_path, decoder):
     res = run_nominal(NominalScenario(duration=10.0, seed=7), planner=f"diffusion-{decoder}", out=tmp_path,

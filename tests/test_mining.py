@@ -175,6 +175,16 @@ def test_intersection_needs_both_arrivals_within_the_horizon(net):
     assert longer.vehicle == "x"
 
 
+def test_intersection_takes_only_the_first_vehicle_of_a_stream(net):
+    # x is the better-timed crossing car, but lead is on its lane 12 m ahead of it: timed to the crossing,
+    # x would run into lead's back; lead itself qualifies
+    sel = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("x", "B1A1_0", 110, 10),
+               ("lead", "B1A1_0", 122, 6))
+    assert sel.vehicle == "lead" and [c["id"] for c in sel.details["candidates"]] == ["lead"]
+    alone = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("x", "B1A1_0", 110, 10))
+    assert alone.vehicle == "x"
+
+
 def test_intersection_excludes_vehicles_past_the_crossing_or_moving_away(net):
     sel = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("away", "A1B1_0", 5, 10),
                ("past", "A1left1_0", 5, 10), ("follower", "A0A1_0", 90, 12),

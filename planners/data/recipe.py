@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from networks.highway import HighwayParams
+from networks.urban import UrbanGridParams
 from sumo_bridge.observation import ObservationConfig
 
 # a compact observation for highways on a CPU budget; the bridge's defaults are larger
@@ -16,11 +17,23 @@ COMPACT_OBSERVATION = ObservationConfig(num_neighbors=16, past_frames=21, num_la
                                         route_mode="lane")
 
 
+URBAN_KINDS = ("grid", "mixed")
+
+
+def _urban_network(rng: np.random.Generator) -> dict:
+    """One urban network of the mixed recipe: a quarter the converted nuPlan intersection, else a grid."""
+    if rng.random() < 0.25:
+        return {"preset": "nuplan-intersection"}
+    return {"urban": asdict(UrbanGridParams(columns=int(rng.integers(3, 6)), rows=int(rng.integers(3, 6)),
+                                             block=float(rng.choice([120.0, 150.0, 180.0, 220.0])),
+                                             lanes=int(rng.integers(1, 4))))}
+
+
 @dataclass(frozen=True)
 class SimSpec:
     """One recorded simulation."""
 
-    network: dict  # HighwayParams fields, or {"preset": "urban-grid"}
+    network: dict  # HighwayParams fields, {"preset": name} or {"urban": UrbanGridParams fields}
     traffic_model: str
     lane_change: str
     density: float
@@ -41,9 +54,19 @@ class Recipe:
     egos_per_time: int = 6
     urban_share: float = 0.15
     observation: ObservationConfig = COMPACT_OBSERVATION
+    # "grid": every urban simulation on the urban-grid preset; "mixed": grids of random size, block and lane
+    # count (signalised and priority junctions), and the converted nuPlan intersection (its own lights)
+    urban: str = "grid"
+
+    def __post_init__(self) -> None:
+        if self.urban not in URBAN_KINDS:
+            raise ValueError(f"urban must be one of {', '.join(URBAN_KINDS)}, not {self.urban!r}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["urban"] == "grid":
+            del d["urban"]  # added later: the recipes before it keep their keys
+        return d
 
     def key(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
@@ -55,7 +78,7 @@ class Recipe:
         specs = []
         for k in range(self.sims):
             if rng.random() < self.urban_share:
-                net = {"preset": "urban-grid"}
+                net = {"preset": "urban-grid"} if self.urban == "grid" else _urban_network(rng)
                 density = float(rng.uniform(8, 25))
             else:
                 curvature = str(rng.choice(["straight", "constant", "s-curve"], p=[0.4, 0.3, 0.3]))

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from networks.highway import HighwayParams
+from networks.urban import UrbanGridParams
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
 from networks.routes import edge_lane_indices, edge_sizes, main_route, route_lanes, side_flows
@@ -29,6 +30,8 @@ class Recording:
 def network_of(spec: SimSpec) -> Path:
     if "preset" in spec.network:
         return resolve_network(spec.network["preset"])
+    if "urban" in spec.network:
+        return UrbanGridParams(**spec.network["urban"]).build()
     return HighwayParams(**spec.network).build()
 
 

@@ -9,7 +9,7 @@
     preset = "fast"
     [[guidance.energy]]
     type = "lane_change"       # target_speed | speed_band | ttc | ttc_guard | headway | lane_change |
-                               # braking | drivable_area | combined | collision
+                               # braking | drivable_area | combined | collision | crossing | own_lane
     weight = 1.0
     agent = 1                  # model row of the adversary (1..10; 0 is the ego)
     trigger_distance = 30.0
@@ -33,7 +33,7 @@ from .dapse import PRESETS, DAPSEConfig
 from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
 from .named import guidance_path
-from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, HeadwayGuard, LaneChange, SpeedBand, TargetSpeed, TTCGuard, combined
+from .energies import TTC, Braking, CollisionAvoidance, CrossingTime, DrivableArea, OwnLane, HeadwayGuard, LaneChange, SpeedBand, TargetSpeed, TTCGuard, combined
 
 SAMPLERS = ("none", "dps", "dapse")
 
@@ -87,9 +87,11 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     "ttc_guard": (TTCGuard, {"lead": _row, "lt": _real, "ld": _real, "v_min": _real, "lateral": _flag}),
     "headway": (HeadwayGuard, {"d0": _real, "time_gap": _real, "lat_margin": _real, "cv_s": _real}),
     "speed_band": (SpeedBand, {"factor": _real, "half": _real, "margin": _real, "settle_s": _real, "rows": _rows}),
+    "crossing": (CrossingTime, {"agent": _row, "lead": _row, "scale": _real, "v_min": _real}),
+    "own_lane": (OwnLane, {"agent": _row, "ramp_s": _real}),
 }
 REQUIRED = {"target_speed": ("v_low", "v_high"), "ttc": ("agent",), "lane_change": ("agent",),
-            "braking": ("agent",), "combined": ("agent",)}
+            "braking": ("agent",), "combined": ("agent",), "crossing": ("agent",), "own_lane": ("agent",)}
 
 
 @dataclass

@@ -9,14 +9,15 @@ float32 precision where the samples live.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from networks.lanemap import LaneMap
 from networks.lanewalk import walk
-from sumo_bridge.frames import affine_into, points_into
+from sumo_bridge.frames import affine_into, points_into, points_out_of
 
 EPS = 1e-9
 
@@ -179,6 +180,9 @@ class SceneMap:
     lanes: Polylines
     ego_lane: Polylines  # one polyline: the ego lane centreline, ahead and behind
     edges: Polylines | None = None  # road boundary near the scene (exact signed distance)
+    # (ego-frame xy, heading) -> the lane path through that pose, like ego_lane (None: on no lane); only where
+    # the network is known (not from an observation's lane pieces)
+    path_of: Callable[[np.ndarray, float], Polylines | None] | None = field(default=None, repr=False)
 
     def signed_distance(self, xy: torch.Tensor) -> torch.Tensor:
         return signed_distance(self.lanes.to(xy.dtype), xy, None if self.edges is None else self.edges.to(xy.dtype))
@@ -227,15 +231,31 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     ego = int(lm.match(origin[:2][None], np.array([origin[2]]))[0])
     if ego < 0:
         ego = int(lanes[0]) if len(lanes) else 0
-    path = lm.route_path(ego, ahead)
-    back = walk(lm, ego, behind, forward=False, straightest=False)[::-1]  # first predecessors, ego last
+    window = max(radius, ahead)
+    edges = road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
+
+    def path_of(xy: np.ndarray, heading: float) -> Polylines | None:
+        """The lane path through an ego-frame pose (None: on no lane), as the ego's is made."""
+        world = points_out_of(np.asarray(xy, float)[None], origin)
+        lane = int(lm.match(world, np.array([heading + origin[2]]))[0])
+        return None if lane < 0 else lane_path(lm, lane, origin, window, spacing, behind, ahead)
+
+    return SceneMap(Polylines.from_list(lines, hw), lane_path(lm, ego, origin, window, spacing, behind, ahead), edges,
+                    path_of)
+
+
+def lane_path(lm: LaneMap, lane: int, origin: np.ndarray, window: float, spacing: float = 2.0, behind: float = 60.0,
+              ahead: float = 250.0) -> Polylines:
+    """One lane's centreline chained with its predecessors (`behind` m) and its straightest successors (`ahead`
+    m), in the frame of origin, clipped to a disc of `window` m."""
+    path = lm.route_path(lane, ahead)
+    back = walk(lm, lane, behind, forward=False, straightest=False)[::-1]  # first predecessors, the lane last
     chain = back[:-1] + path
     line = resampled(lm, ("chain", tuple(int(i) for i in chain), spacing),
                      lambda: _resample(np.concatenate([lm.centerline(i) for i in chain]), spacing))
-    ego_line = points_into(line, origin)
-    ego_line = _clip_window(ego_line, max(radius, ahead))[0] if len(_clip_window(ego_line, max(radius, ahead))) else ego_line
-    edges = road_edges(lm.drivable_area, max(radius, ahead), spacing, origin=np.asarray(origin, float))
-    return SceneMap(Polylines.from_list(lines, hw), Polylines.from_list([ego_line], [0.5 * lm.width[ego]]), edges)
+    pts = points_into(line, origin)
+    parts = _clip_window(pts, window)
+    return Polylines.from_list([parts[0] if parts else pts], [0.5 * lm.width[lane]])
 
 
 def _chain(points: np.ndarray, start: int, tol: float = 0.5) -> list[int]:

@@ -13,9 +13,11 @@
     lane_change = "lc2013"
     seeds = 4                          # the first 4 seeds, or a list, or a range table
     duration = 20.0
+    routes = ["my.rou.xml", "run.sumocfg", "none"]  # your own background demand (route files or a .sumocfg's)
 
 A stress scene takes the grid's factors as `nominal` does; a factor the grid leaves out (the network,
-the traffic model and its overrides included) keeps the scene file's own value. Everything is checked
+the traffic model and its overrides included) keeps the scene file's own value. A scene whose ego starts
+shortly before an on-ramp merge, moved to another network, starts as far before that network's merge. Everything is checked
 while the file is read (names, scene files, ranges, generator parameters, planner imports) so that a
 bad grid fails with one line before any run starts.
 """
@@ -48,7 +50,7 @@ NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")  # a grid name is a direc
 HASH_VERSION = 1
 MAX_RUNS = 100_000
 TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
-STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds", "guidance")
+STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds", "guidance", "routes")
 BATCH_KEYS = ("timeout_s", "plan_timeout_s", "max_jobs")
 MAX_JOBS = Bound(1, 10_000_000, integer=True)  # what [batch] max_jobs may raise the MAX_RUNS limit to
 STRESS_MODELS = 3  # guarded models in a stress job: the ego in its No-Adv and Adv runs, the adversary
@@ -82,7 +84,7 @@ class RunSpec:
         """The full configuration of the job: what its hash (identity) is computed over. Keys a nominal
         IDM run does not use are left out, so its hash is the one earlier versions gave it."""
         cfg = {"hash_version": HASH_VERSION, "scenario": self.scenario, "planner": self.planner,
-               "network": net.identity(), "traffic": self.traffic_config(), "params": self.params}
+               "network": net.identity(), "traffic": self.traffic_config(), "params": self.identity_params()}
         if self.stress is not None:
             cfg["stress"] = self.stress.identity()
         if self.guidance:
@@ -93,6 +95,14 @@ class RunSpec:
         if self.plan_timeout_s is not None:  # it can change a result (a plan past it is the fallback)
             cfg["plan_timeout_s"] = self.plan_timeout_s
         return cfg
+
+    def identity_params(self) -> dict:
+        """The params as the hash sees them: route files by their content, not where they lie."""
+        if not self.params.get("routes"):
+            return self.params
+        from networks.sumocfg import routes_digest
+
+        return {**self.params, "routes": f"sha256:{routes_digest(self.params['routes'])}"}
 
     def traffic_config(self) -> dict:
         return {"model": self.traffic.model, "overrides": self.traffic.vtype_overrides()}
@@ -233,9 +243,15 @@ def _names(grid: dict, key: str, default: str) -> list[str]:
 
 def check_planner(where: str, spec: str) -> None:
     """Built-in name or an importable `package.module:Class` (constructed only in the workers)."""
-    from planners.registry import BUILTIN
+    from planners.registry import BUILTIN, is_guidable, split_weights
 
     if spec in BUILTIN:
+        return
+    if is_guidable(spec):
+        try:
+            split_weights(spec)
+        except UserError as err:
+            raise fail(where, str(err).partition(": ")[2]) from None
         return
     if ":" not in spec:
         raise fail(where, f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
@@ -285,7 +301,7 @@ def _guidance(grid: dict, base_dir: Path) -> list[str | None]:
 
 def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[RunSpec]:
     """All cells of the grid, in a fixed order (seeds innermost), duplicates removed."""
-    from planners.registry import GUIDABLE
+    from planners.registry import GUIDABLE, is_guidable
 
     scenarios = _names(grid, "scenarios", "nominal")
     kinds = scenario_kinds(scenarios, base_dir)
@@ -300,11 +316,12 @@ def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[Ru
     for i, p in enumerate(planners):
         check_planner(f"planners[{i}]", p)
     guidance = _guidance(grid, base_dir)
-    if any(guidance) and not any(p in GUIDABLE for p in planners):
+    if any(guidance) and not any(is_guidable(p) for p in planners):
         raise fail("guidance", f"steers the diffusion planners only ({', '.join(GUIDABLE)}); none is in planners")
     networks = parse_networks(grid["networks"], base_dir) if "networks" in grid else None
     traffic = parse_traffic_models(grid["traffic_models"]) if "traffic_models" in grid else None
     seeds = _seeds(grid["seeds"], max_runs) if "seeds" in grid else None  # None: each scene's own seed
+    routes = _routes(grid, base_dir) if "routes" in grid else [None]  # None: each scene's own demand
 
     runs: list[RunSpec] = []
     for kind in kinds:
@@ -328,16 +345,50 @@ def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[Ru
             if len(combos) * len(planners) * len(nets) * len(models) * len(guidance) > max_runs:
                 raise UserError(f"grid expands to more than {max_runs} jobs; split it or raise [batch] max_jobs")
         for planner in planners:
-            for g in (guidance if planner in GUIDABLE else [None]):
+            for g in (guidance if is_guidable(planner) else [None]):
                 for net in nets:
+                    placed = _placement(kind, net, networks is not None and "ego_start" not in grid, base_dir)
                     for tm in models:
-                        for combo in combos:
-                            runs.append(RunSpec(kind.name, planner, net, tm, normalise(kind, combo), g,
-                                                kind.stress, kind.timeout))
+                        for rf in routes:
+                            for combo in combos:
+                                params = {**normalise(kind, combo), **placed, **_demand(rf)}
+                                runs.append(RunSpec(kind.name, planner, net, tm, params, g, kind.stress,
+                                                    kind.timeout))
     unique = {_key(r): r for r in runs}
     return list(unique.values())
 
 
+def _routes(grid: dict, base_dir: Path) -> list[str | None]:
+    """The `routes` levels: route files or .sumocfg files (relative to the grid), "none" for the generated demand."""
+    from networks.sumocfg import check_routes
+
+    out: list[str | None] = []
+    for i, v in enumerate(_names(grid, "routes", "none")):
+        try:
+            out.append(None if v == "none" else check_routes(v, f"routes[{i}]", base_dir))
+        except UserError as err:
+            raise fail(f"routes[{i}]", str(err)) from None
+    return list(dict.fromkeys(out))
+
+
+def _demand(routes: str | None) -> dict:
+    return {} if routes is None else {"routes": routes}
+
+
+def _placement(kind, net: NetworkSpec, replaced: bool, base_dir: Path) -> dict:
+    """A merge scene (its ego starts shortly before an on-ramp merge) moved to another network starts its ego as
+    far before that network's first merge (scenarios.scene.merge_anchor; none there: the job is skipped, why
+    said); on its own network, or where the grid sets ego_start, the scene's own ego_start stands."""
+    if kind.stress is None or not replaced or kind.stress.scene.ego_before_merge is not None:
+        return {}
+    if net in parse_networks(kind.default_network(), base_dir):
+        return {}
+    from scenarios.scene import merge_anchor
+
+    anchor = merge_anchor(kind.stress.scene)
+    return {} if anchor is None else {"ego_before_merge": anchor}
+
+
 def _key(r: RunSpec) -> tuple:
     return (r.scenario, r.planner, r.guidance, r.network, r.traffic,
-            tuple(sorted(r.params.items(), key=lambda kv: kv[0])))
+            tuple(sorted((k, repr(v)) for k, v in r.params.items())))

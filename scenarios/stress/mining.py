@@ -23,6 +23,8 @@ Rules (ghost vehicles and the ego are never candidates):
                     Paths are followed forwards only, so vehicles already past the crossing or moving away
                     never qualify; stopped vehicles (< 0.1 m/s) reach nothing. Crossings are searched only
                     where the other path is off the ego's lane path, so followers never count but merges do.
+                    Only the first vehicle of its stream qualifies: one with another vehicle on its path
+                    before the crossing would be timed into that vehicle's back.
 """
 from __future__ import annotations
 
@@ -154,7 +156,7 @@ def select_adversary(rule: str, states: VehicleStates, ego_id: str, lanemap: Lan
     path = _path(lm, path_lanes)
     s_all, lat_all = Polyline(path.points).project(xy)
     lon = s_all - s_all[e]
-    ctx = _Ctx(lm, ids, other, lanes, s_lane, lon, lat_all, speed, length, e, path, s_all[e], base)
+    ctx = _Ctx(lm, ids, other, lanes, s_lane, lon, lat_all, speed, length, e, path, s_all[e], base, xy)
     if rule in ("cut_in", "combined"):
         return _cut_in(rule, ctx, ahead, behind, room)
     if rule == "lead_brake":
@@ -179,6 +181,7 @@ class _Ctx:
     path: _Path
     s_ego: float  # the ego's arc length on the path
     base: dict
+    xy: np.ndarray | None = None  # [N, 2] box centres
 
 
 def _on_path(c: _Ctx) -> np.ndarray:
@@ -244,6 +247,18 @@ def _lead_brake(c: _Ctx, min_gap: float, max_gap: float) -> Selection:
                      f"(window {min_gap:g}..{max_gap:g} m)", details)
 
 
+def _first_of_stream(c: _Ctx, p: _Path, i: int, to_crossing: float) -> bool:
+    """No other vehicle on vehicle i's path between it and its crossing (a follower timed to the crossing
+    would run into the car ahead of it, not test the ego)."""
+    others = np.flatnonzero(c.other & (np.arange(len(c.ids)) != i) & np.isin(c.lanes, p.lanes))
+    if not len(others):
+        return True
+    line = Polyline(p.points)
+    s_i = float(line.project(c.xy[i:i + 1])[0][0])
+    s, lat = line.project(c.xy[others])
+    return not np.any((s > s_i) & (s < s_i + to_crossing + 0.5 * c.length[i]) & (np.abs(lat) < 2.0))
+
+
 def _intersection(c: _Ctx, horizon: float) -> Selection:
     lm, e = c.lm, c.ego
     details = {**c.base, "horizon": horizon}
@@ -255,10 +270,10 @@ def _intersection(c: _Ctx, horizon: float) -> Selection:
     cand = [int(i) for i in np.flatnonzero(c.other & (c.lanes >= 0) & (c.speed >= MIN_SPEED))
             if int(c.lanes[i]) not in on_path]
     e0, e1, ea, _ = _cut(c.path, c.s_ego, c.s_ego + v_e * horizon)
-    segs, owner = [], []
+    segs, owner, paths = [], [], {}
     for i in cand:
         reach = float(c.speed[i]) * horizon
-        p = _path(lm, lm.route_path(int(c.lanes[i]), float(c.s_lane[i]) + reach))
+        p = paths[i] = _path(lm, lm.route_path(int(c.lanes[i]), float(c.s_lane[i]) + reach))
         s0, s1, sa, sl = _cut(p, c.s_lane[i], c.s_lane[i] + reach)
         off = ~np.isin(sl, list(on_path))
         segs.append((s0[off], s1[off], sa[off]))
@@ -274,7 +289,12 @@ def _intersection(c: _Ctx, horizon: float) -> Selection:
     ok = (te <= horizon + 1e-6) & (tc <= horizon + 1e-6)
     if not ok.any():
         return Selection("intersection", None, none, details)
-    row, veh, de, te, tc = row[ok], veh[ok], de[ok], te[ok], tc[ok]
+    row, veh, de, dc, te, tc = row[ok], veh[ok], de[ok], dc[ok], te[ok], tc[ok]
+    free = np.array([_first_of_stream(c, paths[int(v)], int(v), float(d)) for v, d in zip(veh, dc)], bool)
+    if not free.any():
+        return Selection("intersection", None, f"every crossing vehicle follows another one to the crossing "
+                         f"(within {horizon:g} s)", details)
+    row, veh, de, te, tc = row[free], veh[free], de[free], te[free], tc[free]
     dt = np.abs(te - tc)
     order = np.lexsort((np.maximum(te, tc), dt, veh))  # per vehicle: smallest dt, then earliest crossing
     first = order[np.unique(veh[order], return_index=True)[1]]

@@ -3,10 +3,11 @@ from .base import Scene
 from .braking import Braking
 from .collision import CollisionAvoidance
 from .combined import combined
+from .crossing import CrossingTime, OwnLane
 from .drivable import DrivableArea
 from .headway import HeadwayGuard
 from .lane_change import LaneChange
 from .speed import SpeedBand, TargetSpeed
 from .ttc import TTC, TTCGuard
 
-__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "DrivableArea", "HeadwayGuard", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]
+__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "CrossingTime", "OwnLane", "DrivableArea", "HeadwayGuard", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]

@@ -42,7 +42,7 @@ class Scene:
         m = None
         if self.map is not None:
             m = SceneMap(self.map.lanes.to(dtype), self.map.ego_lane.to(dtype),
-                         None if self.map.edges is None else self.map.edges.to(dtype))
+                         None if self.map.edges is None else self.map.edges.to(dtype), self.map.path_of)
         return Scene(self.current.to(dtype), self.velocity.to(dtype), self.agent_mask, self.length.to(dtype),
                      self.width.to(dtype), m, self.dt, self.center_offset.to(dtype))
 
