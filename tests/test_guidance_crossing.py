@@ -77,3 +77,17 @@ def test_own_lane_pulls_a_swerving_adversary_back_to_its_lane_path():
     path = sc.map.path_of(c[:2], float(np.arctan2(c[3], c[2])))
     dist, _ = project(path, traj[0, 1, :30, :2].float())
     assert float(dist.max()) < 0.5  # the path runs through the car's straight approach
+
+
+def test_a_dps_step_whose_terms_are_all_idle_leaves_the_sample_alone():
+    """Crossing not yet timed and no bystander to avoid: both return zeros without a graph (was a fault)."""
+    from planners.guidance.composition import Weighted
+    from planners.guidance.dps import guidance_step
+    from planners.guidance.energies import CollisionAvoidance
+    from planners.diffusion.normalise import traj_to_model
+
+    sc, traj = _junction_scene(adv_back=30.0)
+    idle = Weighted([(1.0, CrossingTime(agent=1)), (1.0, CollisionAvoidance(agent=1, lateral=False))])
+    x0 = traj_to_model(traj.float())
+    out = guidance_step(x0, idle, sc.to(torch.float32), (1,), lr=0.3)
+    assert torch.equal(out, x0)

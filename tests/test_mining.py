@@ -157,7 +157,7 @@ def test_intersection_picks_the_closest_arrival_times(net):
                ("y", "B1A1_1", 100, 10), ("away", "A1B1_0", 20, 10), ("parallel", "A0A1_1", 130, 10))
     assert sel.vehicle == "x"
     ids = [c["id"] for c in sel.details["candidates"]]
-    assert ids == ["x", "y"]
+    assert ids == ["x"]  # y has x ahead of it on the lane beside: not the first of its stream
     assert sel.details["dt"] < 0.2 and sel.details["t_ego"] <= 8.0 and sel.details["t_adversary"] <= 8.0
     assert sel.details["crossing"] == pytest.approx([104.8, 284.8], abs=0.5)
 

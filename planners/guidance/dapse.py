@@ -152,7 +152,8 @@ def langevin(x0: torch.Tensor, x0_hat: torch.Tensor, energy: EnergyFn | None, r:
         if energy is not None and beta > 0:
             with torch.enable_grad():
                 xg = x.clone().requires_grad_(True)
-                (g,) = torch.autograd.grad(energy(xg).sum(), xg, allow_unused=True)
+                e = energy(xg).sum()
+                g = torch.autograd.grad(e, xg, allow_unused=True)[0] if e.requires_grad else None
             g = torch.zeros_like(x) if g is None else g
         else:
             g = torch.zeros_like(x)

@@ -80,7 +80,8 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
                 p = m[:, idx, :, :2].clone().requires_grad_(True)
                 pos = m[..., :2].index_copy(1, idx, p)
                 e = part(torch.cat([pos, m[..., 2:]], -1), scene).sum()
-                (g,) = torch.autograd.grad(e, p, allow_unused=True)
+                # every term idle (zeros without a graph): nothing to step
+                g = torch.autograd.grad(e, p, allow_unused=True)[0] if e.requires_grad else None
             if g is None:
                 continue
             if tangential:  # a step in arc length along the waypoints' own path (a chord would leave a curve)

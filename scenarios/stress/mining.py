@@ -23,8 +23,8 @@ Rules (ghost vehicles and the ego are never candidates):
                     Paths are followed forwards only, so vehicles already past the crossing or moving away
                     never qualify; stopped vehicles (< 0.1 m/s) reach nothing. Crossings are searched only
                     where the other path is off the ego's lane path, so followers never count but merges do.
-                    Only the first vehicle of its stream qualifies: one with another vehicle on its path
-                    before the crossing would be timed into that vehicle's back.
+                    Only the first vehicle of its stream qualifies: one with another vehicle ahead of it before
+                    the crossing, on its path or a lane beside it, would be timed into that vehicle.
 """
 from __future__ import annotations
 
@@ -247,16 +247,21 @@ def _lead_brake(c: _Ctx, min_gap: float, max_gap: float) -> Selection:
                      f"(window {min_gap:g}..{max_gap:g} m)", details)
 
 
+STREAM_HALF_WIDTH = 4.5  # m either side of a candidate's path: its lane and the lanes beside it
+
+
 def _first_of_stream(c: _Ctx, p: _Path, i: int, to_crossing: float) -> bool:
-    """No other vehicle on vehicle i's path between it and its crossing (a follower timed to the crossing
-    would run into the car ahead of it, not test the ego)."""
-    others = np.flatnonzero(c.other & (np.arange(len(c.ids)) != i) & np.isin(c.lanes, p.lanes))
+    """No other vehicle ahead of vehicle i before its crossing, on its path or the lanes beside it: timed to
+    the crossing it would run into that car's back, or into one turning across it from the next lane (measured:
+    the adversary's own at-fault collisions at the urban grid were all such cars, within 1 s of the take-over)."""
+    others = np.flatnonzero(c.other & (np.arange(len(c.ids)) != i) & (c.lanes >= 0))
     if not len(others):
         return True
     line = Polyline(p.points)
     s_i = float(line.project(c.xy[i:i + 1])[0][0])
     s, lat = line.project(c.xy[others])
-    return not np.any((s > s_i) & (s < s_i + to_crossing + 0.5 * c.length[i]) & (np.abs(lat) < 2.0))
+    ahead = (s > s_i) & (s < s_i + to_crossing + 0.5 * c.length[i])
+    return not np.any(ahead & (np.abs(lat) < STREAM_HALF_WIDTH))
 
 
 def _intersection(c: _Ctx, horizon: float) -> Selection:
