@@ -85,16 +85,44 @@ def test_library_networks_and_energies_per_kind():
     assert types["combined-straight"] == ["combined", "collision"]  # the adversary keeps clear of bystanders
     combined = load_scenario("combined-straight").guidance["energy"]
     assert combined[0]["hold"] is True and combined[1]["agent"] == 1
-    assert types["intersection-grid"] == ["ttc", "drivable_area"]
+    assert types["intersection-grid"] == ["crossing", "own_lane", "collision"]  # timed along its own lane
     brake = load_scenario("lead-brake-straight")
     assert brake.guidance["energy"][0]["plan_dt"] == pytest.approx(brake.adversary.replan_every * 0.1)
 
 
 def test_scene_keys_cover_nominal_scenario():
-    from scenarios.nominal import UNSET_OMITTED
+    assert set(SCENE_KEYS) == {f.name for f in dataclasses.fields(NominalScenario)}
 
-    # `routes` is `run --routes` only so far: a scene file cannot name a route file yet
-    assert set(SCENE_KEYS) == {f.name for f in dataclasses.fields(NominalScenario)} - set(UNSET_OMITTED)
+
+# scene keys and job / scene hashes as the code before the fields added later (routes, route,
+# ego_before_merge) gave them: a scene that does not set those keeps its stored rows and rollouts
+PINNED_SCENE_KEYS = {"combined-curved": "bc741ed36d0d73f0", "combined-onramp": "6e306a47a0a77585",
+                     "combined-straight": "4774ccd3df783186", "cut-in-onramp": "6e306a47a0a77585",
+                     "intersection-grid": "7654343bcb031cbd", "intersection-nuplan": "3db1ca716a51aa90",
+                     "lead-brake-curved": "94529a7819577a7d", "lead-brake-onramp": "faf08a4cd1a8c7fa",
+                     "lead-brake-straight": "364f1c8575ab2ffb"}
+PINNED_JOBS = {("nominal", 1): ("89572640a4e383fb", "d8314c4bb76d56e0"),
+               ("cut-in-onramp", 0): ("da2854c63bbd6ff1", "ea99fb9fd86afd89"),
+               ("combined-straight", 1): ("d0a41c48909db72a", "2506d6aa066864d2")}
+
+
+def test_scene_keys_and_job_hashes_are_pinned(tmp_path):
+    from pathlib import Path
+
+    from scenarios.batch import parse_grid
+    from scenarios.batch.identity import config_hash
+    from scenarios.batch.netspec import PreparedNetwork
+
+    assert {n: load_scenario(n).scene.key() for n in PINNED_SCENE_KEYS} == PINNED_SCENE_KEYS
+    assert NominalScenario().key() == "3e20f8e8cecf3026"
+    grid = parse_grid({"grid": {"scenarios": ["nominal", "cut-in-onramp", "combined-straight"], "planners": ["idm"],
+                                "seeds": 2}}, tmp_path / "g.toml")
+    got = {}
+    for r in grid.runs:  # a fixed network digest: the pin is of the configuration, not of netconvert's output
+        net = PreparedNetwork(r.network, Path("n.net.xml"), "0" * 64)
+        got[(r.scenario, r.params["seed"])] = (config_hash(r.config(net))[:16], config_hash(r.scene_config(net))[:16])
+    assert {k: got[k] for k in PINNED_JOBS} == PINNED_JOBS
+    assert NominalScenario(route=["a"]).key() != NominalScenario().key()  # a scene that sets one is another scene
 
 
 def test_load_from_path_and_defaults(tmp_path):

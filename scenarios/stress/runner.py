@@ -90,6 +90,8 @@ def run_columns(metrics: dict) -> dict:
     row = {"score": 100.0 * metrics["score"], "ttc_in_bound": float(ttc["value"]) >= 1.0,
            "ego_at_fault": len(metrics["at_fault_collisions"]) > 0,
            "comfortable": float(metrics["weighted"]["comfort"]) >= 1.0, "collided": len(metrics["collisions"]) > 0}
+    row["multipliers"] = dict(metrics["multipliers"])  # what zeroed a run, for breakdowns
+    row["at_fault_types"] = [c["type"] for c in metrics["at_fault_collisions"]]
     red = metrics.get("red_light") or {}
     if red.get("evaluated"):  # only where the network has lights (and the result is new enough to say)
         row["red_light"] = int(red["violations"]) > 0
