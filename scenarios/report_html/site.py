@@ -18,7 +18,7 @@ from networks.files import load_json, write_text_atomic
 
 from .jobs import MODE_LABELS, Fault, Job, faults, load_jobs
 from .media import MediaTask, media_name, render_all
-from .tables import COLUMNS, sections, slug
+from .tables import sections, slug, visible_columns
 
 TEMPLATES = Path(__file__).with_name("templates")
 DEFAULT_MAX_GIFS = 40
@@ -175,9 +175,9 @@ def build_html_report(results: str | Path, out: str | Path | None = None, max_gi
         f.realism = _realism(f.job.record["adv"])
     gifs, stills, drawn = _media(gallery, out, max(0, max_gifs), workers, progress)
     env = _env()
-    base = {"store": str(store_file), "columns": COLUMNS}
     title = f"stress: {len(jobs)} job(s), Table 2 layout"  # the text report's title (scenarios.batch.report)
     secs = sections(jobs, title) if jobs else []
+    base = {"store": str(store_file), "columns": visible_columns(secs)}
     varied = varied_factors([j.record for j in jobs]) if jobs else []
     counts = {"jobs": len(jobs), "done": sum(j.status == "done" for j in jobs),
               "skipped": sum(j.status == "skipped" for j in jobs), "failed": sum(j.status == "failed" for j in jobs),

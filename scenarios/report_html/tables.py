@@ -14,7 +14,14 @@ from .jobs import MODE_LABELS, Job
 
 COLUMNS = (("score", "score"), ("ttc", "TTC in bound %"), ("ego_at_fault", "ego at-fault %"),
            ("comfort", "comfort %"), ("realism", "realism (floor)"), ("network", "network (floor)"),
-           ("pooled", "pooled"), ("ctrl", "ctrl s"), ("adv_at_fault", "adv at-fault"))
+           ("pooled", "pooled"), ("ctrl", "ctrl s"), ("adv_at_fault", "adv at-fault"),
+           ("red_light", "red light %"))  # '-' where no network of the row's runs has traffic lights
+
+
+def visible_columns(sections: "list[Section]") -> tuple[tuple[str, str], ...]:
+    """The columns to show: `red light %` only where some run's network has traffic lights (as the text table)."""
+    lights = any(row.cells.get("red_light", "-") != "-" for sec in sections for row in sec.rows)
+    return COLUMNS if lights else tuple(c for c in COLUMNS if c[0] != "red_light")
 
 
 @dataclass
