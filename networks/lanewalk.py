@@ -24,8 +24,8 @@ def walk(lm: LaneMap, start: int, length: float, *, forward: bool = True, allowe
     `LaneMap.continuation_cost` (the first on a tie; always measured in driving direction), else the first one
     listed. count_start: the start lane's length counts towards `length`. revisit: a lane may be taken again
     (loops); else each lane once. change_lanes: where no allowed lane goes on (a lane drop, an acceleration
-    lane), move to the left, else the right neighbour that is allowed, not yet taken and goes on, the way a
-    driver must.
+    lane), move to the neighbour away from the kerb (the overtaking side: left, right on a lefthand net), else
+    the other one, that is allowed, not yet taken and goes on, the way a driver must.
     """
     links = lm.successors if forward else lm.predecessors
 
@@ -43,7 +43,8 @@ def walk(lm: LaneMap, start: int, length: float, *, forward: bool = True, allowe
         if options:
             cur = min(options, key=cost) if straightest else options[0]
         else:
-            side = [j for j in (int(lm.left[cur]), int(lm.right[cur])) if change_lanes and j >= 0 and ok(j)
+            inner = (lm.right[cur], lm.left[cur]) if lm.lefthand else (lm.left[cur], lm.right[cur])
+            side = [j for j in map(int, inner) if change_lanes and j >= 0 and ok(j)
                     and j not in seen and any(ok(int(k)) for k in links[j])]
             if not side:
                 break

@@ -145,6 +145,25 @@ def check_route(lm: LaneMap, edges: list[str]) -> list[str]:
     return list(edges)
 
 
+RAMP_TYPES = ("_link", "ramp")  # edge types of ramps (OSM highway.motorway_link, OpenDRIVE / generator ramps)
+
+
+def merges(lm: LaneMap, edges: list[str]) -> list[float]:
+    """Where on-ramps join the route (m along it, at the start of the route edge they lead into): an edge off
+    the route leads into a route edge after the first, and that edge gains a lane (an acceleration lane) or
+    the edge leading in is ramp-typed. Junctions of a grid, which gain no lane, are not merges."""
+    graph, (lengths, counts) = edge_graph(lm), edge_sizes(lm, edges)
+    on = {lm.edge_index[e] for e in edges}
+    types = lm.edge_types or [""] * len(lm.edge_ids)
+    out = []
+    for k in range(1, len(edges)):
+        i = lm.edge_index[edges[k]]
+        feeders = [f for f, outs in graph.items() if i in outs and f not in on]
+        if feeders and (counts[k] > counts[k - 1] or any(t in types[f] for f in feeders for t in RAMP_TYPES)):
+            out.append(float(sum(lengths[:k])))
+    return out
+
+
 def route_lanes(lm: LaneMap, edges: list[str]) -> np.ndarray:
     """Every lane of the route's edges plus the junction lanes that connect consecutive ones."""
     wanted = {lm.edge_ids.index(e) for e in edges}

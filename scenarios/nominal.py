@@ -22,10 +22,12 @@ SCENE_BOUNDS: dict[str, Bound] = {
     "ego_speed": Bound(0.0, 100.0),  # m/s
     "warmup": Bound(0.0, 3600.0),  # s
     "side_traffic": Bound(0.0, 10.0),  # share of the main flow
+    "ego_before_merge": Bound(0.0, 1e4),  # m
 }
 
 
-UNSET_OMITTED = ("routes",)  # fields left out of a scene's identity while they are None
+# fields added after scene keys were first stored: left out of a scene's identity while they are None
+UNSET_OMITTED = ("routes", "route", "ego_before_merge")
 
 
 @dataclass
@@ -38,12 +40,14 @@ class NominalScenario:
     density: float = 18.0  # background vehicles per km per lane
     flow: float | None = None  # vehicles per hour per lane; when set it defines the density (k = q / v)
     ego_start: float = 250.0  # m along the main route
-    ego_lane: int = 1  # SUMO lane index (0 = rightmost), clipped to the edge's lanes
+    ego_lane: int = 1  # SUMO lane index (0 = the kerb lane: rightmost, leftmost on a lefthand net), clipped
     ego_speed: float | None = None  # m/s at insertion; None: 80 % of the lane speed limit
     model_overrides: dict[str, str] = field(default_factory=dict)
     warmup: float = 0.0  # s of background traffic before the ego departs (lets side traffic arrive)
     side_traffic: float = 0.0  # flow from every other source (ramps, side streets), as a share of the main flow
-    routes: str | None = None  # the user's SUMO route file: the background demand instead of the generated one
+    routes: str | None = None  # the user's SUMO route file(s), comma-separated: the background demand instead
+    route: list[str] | None = None  # the ego's route edges (None, or not on the network: networks.routes.choose_route)
+    ego_before_merge: float | None = None  # m: the ego starts this far before the first on-ramp merge of its route
 
     def to_dict(self) -> dict:
         """The fields; those added later are left out while unset, so earlier scene keys stay valid."""

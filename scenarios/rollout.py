@@ -91,7 +91,10 @@ class Rollout:
 
 
 def nominal_rollout(scene: Scene, progress: bool = False) -> Rollout:
-    """Run the scene with SUMO driving everyone (the ego too) for its duration."""
+    """Run the scene with SUMO driving everyone (the ego too) for its duration (none where the network cannot
+    host the scene: the stress job is skipped with why)."""
+    if scene.unfit:
+        return Rollout(None, scene.unfit)
     with tempfile.TemporaryDirectory() as tmp:
         session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
         try:

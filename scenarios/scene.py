@@ -9,7 +9,8 @@ import numpy as np
 from networks.errors import UserError
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import choose_route, edge_lane_indices, edge_sizes, route_lanes, side_flows
+from networks.routes import (RouteChoice, check_route, choose_route, edge_lane_indices, edge_sizes, merges,
+                             route_lanes, side_flows)
 from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.session import SessionConfig, SumoSession
@@ -35,45 +36,106 @@ class Scene:
     params: VehicleParams
     warnings: list[str] = field(default_factory=list)  # the ego's start, clamped to what the network offers
     route_reason: str = ""  # why this main route (result.json records it)
+    unfit: str | None = None  # why the network cannot host the scene (no on-ramp for ego_before_merge), or None
 
 
 def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
-    """Resolve the network and place the ego; validates every name before anything runs."""
+    """Resolve the network and place the ego; validates every name before anything runs.
+
+    The ego drives the scene's `route` where the network has it for the ego's class, else the route
+    `choose_route` picks (with a warning when a named one did not fit); it starts at `ego_start`, or
+    `ego_before_merge` m before the route's first on-ramp merge (none: the scene is `unfit`, with why);
+    a start or lane the route cannot offer is clamped with a warning.
+    """
     vtype_attributes(scn.traffic_model)
     check_lane_change_model(scn.lane_change)
     net = resolve_network(scn.network)
     lm = LaneMap.from_net(net)
-    choice = choose_route(lm)
-    edges = choice.edges
+    choice, warnings = _ego_route(lm, scn)
+    edges, reason = choice.edges, choice.reason
     lanes = route_lanes(lm, edges)
     lengths, counts = edge_sizes(lm, edges)
-    s, k = scn.ego_start, 0
+    start, what, unfit = scn.ego_start, f"ego_start {scn.ego_start:g} m", None
+    if scn.ego_before_merge is not None:
+        start, where, unfit = _before_merge(lm, edges, scn.ego_before_merge, Path(scn.network).name)
+        what = f"the start {where}"
+        if unfit is None:
+            reason += f"; the ego starts {where}"
+    s, k = start, 0
     while k < len(edges) - 1 and s > lengths[k] - 20.0:
         s -= lengths[k]
         k += 1
     clamped = float(np.clip(s, 10.0, max(lengths[k] - 20.0, 10.0)))
     drivable = lm.lane_index[lm.lanes_of(edges[k])]  # SUMO indices of the lanes the ego may drive
     lane = int(drivable[np.argmin(np.abs(drivable - scn.ego_lane))])
-    warnings = []
-    if abs(clamped - s) > 1e-6:
+    if abs(clamped - s) > 1e-6 and unfit is None:
         at = sum(lengths[:k]) + clamped
-        warnings.append(f"ego_start {scn.ego_start:g} m is off the main route ({sum(lengths):.0f} m long, the ego "
+        warnings.append(f"{what} is off the main route ({sum(lengths):.0f} m long, the ego "
                         f"needs 10 m behind and 20 m ahead on its edge): clamped to {at:.0f} m")
     if lane != scn.ego_lane:
-        what = "does not exist" if scn.ego_lane > int(drivable.max()) else f"is not for {lm.vclass} vehicles"
-        warnings.append(f"ego_lane {scn.ego_lane} {what} on edge {edges[k]} ({lm.vclass} lanes "
+        kind = "does not exist" if scn.ego_lane > int(drivable.max()) else f"is not for {lm.vclass} vehicles"
+        warnings.append(f"ego_lane {scn.ego_lane} {kind} on edge {edges[k]} ({lm.vclass} lanes "
                         f"{', '.join(map(str, drivable))}): clamped to lane {lane}")
     lane_idx = lm.index[f"{edges[k]}_{lane}"]
     speed = scn.ego_speed if scn.ego_speed is not None else 0.8 * float(lm.speed_limit[lane_idx])
-    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, choice.reason)
+    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, reason, unfit)
+
+
+def _ego_route(lm: LaneMap, scn: NominalScenario) -> tuple[RouteChoice, list[str]]:
+    """The scene's named route where the network has it, else choose_route's (with a warning for a named one)."""
+    if not scn.route:
+        return choose_route(lm), []
+    try:
+        edges = check_route(lm, scn.route)
+    except UserError as err:
+        choice = choose_route(lm)
+        return choice, [f"the scene's route does not fit this network ({err}): the ego drives {choice.reason}"]
+    return RouteChoice(edges, sum(edge_sizes(lm, edges)[0]), f"the scene's route: {len(edges)} edges"), []
+
+
+def _before_merge(lm: LaneMap, edges: list[str], before: float, net: str) -> tuple[float, str, str | None]:
+    """The start `before` m ahead of the route's first on-ramp merge that leaves the ego 10 m behind it (else the
+    first merge's), where that is in words, and why the scene does not fit (no merge at all) or None."""
+    at = merges(lm, edges)
+    if not at:
+        return 0.0, "", (f"network {net} has no on-ramp merging into the ego's route, and the scene starts "
+                         f"the ego {before:g} m before one")
+    m = next((m for m in at if m - before >= 10.0), at[0])
+    return m - before, f"{before:g} m before the on-ramp merge at {m:.0f} m", None
+
+
+MERGE_WINDOW = 300.0  # m: a scene whose ego starts at most this far before an on-ramp merge is a merge scene
+
+
+def merge_anchor(scn: NominalScenario) -> float | None:
+    """How far before the first on-ramp merge of its own route the scene starts the ego (within MERGE_WINDOW;
+    None: not a merge scene). On another network the ego then starts as far before that network's merge."""
+    key = (scn.network, scn.ego_start, scn.ego_lane, tuple(scn.route or ()), scn.ego_before_merge)
+    if key not in _ANCHORS:
+        scene = prepare_scene(scn)
+        lengths, _ = edge_sizes(scene.lanemap, scene.route_edges)
+        start = sum(lengths[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
+        ahead = [m - start for m in merges(scene.lanemap, scene.route_edges) if 0.0 < m - start <= MERGE_WINDOW]
+        _ANCHORS[key] = round(ahead[0], 1) if ahead else None
+    return _ANCHORS[key]
+
+
+_ANCHORS: dict[tuple, float | None] = {}
 
 
 def check_fits(scn: NominalScenario, where: str) -> None:
-    """Refuse a scene whose own ego_start or ego_lane its own network cannot offer (a grid's `networks`
-    factor may still move it to another network: there prepare_scene clamps with a warning)."""
-    warnings = prepare_scene(scn).warnings
-    if warnings:
-        raise UserError(f"{where}: {warnings[0]}".replace(": clamped to", "; the nearest is"))
+    """Refuse a scene whose own route, ego_start or ego_lane its own network cannot offer (a grid's `networks`
+    factor may still move it to another network: there prepare_scene falls back and clamps with a warning)."""
+    scene = prepare_scene(scn)
+    if scn.route:
+        try:
+            check_route(scene.lanemap, scn.route)
+        except UserError as err:
+            raise UserError(f"{where}: route: {err}") from None
+    if scene.unfit:
+        raise UserError(f"{where}: {scene.unfit}")
+    if scene.warnings:
+        raise UserError(f"{where}: {scene.warnings[0]}".replace(": clamped to", "; the nearest is"))
 
 
 def _side_sources(scene: Scene, vph: float) -> list[tuple[list[str], float]]:
@@ -106,7 +168,7 @@ def write_demand(scene: Scene, path: Path) -> Path:
 def start_session(scene: Scene, route_file: Path, fcd_path: Path | None = None, gui: bool = False,
                   traci: bool = False) -> SumoSession:
     scn = scene.scenario
-    extra = [Path(scn.routes)] if scn.routes is not None else []
+    extra = [Path(f) for f in scn.routes.split(",")] if scn.routes is not None else []
     session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file, *extra], seed=scn.seed,
                                         lane_change=scn.lane_change, fcd_path=fcd_path, gui=gui, traci=traci))
     session.start()

@@ -31,6 +31,23 @@ def number(bound: Bound) -> Callable[[str], int | float]:
     return parse
 
 
+ROUTES_HELP = ("your own SUMO demand as the background instead of the generated one: route files, comma-separated, or a "
+               ".sumocfg (its route-files); its vehicles keep their own vTypes, so --density, --flow and "
+               "--traffic-model then apply to nothing")
+
+
+def demand(routes: str | None, networks: list[str]) -> str | None:
+    """The route files of `--routes` (checked, absolute, comma-joined); without it, those of the one `--network`
+    that is a .sumocfg naming route-files (a SUMO scenario brings its demand); else None (generated demand)."""
+    from networks.sumocfg import check_routes, is_sumocfg, read_sumocfg
+
+    if routes is not None:
+        return check_routes(routes)
+    if len(networks) == 1 and is_sumocfg(networks[0]) and read_sumocfg(networks[0]).routes:
+        return check_routes(networks[0], "--network")
+    return None
+
+
 def writable_dir(path: str | Path, flag: str = "-o") -> Path:
     """`path` as a directory we can write into (made if missing), checked before any work starts."""
     p = Path(path)

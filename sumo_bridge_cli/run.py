@@ -6,7 +6,7 @@ from pathlib import Path
 
 from networks.errors import UserError
 
-from .args import number, writable_dir
+from .args import ROUTES_HELP, number, writable_dir
 
 
 def add_parser(sub) -> None:
@@ -20,8 +20,9 @@ def add_parser(sub) -> None:
                        description="Run a planner-driven ego in SUMO traffic, print the nuPlan-style score "
                                    "and write OUT/<run-id>/ (result.json, runlog.npz, fcd.xml).")
     p.add_argument("--network", default=DEFAULT_NETWORK,
-                   help=f"preset ({', '.join(PRESETS)}), a .net.xml, .osm or .xodr path, or a nuPlan map as "
-                        f"MAP.gpkg@X,Y,R (default {DEFAULT_NETWORK})")
+                   help=f"preset ({', '.join(PRESETS)}), a .net.xml, .osm, .xodr or .sumocfg path (its net-file; its "
+                        f"route-files too, where --routes is not given), or a nuPlan map as MAP.gpkg@X,Y,R "
+                        f"(default {DEFAULT_NETWORK})")
     p.add_argument("--planner", default="idm",
                    help="idm, keep-lane, diffusion-dit, diffusion-ssds or package.module:Class (default idm)")
     p.add_argument("--traffic-model", default=DEFAULT_TRAFFIC_MODEL,
@@ -32,9 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--density", type=number(B["density"]), default=18.0, help="background vehicles per km per lane (default 18)")
     p.add_argument("--flow", type=number(B["flow"]), default=None,
                    help="background vehicles per hour per lane; overrides --density (k = q / v)")
-    p.add_argument("--routes", default=None, metavar="FILE.rou.xml",
-                   help="your SUMO route file as the background demand instead of the generated one (its vehicles "
-                        "keep their own vTypes; --density, --flow and --traffic-model then apply to nothing)")
+    p.add_argument("--routes", default=None, metavar="FILE.rou.xml|RUN.sumocfg",
+                   help=ROUTES_HELP)
     p.add_argument("--guidance", default=None, metavar="NAME|FILE",
                    help="ego guidance for the diffusion planners: a preset (defend, speed-band, keep-lane) or a TOML "
                         "file with a [guidance] table (sampler, energies)")
@@ -58,12 +58,9 @@ def execute(args) -> int:
     from scenarios.report import score_table
     from scenarios.runner import run_nominal
 
-    routes = None
-    if args.routes is not None:
-        from networks.files import check_xml
+    from .args import demand
 
-        routes = str(check_xml(Path(args.routes).resolve(), "routes", "--routes file",
-                               "give a SUMO route file (<routes>...</routes>)"))
+    routes = demand(args.routes, [args.network])
     scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
                           duration=args.duration, seed=args.seed, density=args.density, flow=args.flow,
                           routes=routes)

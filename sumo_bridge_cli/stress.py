@@ -12,7 +12,7 @@ from networks.bounds import TIMEOUT_S, WORKERS, Bound
 from networks.errors import UserError
 from networks.files import write_text_atomic
 
-from .args import number, writable_dir
+from .args import ROUTES_HELP, demand, number, writable_dir
 
 DEFAULT_PLANNERS = ["idm", "diffusion-dit"]
 
@@ -40,8 +40,11 @@ def add_parser(sub) -> None:
     p.add_argument("--traffic-model", action="append", default=None, metavar="A,B",
                    help="SUMO traffic model(s) replacing each scene's own (idm, eidm, krauss, acc, w99, ...)")
     p.add_argument("--network", action="append", default=None, metavar="NET",
-                   help="network(s) replacing each scene's own: presets, .net.xml, .osm or .xodr files or "
-                        "MAP.gpkg@X,Y,R; an ego_start or ego_lane the network cannot offer is clamped with a warning")
+                   help="network(s) replacing each scene's own: presets, .net.xml, .osm, .xodr or .sumocfg files or "
+                        "MAP.gpkg@X,Y,R; the ego drives the network's longest car route (motorways first), an "
+                        "on-ramp scene starts before its merge, an ego_start or ego_lane the route cannot offer is "
+                        "clamped with a warning")
+    p.add_argument("--routes", default=None, metavar="FILE.rou.xml|RUN.sumocfg", help=ROUTES_HELP)
     p.add_argument("--guidance", action="append", default=None, metavar="G,G",
                    help="ego guidance for the diffusion planners, one table row each: none (unguided), a preset "
                         "(defend, speed-band, keep-lane) or a [guidance] TOML file; e.g. --guidance none,defend")
@@ -76,6 +79,16 @@ def _split(values: list[str] | None) -> list[str] | None:
     return [v.strip() for item in values for v in item.split(",") if v.strip()]
 
 
+def _absolute_network(text: str) -> str:
+    """A network file (or the map of MAP.gpkg@X,Y,R) made absolute; presets stay names."""
+    from networks.presets import PRESETS
+
+    if text in PRESETS:
+        return text
+    path, at, crop = text.partition("@")
+    return f"{Path(path).expanduser().absolute()}{at}{crop}"
+
+
 def stress_grid(args) -> dict:
     """The grid table the flags stand for (factors left out keep each scene's own values)."""
     from scenarios.stress.spec import DEFAULT_SET
@@ -89,8 +102,11 @@ def stress_grid(args) -> dict:
         grid["duration"] = args.duration
     if args.traffic_model:
         grid["traffic_models"] = _split(args.traffic_model)
-    if args.network:
-        grid["networks"] = _split(args.network)
+    if args.network:  # files named relative to where the command runs, too
+        grid["networks"] = [_absolute_network(n) for n in _split(args.network)]
+    routes = demand(args.routes, grid.get("networks", []))
+    if routes is not None:
+        grid["routes"] = [routes]
     if args.guidance is not None:  # names and files, resolved (and checked) by the grid
         grid["guidance"] = [g if g == "none" or "/" not in g and not Path(g).is_file() else str(Path(g).resolve())
                             for g in _split(args.guidance)]

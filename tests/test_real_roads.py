@@ -23,6 +23,7 @@ from sumo_bridge.observation import LaneSegments
 from sumo_bridge_cli.main import main
 from tests.test_metrics import make_log, track
 from .cli_helpers import one_line_error
+from .osm_helpers import write_osm
 
 pytestmark = pytest.mark.slow
 
@@ -56,28 +57,6 @@ def mixed_net(tmp_path_factory) -> Path:
     run_tool("netconvert", ["--node-files", "t.nod.xml", "--edge-files", "t.edg.xml", "--no-turnarounds",
                             "--offset.disable-normalization", "--no-warnings", "-o", "mixed.net.xml"], cwd=d)
     return d / "mixed.net.xml"
-
-
-def write_osm(path: Path, motorway: bool = True) -> Path:
-    """A 3 km 2-lane motorway with an on-ramp and a cycle path beside it (or only footways), in lon/lat."""
-    lat0, lon0, dlat, dlon = 48.0, 11.0, 1 / 111200.0, 1 / 74400.0  # about 1 m per unit at 48 N
-    nodes = [(100 + k, 500.0 * k, 0.0) for k in range(7)] + [(200, 600.0, -120.0)]
-    nodes += [(300 + k, 750.0 * k, 40.0) for k in range(5)]
-    road = {"highway": "motorway", "lanes": "2", "oneway": "yes", "maxspeed": "120"} if motorway else \
-        {"highway": "footway"}
-    ways = [(1, [100 + k for k in range(7)], road), (3, [300 + k for k in range(5)], {"highway": "cycleway"})]
-    if motorway:
-        ways.append((2, [200, 103], {"highway": "motorway_link", "lanes": "1", "oneway": "yes"}))
-    lines = [f'<node id="{i}" lat="{lat0 + y * dlat:.7f}" lon="{lon0 + x * dlon:.7f}" version="1"/>'
-             for i, x, y in nodes]
-    for i, refs, tags in ways:
-        lines.append(f'<way id="{i}" version="1">' + "".join(f'<nd ref="{r}"/>' for r in refs)
-                     + "".join(f'<tag k="{k}" v="{v}"/>' for k, v in tags.items()) + "</way>")
-    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<osm version="0.6" generator="test">\n'
-                    + "\n".join(lines) + "\n</osm>\n")
-    return path
-
-
 
 
 def test_lanemap_keeps_only_lanes_a_car_may_drive(mixed_net):

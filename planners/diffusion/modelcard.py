@@ -19,11 +19,14 @@ def export(ckpt: str | Path, out: str | Path) -> Path:
 
 
 def _init_lines(meta: dict) -> list[str]:
-    init = meta.get("init")
-    if not init:
-        return []
-    return [f"- initialised from `{Path(init['path']).name}`: {init['steps']:,} earlier steps "
-            f"({init['wall_s'] / 3600:.2f} h) on data `{init['recipe_key']}`, then fine-tuned for the steps above"]
+    """The weights' lineage, newest first: each checkpoint it was fine-tuned from, with its steps and data."""
+    lines, init, first = [], meta.get("init"), True
+    while init:
+        lines.append(f"- {'initialised' if first else 'which was initialised'} from `{Path(init['path']).name}`: "
+                     f"{init['steps']:,} earlier steps ({init['wall_s'] / 3600:.2f} h) on data `{init['recipe_key']}`"
+                     + (", then fine-tuned for the steps above" if first else ""))
+        init, first = init.get("init"), False
+    return lines
 
 
 def card(model_cfg: dict, obs_cfg: dict, meta: dict, params: int) -> str:

@@ -70,7 +70,7 @@ def _initial_weights(cfg: TrainConfig, mcfg: ModelConfig) -> tuple[DiffusionMode
     if model.config_dict() != DiffusionModel(mcfg).config_dict():
         raise UserError(f"--init {cfg.init}: its model configuration differs from this run's (dim, depth, sizes)")
     prior = {"path": str(cfg.init), "steps": meta.get("step", 0), "wall_s": meta.get("wall_s", 0.0),
-             "recipe_key": meta.get("data", {}).get("recipe_key", "")}
+             "recipe_key": meta.get("data", {}).get("recipe_key", ""), "init": meta.get("init")}  # its own lineage
     return model, stats, prior
 
 

@@ -18,6 +18,7 @@ from networks.errors import UserError
 from networks.highway import HighwayParams
 from networks.imports import import_kind
 from networks.presets import NET_SUFFIXES, PRESETS, check_net_file, resolve_network
+from networks.sumocfg import is_sumocfg
 from networks.urban import UrbanGridParams
 
 from .values import expand, fail
@@ -109,16 +110,16 @@ def _parse_string(where: str, text: str, base_dir: Path) -> NetworkSpec:
         except UserError as err:
             raise fail(where, str(err)) from None
         return NetworkSpec("file", str(path.resolve()))
-    if import_kind(text):
+    if import_kind(text) or is_sumocfg(text):
         path = Path(text).expanduser()
         path = path if path.is_absolute() else (base_dir / path)
         if not path.is_file():
             raise fail(where, f"network file not found: {path}")
-        return NetworkSpec("file", str(path.resolve()))  # resolve() converts it (cached); identity is the net's
+        return NetworkSpec("file", str(path.resolve()))  # resolve() converts it (cached) or reads the net-file
     if "@" in text and ".gpkg" in text:
         return NetworkSpec("region", text)  # resolve_network (the nuPlan converter) checks it
-    raise fail(where, f"unknown network {text!r}: expected a preset ({', '.join(PRESETS)}), a .net.xml, .osm or "
-                      f".xodr path, a MAP.gpkg@X,Y,R region or a family table ({', '.join(FAMILIES)})")
+    raise fail(where, f"unknown network {text!r}: expected a preset ({', '.join(PRESETS)}), a .net.xml, .osm, "
+                      f".xodr or .sumocfg path, a MAP.gpkg@X,Y,R region or a family table ({', '.join(FAMILIES)})")
 
 
 def _parse_family(where: str, table: dict) -> list[NetworkSpec]:

@@ -141,8 +141,12 @@ OPTIONAL = ("flow", "ego_speed")
 
 
 def _params(scene) -> dict[str, Param]:
-    """The factors a scene takes, its own values as defaults."""
-    return {
+    """The factors a scene takes, its own values as defaults (the fields added later only where the scene sets
+    them, so the jobs of scenes that do not keep their hashes)."""
+    from scenarios.nominal import UNSET_OMITTED
+
+    later = {k: Param(getattr(scene, k), _unchecked) for k in UNSET_OMITTED if getattr(scene, k) is not None}
+    return {**later,
         "lane_change": Param(scene.lane_change, _lane_change),
         "duration": Param(float(scene.duration), _bounded("duration")),
         "seed": Param(scene.seed, _bounded("seed"), integer=True),
@@ -152,6 +156,10 @@ def _params(scene) -> dict[str, Param]:
         "ego_lane": Param(scene.ego_lane, _bounded("ego_lane"), integer=True),
         "ego_speed": Param(scene.ego_speed, _bounded("ego_speed")),
     }
+
+
+def _unchecked(where: str, v: Any) -> None:
+    """A scene file's own value, checked when the file was read (grids set `routes` through grid.py)."""
 
 
 STRESS_ONLY = {"warmup": _bounded("warmup"), "side_traffic": _bounded("side_traffic")}  # scene fields only stress files set

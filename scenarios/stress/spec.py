@@ -52,6 +52,7 @@ SCENE_KEYS: dict[str, str] = {
     "network": "str", "traffic_model": "str", "lane_change": "str", "duration": "float", "seed": "int",
     "density": "float", "flow": "float", "ego_start": "float", "ego_lane": "int", "ego_speed": "float",
     "model_overrides": "table", "side_traffic": "float", "warmup": "float",
+    "routes": "path", "route": "edges", "ego_before_merge": "float",
 }
 
 
@@ -126,9 +127,11 @@ def _typed(value: Any, kind: str, where: str, key: str) -> Any:
     ok = {"str": isinstance(value, str),
           "float": isinstance(value, (int, float)) and not isinstance(value, bool),
           "int": isinstance(value, int) and not isinstance(value, bool),
-          "table": isinstance(value, dict)}[kind]
+          "table": isinstance(value, dict), "path": isinstance(value, str),
+          "edges": isinstance(value, list) and bool(value) and all(isinstance(v, str) and v for v in value)}[kind]
     if not ok:
-        words = {"str": "a string", "float": "a number", "int": "an integer", "table": "a table"}
+        words = {"str": "a string", "float": "a number", "int": "an integer", "table": "a table",
+                 "path": "a file path", "edges": 'a list of edge ids (route = ["e1", "e2"])'}
         raise UserError(f"{where}: {key} = {value!r} must be {words[kind]}")
     if kind == "float":
         if not math.isfinite(value):
@@ -172,8 +175,9 @@ def check_network(text: str, base: Path, where: str) -> str:
         except UserError as err:
             raise UserError(f"{where}: {err}") from None
     from networks.imports import import_kind  # noqa: PLC0415
+    from networks.sumocfg import is_sumocfg  # noqa: PLC0415
 
-    if import_kind(text):
+    if import_kind(text) or is_sumocfg(text):
         path = _local_path(text, base)
         _require(path.is_file(), where, f"network file not found: {path}")
         return str(path)
@@ -189,7 +193,7 @@ def check_network(text: str, base: Path, where: str) -> str:
         _require(path.is_file(), where, f"nuPlan map not found: {path}")
         return f"{path}{at}{crop}"
     raise UserError(f"{where}: unknown network {text!r}: expected a preset ({', '.join(PRESETS)}), "
-                    "a .net.xml, .osm or .xodr path or a nuPlan map MAP.gpkg@X,Y,R")
+                    "a .net.xml, .osm, .xodr or .sumocfg path or a nuPlan map MAP.gpkg@X,Y,R")
 
 
 def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
@@ -197,6 +201,10 @@ def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
     values = {k: _typed(v, SCENE_KEYS[k], where, k) for k, v in table.items()}
     scene = NominalScenario(**values)
     scene.network = check_network(scene.network, base, where)
+    if scene.routes is not None:
+        from networks.sumocfg import check_routes  # noqa: PLC0415
+
+        scene.routes = check_routes(scene.routes, f"{where} routes", base)
     scene.check(where)
     overrides = {}
     for k, v in scene.model_overrides.items():
@@ -327,7 +335,7 @@ def load_scenario(path_or_name: str | Path) -> StressScenario:
         if not path.is_file():
             raise UserError(f"unknown stress scenario {text!r}; library: {', '.join(library_names())}")
     scn = parse_scenario(load_toml(path, "stress scenario file"), path)
-    if path.resolve().parent != library_dir().resolve() and (scn.scene.network in PRESETS or
+    if path.resolve().parent != library_dir().resolve() and (scn.scene.network in PRESETS or scn.scene.route or
                                                              scn.scene.network.endswith(NET_SUFFIXES)):
         from scenarios.scene import check_fits  # noqa: PLC0415 - builds the network: only for user files
 
