@@ -2,6 +2,7 @@
 
 Run: python benchmarks/bench_intersections.py [--seeds 10] [-o runs/bench-intersections] [--workers 2]
          [--planners idm,diffusion-dit,diffusion-ssds] [--previous DIR] [--scenes intersection-grid,intersection-nuplan]
+         [--retry-failed]
 One batch (scene rollouts shared by every planner, resumable with the same -o) of every planner in
 intersection-grid and intersection-nuplan, No-Adv and Adv. `--previous DIR` adds `diffusion-X@DIR/X.pt` for each
 diffusion planner: earlier weights in the same invocation, with the same adversary and metric code. Prints the
@@ -69,12 +70,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("-o", "--out", type=Path, default=Path("runs/bench-intersections"))
+    ap.add_argument("--retry-failed", action="store_true", help="run again the jobs the store has as failed")
     args = ap.parse_args()
     planners = planners_with_previous(args.planners.split(","), args.previous)
     grid = parse_grid({"name": "bench-intersections", "grid": {"scenarios": args.scenes.split(","),
                                                                "planners": planners, "seeds": args.seeds}},
                       args.out / "bench-intersections.toml")
-    run_batch(grid, BatchOptions(out=args.out, workers=args.workers))
+    run_batch(grid, BatchOptions(out=args.out, workers=args.workers, retry_failed=args.retry_failed))
     records = load_records(args.out, {p.hash for p in plan(grid)})
     for scene in args.scenes.split(","):
         mine = [r for r in records if r.get("scenario") == scene]
