@@ -153,6 +153,8 @@ class ClosedLoop:
             self.timings.read += toc - tic
             if self.ego.id not in states.ids:
                 end_reason = "ego_left_network"
+                if self.ego.gone:  # taken out by its push: SUMO had it on no lane
+                    self.events.append({"t": round(k * dt, 3), "kind": "ego_removed", "reason": self.ego.gone})
                 break
             for agent in agents:  # our state is the truth for the controlled vehicles, SUMO only echoes it
                 agent.overwrite(states)

@@ -57,6 +57,8 @@ class ExternalVehicle:
         self.ghost_id = GHOST_PREFIX + vid
         self.ghost_active = False
         self._modes: tuple[int, int] | None = None  # SUMO's own modes of a taken-over vehicle
+        self._pushed = False
+        self.gone = ""  # why we took it out of the simulation ("" while it is in)
 
     def detach(self, vid: str) -> None:
         modes = detach(self.api, vid)
@@ -78,7 +80,17 @@ class ExternalVehicle:
         v.setLaneChangeMode(self.id, lane_change_mode)
 
     def push(self, pose: Pose) -> None:
-        """Place the vehicle (and its ghost) for the coming SUMO step."""
+        """Place the vehicle (and its ghost) for the coming SUMO step.
+
+        Where SUMO has it on no lane since the last placement, it is taken out instead (`gone` says why): SUMO's
+        next step crashed the process on such a vehicle (SIGSEGV in libsumo.simulationStep, docs/results.md)."""
+        if self.gone:
+            return
+        if self._pushed and self.api.vehicle.getLaneID(self.id) == "":
+            self.remove()
+            self.gone = "SUMO placed it on no lane"
+            return
+        self._pushed = True
         self._move(self.id, pose.x, pose.y, pose.heading, pose.speed, pose.accel, self.params.length)
         if self.ghosts:
             self._update_ghost(pose)

@@ -16,14 +16,16 @@ from scenarios.stress.spec import load_scenario
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
 PINNED = {
-    "no_adv_score": 98.26666267115615, "adv_score": 97.85028257629065,
-    "ego_end": [540.8754159430762, -5.205149200885563, 22.426370114714178],
-    "adv_end": [561.2214263580481, -7.3762100939912525, 30.065016884004347],
-    "noadv_ego_end": [541.4973102908755, -5.184640468655423],
+    # re-pinned once for the shipped weights of the junction fine-tune (docs/model.md); with the weights before it
+    # the same code gives the values pinned before (98.26666267115615, 97.85028257629065, ...: checked then)
+    "no_adv_score": 99.12050877324074, "adv_score": 99.08025451742401,
+    "ego_end": [542.7124696533157, -5.281368521546076, 24.30032194944551],
+    "adv_end": [561.7512652742788, -7.475493409351229, 30.586938162087545],
+    "noadv_ego_end": [542.772592350044, -5.274345205068695],
     # the plan sums changed once, by the one plan layout of the run log (box centres from t = 0; the ego's were
-    # rear-axle, the adversary's lacked t = 0): 974295.4789232935 and 1034169.1719577599 before; see
-    # test_closed_loop.test_run_directory_contents and test_stress.test_cut_in_moves_the_adversary_into_the_ego_lane
-    "adv_plan_sum": 1044624.4435178235, "ego_plan_sum": 976651.8298913836, "bg_sum": 2672939.486087675,
+    # rear-axle, the adversary's lacked t = 0); see test_closed_loop.test_run_directory_contents and
+    # test_stress.test_cut_in_moves_the_adversary_into_the_ego_lane
+    "adv_plan_sum": 1045755.9667126278, "ego_plan_sum": 988658.5486226298, "bg_sum": 2672957.0579909165,
 }
 
 

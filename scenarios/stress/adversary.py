@@ -80,6 +80,11 @@ class Adversary:
             if not self._in_view(states):
                 return  # SUMO drives it until the model, which sees VIEW_SHARE of its radius around the ego, can
             self._take_over(states, k)
+        if self._tracked.external.gone:  # taken out of SUMO (ExternalVehicle.push): nothing left to drive
+            self._tracked, self.released, self._released_step = None, True, k
+            self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_removed", "vehicle": self.vehicle_id,
+                                "reason": "SUMO placed it on no lane"})
+            return
         if self.vehicle_id not in states.ids:
             return
         if self._touches_ego(states):
