@@ -151,11 +151,11 @@ class ObservationBuilder:
         c, s = np.cos(hh), np.sin(hh)
 
         agents, agent_mask, agent_ids = self._neighbors(cfg, history, step, ego_col, origin, c, s, exclude, first)
-        lights = self._light_codes(history, step, segments)
+        links = self._link_codes(history, step)
         lanes, lane_mask, limits = self._lanes(cfg, segments, np.arange(len(segments.lane)), cfg.num_lanes, origin, c, s,
-                                               lights)
+                                               links)
         route_seg = np.flatnonzero(np.isin(segments.lane, route_lanes))
-        route, route_mask, _ = self._lanes(cfg, segments, route_seg, cfg.num_route_lanes, origin, c, s, lights)
+        route, route_mask, _ = self._lanes(cfg, segments, route_seg, cfg.num_route_lanes, origin, c, s, links)
         if ego_state is None:
             ego_state = self._ego_state_from_history(history, step, ego_col)
         return Observation(
@@ -164,7 +164,7 @@ class ObservationBuilder:
             lane_mask=lane_mask, route_lanes=route, route_mask=route_mask,
             static_objects=np.zeros((cfg.num_static, STATIC_FEATURES)), static_mask=np.zeros(cfg.num_static, bool),
             ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg,
-            signals=self._link_codes(history, step))
+            signals=links)
 
     def _neighbors(self, cfg, history, step, ego_col, origin, c, s, exclude, first=()):
         d = history.data
@@ -205,16 +205,9 @@ class ObservationBuilder:
             return np.full(k, UNKNOWN, dtype=np.int8)
         return history.signals[step].copy()
 
-    def _light_codes(self, history: AgentHistory, step: int, seg: LaneSegments) -> np.ndarray:
-        """[S] each segment's light state at `step` (UNKNOWN on lanes no light controls)."""
-        out = np.full(len(seg.lane), UNKNOWN, dtype=np.intp)
-        signalised = seg.signal >= 0
-        if signalised.any():
-            out[signalised] = self._link_codes(history, step)[seg.signal[signalised]]
-        return out
-
     @staticmethod
-    def _lanes(cfg, seg, candidates: np.ndarray, limit: int, origin, c, s, lights: np.ndarray):
+    def _lanes(cfg, seg, candidates: np.ndarray, limit: int, origin, c, s, links: np.ndarray):
+        """The `limit` segments of `candidates` nearest the origin as lane features; `links`: [K] light states."""
         out = np.zeros((limit, cfg.lane_points, LANE_FEATURES))
         speed = np.zeros(limit)
         mask = np.zeros(limit, bool)
@@ -228,7 +221,9 @@ class ObservationBuilder:
             direction = np.diff(xy, axis=1, append=xy[:, -1:] + (xy[:, -1:] - xy[:, -2:-1]))
             left = vectors_into(seg.left[chosen], c, s)
             out[:n, :, 0:2], out[:n, :, 2:4], out[:n, :, 4:6], out[:n, :, 6:8] = xy, direction, left, -left
-            out[np.arange(n), :, 8 + lights[chosen]] = 1.0  # the light's one-hot, alike on every point of a segment
+            rows = seg.signal[chosen]  # only the chosen segments' lights: no per-network work per call
+            light = np.where(rows >= 0, links[np.maximum(rows, 0)] if len(links) else UNKNOWN, UNKNOWN)
+            out[np.arange(n), :, 8 + light.astype(np.intp)] = 1.0  # the one-hot, alike on every point of a segment
             speed[:n] = seg.speed_limit[chosen]
             mask[:n] = True
         return out, mask, speed

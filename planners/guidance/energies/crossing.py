@@ -15,7 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 import torch
+from shapely.geometry import LineString
 
 from ..geometry import Polylines
 from .base import Scene, along_path
@@ -41,13 +43,9 @@ def first_crossing(agent_line: np.ndarray, ego_line: np.ndarray, s_agent: float,
                    ) -> tuple[np.ndarray, float, float] | None:
     """(point, agent arc length, ego arc length) of the first point where the agent's path meets the ego's ahead
     of both (arc lengths beyond s_agent / s_ego), None if they do not meet."""
-    from shapely.geometry import LineString
-
     meet = LineString(agent_line).intersection(LineString(ego_line))
     if meet.is_empty:
         return None
-    import shapely
-
     pts = np.concatenate([np.asarray(g.coords)[:, :2] for g in shapely.get_parts(meet)])
     best = None
     for p in pts:
