@@ -57,3 +57,32 @@ def fd_check(fn, traj: torch.Tensor, n: int = 12, h: float = 1e-5, seed: int = 0
         num = (fn(p.view_as(t)).sum() - fn(m.view_as(t)).sum()) / (2 * h)
         assert abs(float(num) - float(g.reshape(-1)[i])) <= atol + rtol * max(1.0, abs(float(num))), (i, float(num), float(g.reshape(-1)[i]))
     return g
+
+
+def highway_road():
+    """The highway-3lane preset: (lane map, main route edges, its lanes, lane 1 of the first edge)."""
+    from networks.lanemap import LaneMap
+    from networks.presets import resolve_network
+    from networks.routes import main_route, route_lanes
+
+    lm = LaneMap.from_net(resolve_network("highway-3lane"))
+    edges = main_route(lm)
+    return lm, edges, route_lanes(lm, edges), lm.index[f"{edges[0]}_1"]
+
+
+def highway_history(lm, lane1, adv_lane, adv_ahead, steps=25, k0=0):
+    """Ego on lane 1 at 22 m/s; the adversary `adv_ahead` m ahead on adv_lane at 20 m/s; two bystanders."""
+    from sumo_bridge.history import AgentHistory
+    from sumo_bridge.states import VehicleStates
+
+    h = AgentHistory(0.1)
+    right = lm.right[lane1]
+    lanes = np.array([lane1, adv_lane, lane1, right])
+    for k in range(k0, k0 + steps):
+        t = 0.1 * k
+        s = np.array([100.0 + 22.0 * t, 100.0 + adv_ahead + 20.0 * t, 160.0 + 21.0 * t, 90.0 + 22.0 * t])
+        xy, hd = lm.to_xy(lanes, s, np.zeros(4))
+        h.append(t, VehicleStates(["ego", "adv", "lead", "right"], xy[:, 0], xy[:, 1], hd,
+                                  np.array([22.0, 20.0, 21.0, 22.0]), np.zeros(4), np.array([5.176, 4.8, 4.8, 4.8]),
+                                  np.array([2.297, 1.9, 1.9, 1.9])))
+    return h

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import main_route, route_lanes
 from planners.diffusion.batch import model_batch
 from planners.diffusion.fast import encode, plan_denoiser
 from planners.diffusion.planner import observation_tensors, shipped_weights
+from planners.diffusion.runtime import RUNTIME_ENV
 from planners.guidance import planner as guided_planner
 from planners.guidance.common import recompute_headings
 from planners.guidance.dps import guidance_step
@@ -22,13 +21,11 @@ from planners.guidance.energies import CollisionAvoidance, LaneChange
 from planners.guidance.energies.base import headings_from_positions
 from planners.guidance.planner import GuidedDiffusionPlanner
 from scenarios.stress.spec import load_scenario
-from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder
 from sumo_bridge.planner import PlannerContext
-from sumo_bridge.states import VehicleStates
 from sumo_bridge.vehicle import VehicleParams
 
-from .guidance_helpers import constant_velocity, scene
+from .guidance_helpers import constant_velocity, highway_history, highway_road, scene
 
 torch.set_num_threads(1)
 
@@ -121,30 +118,15 @@ def dit():
 
 @pytest.fixture(scope="module")
 def road():
-    lm = LaneMap.from_net(resolve_network("highway-3lane"))
-    edges = main_route(lm)
-    return lm, edges, route_lanes(lm, edges), lm.index[f"{edges[0]}_1"]
+    return highway_road()
 
 
-def _history(lm, lane1, adv_lane, adv_ahead, steps=25, k0=0):
-    """Ego on lane 1 at 22 m/s; the adversary `adv_ahead` m ahead on adv_lane at 20 m/s; two bystanders."""
-    h = AgentHistory(0.1)
-    right = lm.right[lane1]
-    lanes = np.array([lane1, adv_lane, lane1, right])
-    for k in range(k0, k0 + steps):
-        t = 0.1 * k
-        s = np.array([100.0 + 22.0 * t, 100.0 + adv_ahead + 20.0 * t, 160.0 + 21.0 * t, 90.0 + 22.0 * t])
-        xy, hd = lm.to_xy(lanes, s, np.zeros(4))
-        h.append(t, VehicleStates(["ego", "adv", "lead", "right"], xy[:, 0], xy[:, 1], hd,
-                                  np.array([22.0, 20.0, 21.0, 22.0]), np.zeros(4), np.array([5.176, 4.8, 4.8, 4.8]),
-                                  np.array([2.297, 1.9, 1.9, 1.9])))
-    return h
-
-
-def test_fast_denoiser_is_the_model_bit_for_bit(dit, road):
+def test_fast_denoiser_is_the_model_bit_for_bit(dit, road, monkeypatch):
+    """The torch fast path (where ONNX Runtime is off or missing) gives the model's numbers bit for bit."""
+    monkeypatch.setenv(RUNTIME_ENV, "torch")
     model, stats = dit.model, dit.stats
     lm, _, route, lane1 = road
-    obs = ObservationBuilder(lm).build(_history(lm, lane1, lm.left[lane1], 10.0), "ego", route, first=("adv",),
+    obs = ObservationBuilder(lm).build(highway_history(lm, lane1, lm.left[lane1], 10.0), "ego", route, first=("adv",),
                                        config=dit.observation_config)
     raw = observation_tensors(obs, model.cfg.agents)
     with torch.no_grad():
@@ -201,7 +183,7 @@ def test_fast_dps_final_energies_match_the_exact_sampler(road, stage, adv_lane, 
             pl = GuidedDiffusionPlanner(shipped_weights("dit"), "dit", guidance=dataclasses.replace(spec))
             pl.reset(PlannerContext(resolve_network("highway-3lane"), lm, edges, route, 0.1, VehicleParams(), seed))
             builder = ObservationBuilder(lm)
-            observations = [builder.build(_history(lm, lane1, lane, ahead, k0=2 * j), "ego", route, first=("adv",),
+            observations = [builder.build(highway_history(lm, lane1, lane, ahead, k0=2 * j), "ego", route, first=("adv",),
                                           config=pl.observation_config) for j in range(3)]
             energies.append(_final_energies(pl.guidance, pl, observations))
         got[exact] = np.concatenate(energies)

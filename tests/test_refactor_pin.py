@@ -11,6 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from planners.diffusion.runtime import RUNTIME_ENV
 from scenarios.stress.runner import run_scene
 from scenarios.stress.spec import load_scenario
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
@@ -30,7 +31,9 @@ PINNED = {
 
 
 @pytest.mark.slow
-def test_a_short_stress_scene_gives_the_pinned_numbers(tmp_path):
+def test_a_short_stress_scene_gives_the_pinned_numbers(tmp_path, monkeypatch):
+    # the models on torch: ONNX Runtime's float rounding differs (~3e-7 relative), test_runtime.py compares the two
+    monkeypatch.setenv(RUNTIME_ENV, "torch")
     scn = load_scenario("combined-straight").with_duration(2.0)
     # the reference sampler: the fast path (the default) has its own agreement tests (test_guidance_fast.py)
     scn = dataclasses.replace(scn, guidance={**scn.guidance, "dps": {**scn.guidance.get("dps", {}), "exact": True}})

@@ -1,6 +1,7 @@
 """Checkpoints as plain tensors + JSON strings, so they load with torch.load(weights_only=True)."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import fields
@@ -60,6 +61,9 @@ def load(path: str | Path, expect_decoder: str | None = None, use_ema: bool = Tr
     except (RuntimeError, ValueError, TypeError, AssertionError) as err:
         raise UserError(f"checkpoint {path} does not fit its architecture ({one_line(err)})") from None
     model.eval()
+    # fixed weights: the fast path may run this model as a cached exported graph (runtime.py)
+    model.checkpoint_digest = hashlib.sha256(path.read_bytes() + (b"ema" if weights is blob.get("ema") else b"")
+                                             ).hexdigest()
     return model, blob["stats"], obs_config, meta, blob
 
 

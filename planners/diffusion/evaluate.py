@@ -6,7 +6,7 @@ import torch
 
 from . import sde
 from .batch import model_batch, to_tensors
-from .fast import plan_denoiser
+from .fast import encode, plan_denoiser
 from .model import DiffusionModel
 from .normalise import traj_from_model, traj_to_model
 from .solver import sample, time_steps
@@ -30,12 +30,12 @@ def plan_samples(model: DiffusionModel, b: dict, steps: int = 10, temperature: f
                  exact: bool = False) -> torch.Tensor:
     """[B, A, F, 4] sampled joint futures in metres (ego frame); `noise` fixes the initial sample.
 
-    Unguided, so it runs without autograd (inference mode; the result is an ordinary tensor). The
-    denoiser is fast.plan_denoiser, which gives the model's own numbers bit for bit; `exact` = the
+    Unguided, so it runs without autograd (inference mode; the result is an ordinary tensor). Encoder and
+    denoiser are fast.py's (ONNX Runtime where it runs, else the model's numbers bit for bit); `exact` = the
     model's nn.Module forward, the reference.
     """
     with torch.inference_mode():
-        ctx = model.encode(b)
+        ctx = model.encode(b) if exact else encode(model, b)
         B = b["current_n"].shape[0]
         cfg = model.cfg
         if noise is None:

@@ -20,6 +20,7 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
+from . import runtime
 from .dit import DiTBlock, DiTDecoder
 from .layers import merge_heads, modulate, split_heads, timestep_embedding
 from .model import DiffusionModel
@@ -130,8 +131,13 @@ def _unfused_attention():
 
 
 def encode(model: DiffusionModel, batch: dict, fused: bool = True):
-    """model.encode without autograd. fused=False gives the numbers of an encode under autograd (the guided
-    samplers encoded that way: the fused attention kernel differs from the unfused one by ~1e-6)."""
+    """model.encode without autograd: on ONNX Runtime where it runs (runtime.py), else torch. On torch,
+    fused=False gives the numbers of an encode under autograd (the guided samplers encoded that way: the
+    fused attention kernel differs from the unfused one by ~1e-6)."""
+    if runtime.enabled(model):
+        ctx = runtime.encode(model, batch)
+        if ctx is not None:
+            return ctx
     with torch.no_grad():
         if fused:
             return model.encode(batch)
@@ -141,10 +147,15 @@ def encode(model: DiffusionModel, batch: dict, fused: bool = True):
 
 def plan_denoiser(model: DiffusionModel, context, current: torch.Tensor, agent_valid: torch.Tensor,
                   exact: bool = False) -> Denoiser:
-    """The fastest denoiser that gives the model's own numbers; `exact` (or a non-DiT decoder): the model's.
+    """The fastest denoiser: ONNX Runtime where it runs (runtime.py: the model's numbers to float rounding),
+    else PlanDenoiser (DiT: the model's numbers bit for bit); `exact`: the model's own forward.
 
     `current`, `agent_valid` are the batch's, already expanded to the sample batch size.
     """
+    if not exact and runtime.enabled(model):
+        fast = runtime.denoiser(model, context, current, agent_valid)
+        if fast is not None:
+            return fast
     if exact or not isinstance(model.decoder, DiTDecoder) or model.training:
         return lambda x, t: model.denoise(context, current, agent_valid, x, torch.full((x.shape[0],), float(t)))
     return PlanDenoiser(model, context, current, agent_valid)
