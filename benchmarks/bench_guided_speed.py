@@ -5,14 +5,16 @@ Prints figures measured in this one run, in one process (ratios, not absolute pr
   1. scenes: simulated / wall seconds of the IDM ego No-Adv, the DiT ego No-Adv and the DiT ego + adversary
      runs (fast sampler, then the exact one: `[guidance.dps] exact = true`), and their wall-time ratios;
   2. plans, on the observations the adversary saw in the fast scene, timed back to back in this process:
-     the ego's unguided 10-step DiT plan (model forward vs the fast denoiser), the adversary's guided plan
-     (exact vs fast), and the adversary plan / ego plan ratio;
+     the ego's unguided 10-step DiT plan (model forward, the fast path on torch, the default fast path on ONNX
+     Runtime), the adversary's guided plan (exact, fast on torch, fast), and the adversary plan / ego plan ratio;
+  The scene runs come after one warm-up plan of each model, so they do not pay the one-off ONNX export.
   3. per-plan agreement of the fast adversary's final energy with the exact sampler's (same observations,
      same trigger states).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import dataclasses
 import json
@@ -27,11 +29,26 @@ import torch
 from planners.diffusion.batch import model_batch
 from planners.diffusion.evaluate import plan_samples
 from planners.diffusion.planner import observation_tensors, shipped_weights
+from planners.diffusion.runtime import RUNTIME_ENV
 from planners.guidance import planner as guided_planner
 from planners.guidance.planner import GuidedDiffusionPlanner
 from scenarios.runner import run_nominal
 from scenarios.stress.runner import run_scene
 from scenarios.stress.spec import StressScenario, load_scenario
+
+
+@contextlib.contextmanager
+def on_torch():
+    """The fast paths on eager torch instead of ONNX Runtime (the session-7 code path), for comparison."""
+    old = os.environ.get(RUNTIME_ENV)
+    os.environ[RUNTIME_ENV] = "torch"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(RUNTIME_ENV)
+        else:
+            os.environ[RUNTIME_ENV] = old
 
 
 def with_exact(scn: StressScenario, exact: bool) -> StressScenario:
@@ -119,6 +136,9 @@ def time_ego(model, stats, observations, exact: bool, steps: int = 10) -> float:
 def scenes(scn: StressScenario, out: Path) -> tuple[list, dict]:
     """IDM No-Adv, then for the fast and the exact adversary: DiT No-Adv and DiT + adversary."""
     rows = []
+    # one short DiT run first: the ego and the adversary share the weights, so this exports (or loads) their graphs
+    run_nominal(scn.with_duration(1.0).scene, "diffusion-dit", out / "warm-up", name="no-adv", progress=False,
+                stamp=False)
     idm = run_nominal(scn.scene, "idm", out / "idm", name="no-adv", progress=False, stamp=False)
     rows.append(("IDM ego, No-Adv", *sim_over_wall(idm.run_dir)))
     walls = {}
@@ -160,25 +180,32 @@ def main() -> None:
     ego = adversary(scn, context, exact=True)  # only for its model and statistics
     model, stats = ego.model, ego.stats
     torch.set_num_threads(1)
-    t = {"ego_ref": [], "ego_fast": [], "adv_exact": [], "adv_fast": []}
+    t = {"ego_ref": [], "ego_torch": [], "ego_fast": [], "adv_exact": [], "adv_torch": [], "adv_fast": []}
     e_exact = e_fast = []
-    for _ in range(max(1, args.repeats)):  # interleaved, so load changes hit all four alike
+    for _ in range(max(1, args.repeats)):  # interleaved, so load changes hit all alike
         t["ego_ref"].append(time_ego(model, stats, observations, exact=True))
+        with on_torch():
+            t["ego_torch"].append(time_ego(model, stats, observations, exact=False))
         t["ego_fast"].append(time_ego(model, stats, observations, exact=False))
         ms, e_exact = time_adversary(scn, context, observations, exact=True)
         t["adv_exact"].append(ms)
+        with on_torch():
+            t["adv_torch"].append(time_adversary(scn, context, observations, exact=False)[0])
         ms, e_fast = time_adversary(scn, context, observations, exact=False)
         t["adv_fast"].append(ms)
     m = {k: float(np.median(v)) for k, v in t.items()}
     print(f"\nplans over the {len(observations)} observations the adversary saw (median of {args.repeats} passes, "
           f"load average {os.getloadavg()[0]:.2f})")
     print(f"ego 10-step DiT plan, model forward (ref)   {m['ego_ref']:8.1f} ms")
-    print(f"ego 10-step DiT plan, fast denoiser (new)   {m['ego_fast']:8.1f} ms  = {m['ego_ref'] / m['ego_fast']:.2f}x faster"
+    print(f"ego 10-step DiT plan, fast path on torch    {m['ego_torch']:8.1f} ms  = {m['ego_ref'] / m['ego_torch']:.2f}x faster")
+    print(f"ego 10-step DiT plan, fast path (default)   {m['ego_fast']:8.1f} ms  = {m['ego_ref'] / m['ego_fast']:.2f}x faster"
           f"  (target <= 30 ms or >= 3x)")
     print(f"adversary plan, exact sampler (reference)   {m['adv_exact']:8.1f} ms  = {m['adv_exact'] / m['ego_ref']:.2f}x "
           f"the reference ego plan")
-    print(f"adversary plan, fast sampler (new)            {m['adv_fast']:8.1f} ms  = {m['adv_fast'] / m['ego_fast']:.2f}x "
-          f"the new ego plan (target <= 2)")
+    print(f"adversary plan, fast sampler on torch       {m['adv_torch']:8.1f} ms  = {m['adv_torch'] / m['ego_torch']:.2f}x "
+          f"the ego plan on torch")
+    print(f"adversary plan, fast sampler (default)      {m['adv_fast']:8.1f} ms  = {m['adv_fast'] / m['ego_fast']:.2f}x "
+          f"the default ego plan (target <= 2)")
     ee, ef = np.asarray(e_exact), np.asarray(e_fast)
     rel = np.abs(ef - ee) / np.maximum(np.abs(ee), 1e-12)
     ok = (rel <= 0.05) | (np.abs(ef - ee) <= 0.05)
