@@ -60,12 +60,19 @@ def test_onnx_runtime_gives_the_model_numbers_to_float_rounding(dit, road, monke
     assert float((plan_fast - plan_ref).abs().max()) < 5e-3  # metres, after 10 solver steps
 
 
-def test_the_exported_graph_is_cached_on_disk_and_reused(dit, road, monkeypatch):
+def _fresh_cache(monkeypatch, path) -> None:
+    """An empty disk cache and no sessions in this process: the next use exports."""
+    monkeypatch.setenv("SUMO_BRIDGE_CACHE", str(path))
+    monkeypatch.setattr(runtime, "_sessions", {})
+
+
+def test_the_exported_graph_is_cached_on_disk_and_reused(dit, road, monkeypatch, tmp_path):
     model = dit.model
     b = _batch(dit, road, 12.0)
+    _fresh_cache(monkeypatch, tmp_path)
     with torch.no_grad():
         first = encode(model, b)
-    assert list((runtime.cache_dir()).glob("encoder-*.onnx"))
+    assert len(list(runtime.cache_dir().glob("encoder-*.onnx"))) == 1
     monkeypatch.setattr(runtime, "_sessions", {})  # a new process: only the disk cache is left
 
     def no_export(*a, **kw):
@@ -77,12 +84,15 @@ def test_the_exported_graph_is_cached_on_disk_and_reused(dit, road, monkeypatch)
     assert all(torch.equal(x, y) for x, y in zip(first, again))
 
 
-def test_a_broken_cache_file_is_exported_again(dit, road, monkeypatch):
+def test_a_broken_cache_file_is_exported_again(dit, road, monkeypatch, tmp_path):
     model = dit.model
     b = _batch(dit, road, 14.0)
+    _fresh_cache(monkeypatch, tmp_path)
     with torch.no_grad():
         ok = encode(model, b)
-    for f in runtime.cache_dir().glob("encoder-*.onnx"):
+    files = list(runtime.cache_dir().glob("encoder-*.onnx"))
+    assert files
+    for f in files:
         f.write_bytes(f.read_bytes()[:100])  # truncated
     monkeypatch.setattr(runtime, "_sessions", {})
     with torch.no_grad():
@@ -105,8 +115,7 @@ def test_torch_runs_where_onnx_runtime_cannot(dit, road, monkeypatch, tmp_path):
     fresh = type(model)(model.cfg).eval()
     assert not runtime.enabled(fresh)
     # an export that fails: one warning, then the torch path with the model's own numbers
-    monkeypatch.setenv("SUMO_BRIDGE_CACHE", str(tmp_path))
-    monkeypatch.setattr(runtime, "_sessions", {})
+    _fresh_cache(monkeypatch, tmp_path)
     monkeypatch.setattr(runtime, "_failed", set())
 
     def broken(*a, **kw):
