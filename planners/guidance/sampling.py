@@ -20,9 +20,9 @@ from .geometry import SceneMap
 def denoiser(model: DiffusionModel, b: dict, B: int = 1, exact: bool = False):
     """denoise(x_t, t) -> x0 with the scene encoded once (REFERENCE 4.1: the encoder runs once per plan).
 
-    The encoder runs without autograd but on the unfused attention path, the numbers an encode under
-    autograd gives (what this sampler always did); the denoiser is fast.plan_denoiser (bit for bit the
-    model's; `exact`: the model's own forward). B: the sample batch size.
+    Encoder and denoiser are fast.py's: ONNX Runtime where it runs, else torch (the encoder without autograd on
+    the unfused attention path, the numbers an encode under autograd gives; the denoiser bit for bit the
+    model's); `exact`: the model's own forward. B: the sample batch size.
     """
     ctx = model.encode(b) if exact else encode(model, b, fused=False)
     return plan_denoiser(model, ctx, b["current_n"].expand(B, -1, -1), b["agent_mask"].expand(B, -1), exact)
