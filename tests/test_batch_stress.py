@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from networks.errors import UserError
+
 from scenarios.batch import BatchOptions, ResultStore, load_grid, plan, run_batch
 from scenarios.metrics import METRICS_VERSION
 from scenarios.rollout import nominal_rollout
@@ -113,6 +115,21 @@ def test_same_hashes_and_metrics_on_local_ray(mixed):
         assert _comparable(remote[r["config_hash"]]["summary"]) == _comparable(r["summary"])
         run_dir = tmp / "ray" / remote[r["config_hash"]]["run_dir"]  # shipped back, written beside the store
         assert run_dir.parent == tmp / "ray" / "runs" and any(run_dir.rglob("result.json")) == (r["status"] == "done")
+
+
+def test_ray_workers_that_cannot_start_are_one_error_before_any_run(mixed, monkeypatch):
+    """A node without (a working) sumo-bridge: every worker's set-up fails; the batch stops with one line instead
+    of recording every run as a worker crash."""
+    ray = pytest.importorskip("ray")
+    from scenarios.batch.ray_engine import RayEngine
+
+    tmp, grid, *_ = mixed
+    monkeypatch.setattr(RayEngine, "setup_hook", "no_such_module_here.preload")
+    with pytest.raises(UserError, match="Ray workers cannot start sumo-bridge"):
+        run_batch(grid, BatchOptions(out=tmp / "ray-broken", engine="ray", workers=1, quiet=True))
+    assert not ray.is_initialized()
+    with ResultStore(tmp / "ray-broken") as store:
+        assert store.rows() == []  # nothing recorded as failed: a fixed install runs the whole batch
 
 
 def test_report_prints_table_2_from_the_store(mixed, capsys):

@@ -81,7 +81,22 @@ def _module_dirs(names: list[str]) -> list[str]:
     return out
 
 
+def worker_ready() -> str:
+    """A Ray task that only proves a worker started and imports what every task needs."""
+    import socket
+
+    from . import worker  # noqa: F401
+
+    return socket.gethostname()
+
+
+READY_TIMEOUT_S = 180.0
+
+
 class RayEngine:
+    # run in every Ray worker before its first task, as the pool's forkserver preloads
+    setup_hook = "scenarios.batch.worker.preload"
+
     def __init__(self, address: str | None = None, workers: int | None = None, py_modules: list[str] | None = None):
         self.address = address
         self.workers = workers
@@ -96,7 +111,7 @@ class RayEngine:
             raise UserError(f"--engine ray needs the ray package: {err}") from None
         if ray.is_initialized():
             return ray
-        runtime_env = {"worker_process_setup_hook": "scenarios.batch.worker.preload"}  # as the pool's forkserver
+        runtime_env = {"worker_process_setup_hook": self.setup_hook}
         if self.py_modules:
             runtime_env["py_modules"] = _module_dirs(self.py_modules)
         kwargs = dict(log_to_driver=False, runtime_env=runtime_env, configure_logging=False)
@@ -135,6 +150,7 @@ class RayEngine:
 
         cpus = int(ray.cluster_resources().get("CPU", 1))
         window = max(1, min(cpus, self.workers or cpus))  # in flight ~ running, so deadlines mean something
+        self._check_workers(ray, window)
         queue = list(reversed(tasks))
         flight: dict[object, tuple[RunTask, float, float]] = {}
         while queue or flight:
@@ -158,6 +174,18 @@ class RayEngine:
                                     f"RunTimeout: cancelled after {task.timeout_s + HARD_TIMEOUT_GRACE_S:g} s "
                                     "(hard timeout)", started_at=started, finished_at=time.time(),
                                     wall_s=time.time() - started, worker="ray")) or [])
+
+    @staticmethod
+    def _check_workers(ray, n: int) -> None:
+        """Start `n` workers before any run: one that cannot start or import sumo-bridge (not installed on a
+        node, a stale editable install) would otherwise fail every run of the batch as a 'worker crash'."""
+        probe = ray.remote(num_cpus=1, max_retries=0)(worker_ready)
+        try:
+            ray.get([probe.remote() for _ in range(n)], timeout=READY_TIMEOUT_S)
+        except Exception as err:  # noqa: BLE001 - Ray wraps the cause in several error types
+            raise UserError(f"Ray workers cannot start sumo-bridge ({type(err).__name__}): is it installed on every "
+                            "node (pip install -e .)? The workers' logs are under /tmp/ray/session_latest/logs "
+                            "on each node") from None
 
     @staticmethod
     def _finish(ray, ref, task: RunTask, started: float) -> RunRecord:
