@@ -66,13 +66,18 @@ def _fresh_cache(monkeypatch, path) -> None:
     monkeypatch.setattr(runtime, "_sessions", {})
 
 
-def test_the_exported_graph_is_cached_on_disk_and_reused(dit, road, monkeypatch, tmp_path):
-    model = dit.model
-    b = _batch(dit, road, 12.0)
-    _fresh_cache(monkeypatch, tmp_path)
+def _encode_into_fresh_cache(dit, road, ahead, monkeypatch, path):
+    """(model, batch, its ONNX Runtime encoding, the exported encoder files) with an empty cache at `path`."""
+    b = _batch(dit, road, ahead)
+    _fresh_cache(monkeypatch, path)
     with torch.no_grad():
-        first = encode(model, b)
-    assert len(list(runtime.cache_dir().glob("encoder-*.onnx"))) == 1
+        ctx = encode(dit.model, b)
+    return dit.model, b, ctx, list(runtime.cache_dir().glob("encoder-*.onnx"))
+
+
+def test_the_exported_graph_is_cached_on_disk_and_reused(dit, road, monkeypatch, tmp_path):
+    model, b, first, files = _encode_into_fresh_cache(dit, road, 12.0, monkeypatch, tmp_path)
+    assert len(files) == 1
     monkeypatch.setattr(runtime, "_sessions", {})  # a new process: only the disk cache is left
 
     def no_export(*a, **kw):
@@ -85,12 +90,7 @@ def test_the_exported_graph_is_cached_on_disk_and_reused(dit, road, monkeypatch,
 
 
 def test_a_broken_cache_file_is_exported_again(dit, road, monkeypatch, tmp_path):
-    model = dit.model
-    b = _batch(dit, road, 14.0)
-    _fresh_cache(monkeypatch, tmp_path)
-    with torch.no_grad():
-        ok = encode(model, b)
-    files = list(runtime.cache_dir().glob("encoder-*.onnx"))
+    model, b, ok, files = _encode_into_fresh_cache(dit, road, 14.0, monkeypatch, tmp_path)
     assert files
     for f in files:
         f.write_bytes(f.read_bytes()[:100])  # truncated
