@@ -86,8 +86,11 @@ class _Graph:
         self.session = ort.InferenceSession(data, so, providers=["CPUExecutionProvider"])
         self.names = names
 
-    def __call__(self, *args: torch.Tensor) -> list[torch.Tensor]:
-        feed = {n: np.ascontiguousarray(a.detach().numpy()) for n, a in zip(self.names, args)}
+    def feed(self, *args: torch.Tensor) -> dict[str, np.ndarray]:
+        """The session's inputs for `args`, in the exported order (a prefix of them is fine)."""
+        return {n: np.ascontiguousarray(a.detach().numpy()) for n, a in zip(self.names, args)}
+
+    def run(self, feed: dict[str, np.ndarray]) -> list[torch.Tensor]:
         return [torch.from_numpy(o) for o in self.session.run(None, feed)]
 
 
@@ -191,7 +194,7 @@ def encode(model: nn.Module, batch: dict[str, torch.Tensor]):
     graph = _graph(model, "encoder", _Encoder(model, keys), args)
     if graph is None:
         return None
-    ctx, valid, route = graph(*args)
+    ctx, valid, route = graph.run(graph.feed(*args))
     return ctx, valid, route
 
 
@@ -200,16 +203,14 @@ class Denoiser:
 
     def __init__(self, graph: "_Graph", context, current: torch.Tensor, agent_valid: torch.Tensor):
         self.graph = graph
-        ctx, ctx_valid, route = context
-        fixed = (ctx, ctx_valid, route, current, agent_valid)
-        self.feed = {n: np.ascontiguousarray(a.detach().numpy()) for n, a in zip(graph.names, fixed)}
+        self.feed = graph.feed(*context, current, agent_valid)
         self.x_name, self.t_name = graph.names[5], graph.names[6]
         self.B = current.shape[0]
 
     def __call__(self, x_t: torch.Tensor, t: float) -> torch.Tensor:
         self.feed[self.x_name] = np.ascontiguousarray(x_t.detach().numpy())
         self.feed[self.t_name] = np.full((self.B,), float(t), dtype=np.float32)
-        return torch.from_numpy(self.graph.session.run(None, self.feed)[0])
+        return self.graph.run(self.feed)[0]
 
 
 def denoiser(model: nn.Module, context, current: torch.Tensor, agent_valid: torch.Tensor) -> "Denoiser | None":

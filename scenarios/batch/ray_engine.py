@@ -81,13 +81,9 @@ def _module_dirs(names: list[str]) -> list[str]:
     return out
 
 
-def worker_ready() -> str:
+def worker_ready() -> None:
     """A Ray task that only proves a worker started and imports what every task needs."""
-    import socket
-
     from . import worker  # noqa: F401
-
-    return socket.gethostname()
 
 
 READY_TIMEOUT_S = 180.0
