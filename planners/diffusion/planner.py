@@ -68,11 +68,17 @@ class DiffusionPlanner:
         self.noise = torch.randn(1, cfg.agents, cfg.future, 4, generator=self.generator) if self.fixed_noise else None
 
     def plan(self, obs: Observation) -> Trajectory:
-        agents = self.model.cfg.agents
-        raw = observation_tensors(obs, agents)
+        raw = observation_tensors(obs, self.model.cfg.agents)
+        return self.drive(self.unguided_sample(raw), raw, obs)
+
+    def unguided_sample(self, raw: dict[str, torch.Tensor]) -> np.ndarray:
+        """The joint sample [A, T, 4] (ego frame, metres) of a batch of one from observation_tensors."""
         with torch.no_grad():
-            b = model_batch(raw, self.stats, agents)
-            x = plan_samples(self.model, b, self.steps, self.temperature, self.generator, self.noise)[0].numpy()
+            b = model_batch(raw, self.stats, self.model.cfg.agents)
+            return plan_samples(self.model, b, self.steps, self.temperature, self.generator, self.noise)[0].numpy()
+
+    def drive(self, x: np.ndarray, raw: dict[str, torch.Tensor], obs: Observation) -> Trajectory:
+        """The joint sample x [A, T, 4] as the plan (row 0) and the neighbours' predictions (rows 1..)."""
         valid = raw["agent_mask"][0, 1:].numpy()
         self.neighbor_predictions = np.where(valid[:, None, None], x[1:, :, :2], np.nan)
         return self.ego_trajectory(x[0], obs)

@@ -7,6 +7,12 @@
     lr = 0.3
     [guidance.dapse]           # DAPSEConfig fields, on top of a preset
     preset = "fast"
+    [guidance.gate]            # optional: guide a plan only under a threat (planners/guidance/gate.py)
+    threshold = 0.5            # the threat energy of the plan's unguided sample above which it is guided
+    hold_s = 1.0               # keep guiding this long after the last threat
+    [[guidance.gate.energy]]   # what measures the threat: energies as below, scored on the unguided sample
+    type = "collision"
+    agent = 0
     [[guidance.energy]]
     type = "lane_change"       # target_speed | speed_band | ttc | ttc_guard | headway | lane_change |
                                # braking | drivable_area | combined | collision | crossing | own_lane
@@ -32,6 +38,7 @@ from .composition import Weighted
 from .dapse import PRESETS, DAPSEConfig
 from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
+from .gate import Gate
 from .named import guidance_path
 from .energies import TTC, Braking, CollisionAvoidance, CrossingTime, DrivableArea, OwnLane, HeadwayGuard, LaneChange, SpeedBand, TargetSpeed, TTCGuard, combined
 
@@ -101,6 +108,7 @@ class GuidanceSpec:
     dps: DPSConfig = field(default_factory=DPSConfig)
     dapse: DAPSEConfig = field(default_factory=DAPSEConfig)
     rows: tuple[int, ...] | None = None
+    gate: Gate | None = None
 
 
 def build_energy(entry: dict, where: str):
@@ -151,12 +159,38 @@ def _dataclass_from(cls, table: dict, where: str, base: dict | None = None):
         raise UserError(f"{where}: {err}")
 
 
+def parse_gate(table: Any, where: str) -> Gate:
+    """[guidance.gate]: its own energies (any type, as [[guidance.energy]]) and when a plan counts as threatened."""
+    where = f"{where} [guidance.gate]"
+    if not isinstance(table, dict):
+        raise UserError(f"{where} must be a table")
+    unknown = set(table) - {"threshold", "hold_s", "energy"}
+    if unknown:
+        raise UserError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; valid: threshold, hold_s, energy")
+    if "threshold" not in table:
+        raise UserError(f"{where} needs threshold (the threat energy above which a plan is guided)")
+    values = {}
+    for key in ("threshold", "hold_s"):
+        if key in table:
+            try:
+                values[key] = _real(table[key])
+            except (TypeError, ValueError):
+                raise UserError(f"{where}: {key} = {table[key]!r} must be a finite number") from None
+            if values[key] < 0:
+                raise UserError(f"{where}: {key} = {table[key]!r} must be >= 0")
+    entries = table.get("energy", [])
+    entries = [entries] if isinstance(entries, dict) else entries
+    if not isinstance(entries, list) or not entries:
+        raise UserError(f"{where} needs at least one [[guidance.gate.energy]] (what measures the threat)")
+    return Gate(Weighted([build_energy(e, where) for e in entries]), **values)
+
+
 def parse_guidance(doc: dict, where: str = "guidance") -> GuidanceSpec:
     """A GuidanceSpec from a parsed TOML document holding a [guidance] table."""
     g = doc.get("guidance")
     if not isinstance(g, dict):
         raise UserError(f"{where}: no [guidance] table")
-    unknown = set(g) - {"sampler", "energy", "dps", "dapse", "rows"}
+    unknown = set(g) - {"sampler", "energy", "dps", "dapse", "rows", "gate"}
     if unknown:
         raise UserError(f"{where}: unknown key(s) in [guidance]: {', '.join(sorted(unknown))}")
     sampler = g.get("sampler", "dps")
@@ -184,9 +218,11 @@ def parse_guidance(doc: dict, where: str = "guidance") -> GuidanceSpec:
     except (TypeError, ValueError):
         raise UserError(f"{where}: rows = {rows!r} must be a model row or a list of them, each "
                         f"{ROW.describe()}") from None
+    gate = None if "gate" not in g else parse_gate(g["gate"], where)
     return GuidanceSpec(sampler, energy,
                         _dataclass_from(DPSConfig, dps_t, f"{where} [guidance.dps]", DPS_PRESETS[dps_preset]),
-                        _dataclass_from(DAPSEConfig, dapse_t, f"{where} [guidance.dapse]", PRESETS[preset]), rows)
+                        _dataclass_from(DAPSEConfig, dapse_t, f"{where} [guidance.dapse]", PRESETS[preset]), rows,
+                        gate)
 
 
 def load_guidance(path: str | Path) -> GuidanceSpec:

@@ -19,6 +19,7 @@ from sumo_bridge.planner import PlannerContext
 from sumo_bridge.trajectory import Trajectory
 
 from .config import GuidanceSpec, load_guidance
+from .energies.base import Scene
 from .geometry import scene_from_lanemap, scene_from_observation
 from .sampling import guided_sample, scene_from_raw
 
@@ -49,22 +50,30 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
         self.vehicle = context.vehicle
         if self.guidance is not None and self.guidance.energy is not None:
             self.guidance.energy.reset()
+        if self.guidance is not None and self.guidance.gate is not None:
+            self.guidance.gate.reset()
 
     def sample(self, obs: Observation) -> np.ndarray:
         """The guided joint sample [A, T, 4] (x, y, cos, sin; ego frame, metres); rows as in obs.
 
         The ego planner keeps row 0; the adversary controller keeps row 1 (its vehicle listed first).
         """
-        agents = self.model.cfg.agents
-        raw = observation_tensors(obs, agents)
-        spec = self.guidance
-        if spec is None or spec.energy is None:
-            spec = GuidanceSpec()
+        raw = observation_tensors(obs, self.model.cfg.agents)
+        return self.guided_sample(raw, self.scene(raw, obs))
+
+    def scene(self, raw: dict[str, torch.Tensor], obs: Observation) -> Scene:
+        """The energies' view of this observation: poses, velocities, sizes and the lanes around the ego."""
         if self.lanemap is not None:
             smap = scene_from_lanemap(self.lanemap, np.asarray(obs.origin, float))
         else:
             smap = scene_from_observation(np.asarray(obs.lanes), np.asarray(obs.lane_mask))
-        scene = scene_from_raw(raw, 0, smap, self.vehicle, self.dt)
+        return scene_from_raw(raw, 0, smap, self.vehicle, self.dt)
+
+    def guided_sample(self, raw: dict[str, torch.Tensor], scene: Scene) -> np.ndarray:
+        agents = self.model.cfg.agents
+        spec = self.guidance
+        if spec is None or spec.energy is None:
+            spec = GuidanceSpec()
         if spec.energy is not None:
             spec.energy.update(scene)
         with torch.no_grad():
@@ -78,6 +87,12 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
         spec = self.guidance
         if spec is None or spec.sampler == "none" or spec.energy is None:
             return super().plan(obs)
-        x = self.sample(obs)
+        raw = observation_tensors(obs, self.model.cfg.agents)
+        scene = self.scene(raw, obs)
+        if spec.gate is not None:  # the unguided plan first; guided only under a threat (gate.py)
+            x = self.unguided_sample(raw)
+            if not spec.gate.guide(torch.as_tensor(x)[None], scene, float(obs.time)):
+                return self.drive(x, raw, obs)
+        x = self.guided_sample(raw, scene)
         self.neighbor_predictions = x[1:, :, :2]
         return self.ego_trajectory(x[0], obs)
