@@ -111,6 +111,62 @@ def test_recompute_headings_and_row_restricted_step_equal_the_references():
     assert torch.equal(traj_from_model(h)[:, [1, 2], :, 2:4], headings_reference(pos, cur[None, :, 2:4]))
 
 
+def test_projection_on_candidate_segments_equals_measuring_every_segment(monkeypatch):
+    """project() measures only the 3 segments a float64 search finds nearest: the distances and lateral offsets
+    are those of measuring every segment, bit for bit, and so are the gradients up to summation order."""
+    from planners.guidance import geometry
+
+    rng = np.random.default_rng(0)
+    for trial in range(40):
+        lines = []
+        for _ in range(int(rng.integers(1, 4))):
+            n = int(rng.integers(2, 60))
+            ang = np.cumsum(rng.normal(0, 0.3, n))
+            pts = np.cumsum(np.stack([np.cos(ang), np.sin(ang)], -1) * rng.uniform(0.5, 5, (n, 1)), 0)
+            if n > 5:
+                pts[3:5] = pts[3]  # a zero-length (invalid) segment
+            lines.append(pts + rng.normal(0, 20, 2))
+        dtype = torch.float32 if trial % 2 else torch.float64
+        pl = geometry.Polylines.from_list(lines, [1.75] * len(lines), dtype)
+        xy0 = torch.tensor(rng.normal(0, 30, (2, 17, 2)), dtype=dtype)
+        for extend in (False, True):
+            got = []
+            for k in (3, 10 ** 9):  # 10**9: every segment, the formulation before the search
+                monkeypatch.setattr(geometry, "CANDIDATES", k)
+                xy = xy0.clone().requires_grad_(True)
+                d, lat = geometry.project(pl, xy, extend)
+                got.append((d.detach(), lat.detach(), torch.autograd.grad((d ** 2).sum() + (lat ** 3).sum(), xy)[0]))
+            (d3, l3, g3), (da, la, ga) = got
+            assert torch.equal(d3, da) and torch.equal(l3, la), (trial, extend)
+            torch.testing.assert_close(g3, ga, rtol=1e-5, atol=1e-5)
+
+
+def test_collision_leaves_out_only_neighbours_out_of_reach(monkeypatch):
+    """CollisionAvoidance measures only the neighbours within reach of the guarded body: energy and gradient
+    equal measuring all of them, and a neighbour left out is one whose hinge is zero at every step."""
+    from planners.guidance.energies import collision
+
+    sc = scene([(0, 0), (9, 0.5), (30, 3.5), (-60, 0), (6, 3.3)], [20.0, 12.0, 20.0, 12.0, 19.0])
+    sc.center_offset[0] = 1.4  # the ego row's reference is its rear axle
+    traj = constant_velocity(sc, lateral=[0.0, -0.5, -3.0, 0.0, 0.0])
+    for agent in (0, 1):
+        others = collision.neighbours(sc, (0, agent))
+        kept = collision.within_reach(traj, sc, agent, others, 1.0)
+        assert set(kept) < set(others) and 3 not in kept  # the car 60 m behind is out of reach
+        ec, er = collision.coverage_circles(traj, sc, [agent])
+        oc, orad = collision.coverage_circles(traj, sc, [j for j in others if j not in kept])
+        assert (collision.circle_clearance(ec[:, 0], er[0], oc, orad) >= 1.0).all()
+        got = []
+        for filtered in (True, False):
+            if not filtered:
+                monkeypatch.setattr(collision, "within_reach", lambda t, s, a, o, m: o)
+            t = traj.clone().requires_grad_(True)
+            e = collision.CollisionAvoidance(agent=agent, margin=1.0)(t, sc).sum()
+            got.append((e.detach(), torch.autograd.grad(e, t)[0]))
+            monkeypatch.undo()
+        assert float(got[0][0]) > 0 and torch.equal(got[0][0], got[1][0]) and torch.equal(got[0][1], got[1][1])
+
+
 @pytest.fixture(scope="module")
 def dit():
     return GuidedDiffusionPlanner(shipped_weights("dit"), "dit")

@@ -29,6 +29,9 @@ class Polylines:
     points: torch.Tensor  # [L, P, 2]
     seg_valid: torch.Tensor  # [L, P-1] bool
     half_width: torch.Tensor  # [L]
+    # project()'s segment tables, built once per polyline set (an energy projects onto the same lanes at every
+    # guided step of a plan); the tensors above are never changed in place
+    _tables: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @staticmethod
     def from_list(lines: list[np.ndarray], half_widths, dtype=torch.float32) -> "Polylines":
@@ -43,7 +46,53 @@ class Polylines:
                          torch.as_tensor(np.asarray(half_widths, float), dtype=dtype))
 
     def to(self, dtype) -> "Polylines":
+        if self.points.dtype == dtype and self.half_width.dtype == dtype:
+            return self
         return Polylines(self.points.to(dtype), self.seg_valid, self.half_width.to(dtype))
+
+    def segment_table(self, extend: bool) -> "SegmentTable":
+        if extend not in self._tables:
+            self._tables[extend] = SegmentTable.build(self, extend)
+        return self._tables[extend]
+
+
+@dataclass
+class SegmentTable:
+    """Every segment of a polyline set: starts a and vectors u [L, S, 2], |u|^2, the clamp of the foot
+    parameter (lo, hi: [0, 1], or unbounded at the ends with `extend`) and validity [L, S]; and the same in
+    float64 numpy, flat, for the nearest-segment search."""
+
+    a: torch.Tensor
+    u: torch.Tensor
+    seg_len2: torch.Tensor
+    lo: torch.Tensor
+    hi: torch.Tensor
+    valid: torch.Tensor
+    search: tuple[np.ndarray, ...]  # A, U [L*S, 2]; |u|^2, a.u, |a|^2, lo, hi, valid [L*S]
+
+    @staticmethod
+    def build(lines: Polylines, extend: bool) -> "SegmentTable":
+        a = lines.points[:, :-1]
+        u = lines.points[:, 1:] - a
+        seg_len2 = (u ** 2).sum(-1).clamp(min=EPS)
+        lo = torch.zeros_like(seg_len2)
+        hi = torch.ones_like(seg_len2)
+        if extend:
+            first = torch.zeros_like(lines.seg_valid)
+            first[:, 0] = True
+            last_idx = lines.seg_valid.long().cumsum(-1).argmax(-1)
+            last = torch.zeros_like(lines.seg_valid)
+            last[torch.arange(len(last_idx)), last_idx] = True
+            lo = torch.where(first, torch.full_like(lo, -1e6), lo)
+            hi = torch.where(last, torch.full_like(hi, 1e6), hi)
+        A, U = a.numpy().astype(np.float64).reshape(-1, 2), u.numpy().astype(np.float64).reshape(-1, 2)
+        search = (A, U, np.maximum((U * U).sum(-1), EPS), (A * U).sum(-1), (A * A).sum(-1),
+                  lo.numpy().astype(np.float64).reshape(-1), hi.numpy().astype(np.float64).reshape(-1),
+                  lines.seg_valid.numpy().reshape(-1))
+        return SegmentTable(a, u, seg_len2, lo, hi, lines.seg_valid, search)
+
+
+CANDIDATES = 3  # segments per point and polyline measured exactly (project); the rest are ruled out first
 
 
 def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
@@ -51,32 +100,45 @@ def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[t
 
     extend=True lets the first and last segment run on straight (the Frenet frame of a lane that is
     followed past the polyline's ends); otherwise the ends are round caps.
+
+    The nearest segment is found in two passes: a search over every segment without autograd (float64, as
+    products of points and segments: a few whole-table ops instead of a graph over [..., L, S, 2]), then the
+    CANDIDATES nearest are measured as before and the nearest of them is kept. The values and gradients are
+    those of measuring every segment (the same arithmetic on the segment chosen; ties go to the lower index).
     """
-    a = lines.points[:, :-1]  # [L, S, 2]
-    u = lines.points[:, 1:] - a
-    seg_len2 = (u ** 2).sum(-1).clamp(min=EPS)
+    tab = lines.segment_table(extend)
+    a, u, seg_len2, lo, hi, valid = tab.a, tab.u, tab.seg_len2, tab.lo, tab.hi, tab.valid
+    if a.shape[1] > CANDIDATES:  # measure only the candidates: [..., L, K] instead of [L, S]
+        idx = _nearest_segments(tab, xy, CANDIDATES)
+        lane = torch.arange(a.shape[0]).reshape(-1, 1)
+        a, u, seg_len2, lo, hi, valid = (v[lane, idx] for v in (a, u, seg_len2, lo, hi, valid))
     rel = xy[..., None, None, :] - a  # [..., L, S, 2]
     t = (rel * u).sum(-1) / seg_len2
-    lo = torch.zeros_like(seg_len2)
-    hi = torch.ones_like(seg_len2)
-    if extend:
-        first = torch.zeros_like(lines.seg_valid)
-        first[:, 0] = True
-        last_idx = lines.seg_valid.long().cumsum(-1).argmax(-1)
-        last = torch.zeros_like(lines.seg_valid)
-        last[torch.arange(len(last_idx)), last_idx] = True
-        lo = torch.where(first, torch.full_like(lo, -1e6), lo)
-        hi = torch.where(last, torch.full_like(hi, 1e6), hi)
     tc = torch.maximum(torch.minimum(t, hi), lo)
     foot = a + tc[..., None] * u
     diff = rel - (foot - a)
     dist2 = (diff ** 2).sum(-1)
-    dist2 = torch.where(lines.seg_valid, dist2, torch.full_like(dist2, 1e12))
+    dist2 = torch.where(valid, dist2, torch.full_like(dist2, 1e12))
     best = dist2.argmin(-1, keepdim=True)  # the nearest segment; min is differentiable where it is unique
     d2 = dist2.gather(-1, best)[..., 0]
     cross = (u[..., 0] * rel[..., 1] - u[..., 1] * rel[..., 0]) / seg_len2.sqrt()
     lat = cross.expand_as(dist2).gather(-1, best)[..., 0]
     return torch.sqrt(d2 + EPS), lat
+
+
+def _nearest_segments(tab: SegmentTable, xy: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices [..., L, k] (ascending) of the k segments nearest each point, per polyline, in float64 numpy
+    (no graph, a few whole-table ops): |p - a|^2 - 2 t (p - a).u + t^2 |u|^2 with the dot products as
+    matrix products."""
+    L, S = tab.valid.shape
+    A, U, uu, au, aa, lo, hi, valid = tab.search
+    p = xy.detach().numpy().astype(np.float64).reshape(-1, 2)
+    pu = p @ U.T - au  # (p - a).u  [N, L*S]
+    t = np.clip(pu / uu, lo, hi)
+    d2 = (p * p).sum(-1, keepdims=True) - 2 * (p @ A.T) + aa - 2 * t * pu + t * t * uu
+    d2 = np.where(valid, d2, np.inf).reshape(-1, L, S)
+    idx = np.sort(np.argpartition(d2, k - 1, axis=-1)[..., :k], axis=-1)
+    return torch.from_numpy(idx.reshape(*xy.shape[:-1], L, k))
 
 
 NEAR_M = 25.0  # segments farther than this from every query point cannot be the nearest road edge or strip

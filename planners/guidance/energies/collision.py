@@ -22,6 +22,24 @@ def circle_clearance(ego_c: torch.Tensor, ego_r: torch.Tensor, oth_c: torch.Tens
     return dist - ego_r - oth_r[None, :, None]
 
 
+def within_reach(traj: torch.Tensor, scene: Scene, agent: int, others: list[int], margin: float,
+                 circles: int = 3) -> list[int]:
+    """The neighbours whose bodies come within `margin` of the agent's at some step: the others' hinge terms are
+    exactly zero, with zero gradient, so leaving them out changes nothing but the work. A body's circles lie
+    within reach = |centre offset| + (n - 1) L / 2n + r of its reference point, so a pair whose reference points
+    stay `margin` + both reaches apart cannot touch."""
+    if not others:
+        return others
+    with torch.no_grad():
+        rows = [agent] + others
+        L, W = scene.length[rows].to(traj), scene.width[rows].to(traj)
+        r = torch.sqrt(W ** 2 + (L / circles) ** 2) / 2.0 - 0.2
+        reach = scene.center_offset[rows].to(traj).abs() + (circles - 1) * L / (2 * circles) + r
+        gap = (traj[:, others, :, :2] - traj[:, agent:agent + 1, :, :2]).norm(dim=-1).amin(dim=(0, 2))
+        near = gap < margin + reach[0] + reach[1:]
+    return [j for j, n in zip(others, near.tolist()) if n]
+
+
 @dataclass
 class CollisionAvoidance(Stateless):
     margin: float = 1.0
@@ -43,7 +61,7 @@ class CollisionAvoidance(Stateless):
         return not self.lateral
 
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
-        others = neighbours(scene, (0, self.agent))
+        others = within_reach(traj, scene, self.agent, neighbours(scene, (0, self.agent)), self.margin)
         if not others:
             return traj.new_zeros(traj.shape[0])
         if not self.lateral:
