@@ -64,7 +64,7 @@ def test_the_gate_measures_its_own_energies_and_holds():
 def test_the_shipped_defend_preset_is_gated():
     spec = load_guidance("defend")
     assert spec.gate is not None and spec.gate.threshold > 0
-    assert {type(e).__name__ for _, e in spec.gate.energy.terms} == {"CollisionAvoidance", "TTCGuard", "HeadwayGuard"}
+    assert {type(e).__name__ for _, e in spec.gate.energy.terms} == {"CollisionAvoidance", "TTCGuard"}
     assert all(e is not g for _, e in spec.energy.terms for _, g in spec.gate.energy.terms)  # its own objects
 
 
