@@ -167,6 +167,37 @@ def test_collision_leaves_out_only_neighbours_out_of_reach(monkeypatch):
         assert float(got[0][0]) > 0 and torch.equal(got[0][0], got[1][0]) and torch.equal(got[0][1], got[1][1])
 
 
+def test_analytic_gradients_equal_autograd_of_the_torch_energies():
+    """analytic.py's numpy gradients of the adversaries' energies against autograd of the torch energies (the
+    reference), on a cut-in with bystanders; None (autograd) where it has no closed form."""
+    from planners.guidance.analytic import position_grad
+    from planners.guidance.composition import Weighted
+    from planners.guidance.energies import Braking, HeadwayGuard, combined
+
+    sc = scene([(0, 0), (12, 3.5), (30, 0.2), (4, 3.3), (-40, -3.5)], [22.0, 20.0, 18.0, 21.0, 25.0])
+    sc.center_offset[0] = 1.4
+    rng = torch.Generator().manual_seed(0)
+    traj = constant_velocity(sc, lateral=[0.0, -3.0, 0.3, -0.4, 0.0])
+    traj[..., :2] += 0.3 * torch.randn(traj[..., :2].shape, generator=rng, dtype=traj.dtype)
+    energies = {"lane change": LaneChange(1, always=True), "lane change, ramp": LaneChange(1, always=True, ramp_s=3.0),
+                "braking": Braking(1, always=True, decel=4.0, v_min=10.0), "braking, hold": Braking(1, always=True, hold=True),
+                "collision": CollisionAvoidance(agent=1, margin=1.0),
+                "combined + collision": Weighted([(1.0, combined(1, "cut_in_then_brake", ramp_s=3.0, hold=True)),
+                                                  (0.5, CollisionAvoidance(agent=1))])}
+    for name, e in energies.items():
+        e.update(sc)
+        for rows in ([1], [0, 1]):
+            t = traj.clone().requires_grad_(True)
+            (ref,) = torch.autograd.grad(e(t, sc).sum(), t)
+            got = position_grad(e, traj, sc, rows)
+            assert got is not None and float(ref[:, rows, :, :2].abs().max()) > 0, name
+            torch.testing.assert_close(got, ref[:, rows, :, :2], rtol=1e-6, atol=1e-9, msg=name)
+    assert energies["braking"].lane is not None  # its keep-in-lane term is in the comparison
+    assert position_grad(CollisionAvoidance(agent=1), traj, sc, [1, 2]) is None  # a guided bystander
+    assert position_grad(CollisionAvoidance(agent=0, lateral=False), traj, sc, [0]) is None
+    assert position_grad(HeadwayGuard(), traj, sc, [0]) is None
+
+
 @pytest.fixture(scope="module")
 def dit():
     return GuidedDiffusionPlanner(shipped_weights("dit"), "dit")

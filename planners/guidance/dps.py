@@ -20,6 +20,7 @@ import torch
 from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
+from .analytic import position_grad
 from .common import energy_step, recompute_headings
 from .energies.base import Energy, Scene, unit_headings
 
@@ -62,12 +63,13 @@ def schedule(cfg: DPSConfig) -> list[float]:
 
 
 def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: float, inner: int = 1,
-                  max_step: float = 2.0, smooth_s: float = 0.0) -> torch.Tensor:
+                  max_step: float = 2.0, smooth_s: float = 0.0, analytic: bool = False) -> torch.Tensor:
     """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`.
 
     Only those rows' positions carry gradients: the other rows are the scene the energy reacts to, so
     autograd builds no graph through them (the step on them was masked to zero anyway). A weighted sum of
     position and speed energies takes each group's step in its own order (composition.Weighted.by_order).
+    `analytic`: the gradients from analytic.py where it has them (the fast sampler), else autograd.
     """
     idx = torch.as_tensor(sorted(set(int(r) for r in rows)), dtype=torch.long)
     m = traj_from_model(x0).detach()
@@ -76,12 +78,14 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
     for _ in range(inner):
         delta = None
         for (order, tangential), part in groups:
-            with torch.enable_grad():
-                p = m[:, idx, :, :2].clone().requires_grad_(True)
-                pos = m[..., :2].index_copy(1, idx, p)
-                e = part(torch.cat([pos, m[..., 2:]], -1), scene).sum()
-                # every term idle (zeros without a graph): nothing to step
-                g = torch.autograd.grad(e, p, allow_unused=True)[0] if e.requires_grad else None
+            g = position_grad(part, m, scene, idx.tolist()) if analytic else None
+            if g is None:
+                with torch.enable_grad():
+                    p = m[:, idx, :, :2].clone().requires_grad_(True)
+                    pos = m[..., :2].index_copy(1, idx, p)
+                    e = part(torch.cat([pos, m[..., 2:]], -1), scene).sum()
+                    # every term idle (zeros without a graph): nothing to step
+                    g = torch.autograd.grad(e, p, allow_unused=True)[0] if e.requires_grad else None
             if g is None:
                 continue
             if tangential:  # a step in arc length along the waypoints' own path (a chord would leave a curve)
@@ -129,7 +133,8 @@ def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: Scene, cfg: DP
     def on_x0(x0, t, i):
         if t > cfg.t_guide + 1e-12 or not getattr(energy, "active", True):
             return None
-        out = guidance_step(x0, energy, scene, rows, cfg.lr, cfg.inner, cfg.max_step, cfg.smooth_s)
+        out = guidance_step(x0, energy, scene, rows, cfg.lr, cfg.inner, cfg.max_step, cfg.smooth_s,
+                            analytic=not cfg.exact)
         return recompute_headings(out, scene, rows) if cfg.recompute_heading else out
 
     return solver.sample(denoise, x_T, schedule(cfg), on_x0=on_x0)
