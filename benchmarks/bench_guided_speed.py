@@ -6,7 +6,8 @@ Prints figures measured in this one run, in one process (ratios, not absolute pr
      runs (fast sampler, then the exact one: `[guidance.dps] exact = true`), and their wall-time ratios;
   2. plans, on the observations the adversary saw in the fast scene, timed back to back in this process:
      the ego's unguided 10-step DiT plan (model forward, the fast path on torch, the default fast path on ONNX
-     Runtime), the adversary's guided plan (exact, fast on torch, fast), and the adversary plan / ego plan ratio;
+     Runtime), the adversary's guided plan (exact, fast on torch, fast with autograd energy gradients, fast with
+     the analytic ones: the default), and the adversary plan / ego plan ratio;
   The scene runs come after one warm-up plan of each model, so they do not pay the one-off ONNX export.
   3. per-plan agreement of the fast adversary's final energy with the exact sampler's (same observations,
      same trigger states).
@@ -49,6 +50,19 @@ def on_torch():
             os.environ.pop(RUNTIME_ENV)
         else:
             os.environ[RUNTIME_ENV] = old
+
+
+@contextlib.contextmanager
+def on_autograd():
+    """The fast sampler's energy gradients from autograd instead of planners/guidance/analytic.py (session 9)."""
+    from planners.guidance import dps
+
+    analytic = dps.position_grad
+    dps.position_grad = lambda *args: None
+    try:
+        yield
+    finally:
+        dps.position_grad = analytic
 
 
 def with_exact(scn: StressScenario, exact: bool) -> StressScenario:
@@ -180,7 +194,8 @@ def main() -> None:
     ego = adversary(scn, context, exact=True)  # only for its model and statistics
     model, stats = ego.model, ego.stats
     torch.set_num_threads(1)
-    t = {"ego_ref": [], "ego_torch": [], "ego_fast": [], "adv_exact": [], "adv_torch": [], "adv_fast": []}
+    t = {"ego_ref": [], "ego_torch": [], "ego_fast": [], "adv_exact": [], "adv_torch": [], "adv_autograd": [],
+         "adv_fast": []}
     e_exact = e_fast = []
     for _ in range(max(1, args.repeats)):  # interleaved, so load changes hit all alike
         t["ego_ref"].append(time_ego(model, stats, observations, exact=True))
@@ -191,6 +206,8 @@ def main() -> None:
         t["adv_exact"].append(ms)
         with on_torch():
             t["adv_torch"].append(time_adversary(scn, context, observations, exact=False)[0])
+        with on_autograd():
+            t["adv_autograd"].append(time_adversary(scn, context, observations, exact=False)[0])
         ms, e_fast = time_adversary(scn, context, observations, exact=False)
         t["adv_fast"].append(ms)
     m = {k: float(np.median(v)) for k, v in t.items()}
@@ -204,6 +221,8 @@ def main() -> None:
           f"the reference ego plan")
     print(f"adversary plan, fast sampler on torch       {m['adv_torch']:8.1f} ms  = {m['adv_torch'] / m['ego_torch']:.2f}x "
           f"the ego plan on torch")
+    print(f"adversary plan, fast, autograd energies     {m['adv_autograd']:8.1f} ms  = {m['adv_autograd'] / m['ego_fast']:.2f}x "
+          f"the default ego plan")
     print(f"adversary plan, fast sampler (default)      {m['adv_fast']:8.1f} ms  = {m['adv_fast'] / m['ego_fast']:.2f}x "
           f"the default ego plan (target <= 2)")
     ee, ef = np.asarray(e_exact), np.asarray(e_fast)
