@@ -16,9 +16,9 @@ import torch
 from .composition import Sequence, Weighted
 from .energies.base import Scene
 from .energies.braking import Braking
-from .energies.collision import CollisionAvoidance
+from .energies.collision import CollisionAvoidance, body_reach
 from .energies.lane_change import LaneChange, ramp_weights
-from .geometry import Polylines
+from .geometry import Polylines, segment_distances
 
 
 def position_grad(energy, traj: torch.Tensor, scene: Scene, rows: list[int]) -> torch.Tensor | None:
@@ -53,14 +53,10 @@ def _own_row(agent: int, x: np.ndarray, rows: list[int], g_agent: np.ndarray | N
 def lateral(points: np.ndarray, lane: Polylines) -> tuple[np.ndarray, np.ndarray]:
     """Signed offsets [...] of points [..., 2] from the first polyline of `lane` (ends run on straight, as
     geometry.project(extend=True)) and their gradients, the unit left normals of the nearest segments [..., 2]."""
-    A, U, uu, au, aa, lo, hi, valid = lane.segment_table(True).search
-    S = lane.seg_valid.shape[1]
-    A, U, uu, au, aa, lo, hi, valid = (v[:S] for v in (A, U, uu, au, aa, lo, hi, valid))
+    tab = lane.segment_table(True)
+    A, U, uu = tab.search[:3]
     p = points.reshape(-1, 2)
-    pu = p @ U.T - au
-    t = np.clip(pu / uu, lo, hi)
-    d2 = (p * p).sum(-1, keepdims=True) - 2 * (p @ A.T) + aa - 2 * t * pu + t * t * uu
-    j = np.where(valid, d2, np.inf).argmin(-1)
+    j = segment_distances(tab, p)[:, 0].argmin(-1)  # polyline 0's segments come first in the flat table
     u, a, norm = U[j], A[j], np.sqrt(uu[j])
     normal = np.stack([-u[:, 1], u[:, 0]], -1) / norm[:, None]
     lat = ((p - a) * normal).sum(-1)
@@ -113,9 +109,8 @@ def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: lis
     others = [j for j in np.flatnonzero(scene.agent_mask.numpy()) if j not in (0, e.agent)]
     L, W = scene.length.double().numpy(), scene.width.double().numpy()
     off = scene.center_offset.double().numpy()
-    radius = np.sqrt(W ** 2 + (L / circles) ** 2) / 2.0 - 0.2
-    if others:  # collision.within_reach: bodies whose reference points stay margin + both reaches apart
-        reach = np.abs(off) + (circles - 1) * L / (2 * circles) + radius
+    if others:  # as collision.within_reach: bodies whose reference points stay margin + both reaches apart
+        reach = body_reach(L, W, off, circles)
         gap = np.linalg.norm(x[:, others, :, :2] - x[:, e.agent:e.agent + 1, :, :2], axis=-1).min(axis=(0, 2))
         others = [j for j, g in zip(others, gap) if g < e.margin + reach[e.agent] + reach[j]]
     if not others:
@@ -125,7 +120,7 @@ def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: lis
     cur = scene.current[sel].double().numpy()
     pos = np.concatenate([np.broadcast_to(cur[None, :, None, :2], (B, len(sel), 1, 2)), x[:, sel, :, :2]], 2)
     h = headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, len(sel), 2)))
-    L, W, off, radius = L[sel], W[sel], off[sel], radius[sel]
+    L, W, off = L[sel], W[sel], off[sel]
     k = np.arange(circles) - (circles - 1) / 2.0
     c = (x[:, sel, :, None, :2] + (off[None, :, None, None, None] + (L[:, None] / circles * k)[None, :, None, :, None])
          * h[:, :, :, None, :])  # [B, R, T, n, 2]

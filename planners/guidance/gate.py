@@ -20,7 +20,7 @@ from .energies.base import Scene
 @dataclass
 class Gate:
     energy: Weighted
-    threshold: float = 0.05
+    threshold: float
     hold_s: float = 1.0
     until: float = field(default=float("-inf"), init=False)  # obs time up to which plans are guided
     threat: float = field(default=0.0, init=False)  # the last plan's threat energy (for traces)

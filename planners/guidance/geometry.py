@@ -126,19 +126,22 @@ def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[t
     return torch.sqrt(d2 + EPS), lat
 
 
-def _nearest_segments(tab: SegmentTable, xy: torch.Tensor, k: int) -> torch.Tensor:
-    """Indices [..., L, k] (ascending) of the k segments nearest each point, per polyline, in float64 numpy
-    (no graph, a few whole-table ops): |p - a|^2 - 2 t (p - a).u + t^2 |u|^2 with the dot products as
-    matrix products."""
+def segment_distances(tab: SegmentTable, p: np.ndarray) -> np.ndarray:
+    """Squared distances [N, L, S] of points p [N, 2] (float64) to every segment (inf where invalid), without a
+    graph and in a few whole-table ops: |p - a|^2 - 2 t (p - a).u + t^2 |u|^2, the dot products as matrix products."""
     L, S = tab.valid.shape
     A, U, uu, au, aa, lo, hi, valid = tab.search
-    p = xy.detach().numpy().astype(np.float64).reshape(-1, 2)
     pu = p @ U.T - au  # (p - a).u  [N, L*S]
     t = np.clip(pu / uu, lo, hi)
     d2 = (p * p).sum(-1, keepdims=True) - 2 * (p @ A.T) + aa - 2 * t * pu + t * t * uu
-    d2 = np.where(valid, d2, np.inf).reshape(-1, L, S)
+    return np.where(valid, d2, np.inf).reshape(-1, L, S)
+
+
+def _nearest_segments(tab: SegmentTable, xy: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices [..., L, k] (ascending) of the k segments nearest each point, per polyline."""
+    d2 = segment_distances(tab, xy.detach().numpy().astype(np.float64).reshape(-1, 2))
     idx = np.sort(np.argpartition(d2, k - 1, axis=-1)[..., :k], axis=-1)
-    return torch.from_numpy(idx.reshape(*xy.shape[:-1], L, k))
+    return torch.from_numpy(idx.reshape(*xy.shape[:-1], tab.valid.shape[0], k))
 
 
 NEAR_M = 25.0  # segments farther than this from every query point cannot be the nearest road edge or strip

@@ -93,6 +93,4 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
             x = self.unguided_sample(raw)
             if not spec.gate.guide(torch.as_tensor(x)[None], scene, float(obs.time)):
                 return self.drive(x, raw, obs)
-        x = self.guided_sample(raw, scene)
-        self.neighbor_predictions = x[1:, :, :2]
-        return self.ego_trajectory(x[0], obs)
+        return self.drive(self.guided_sample(raw, scene), raw, obs)

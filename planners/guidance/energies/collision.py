@@ -32,12 +32,18 @@ def within_reach(traj: torch.Tensor, scene: Scene, agent: int, others: list[int]
         return others
     with torch.no_grad():
         rows = [agent] + others
-        L, W = scene.length[rows].to(traj), scene.width[rows].to(traj)
-        r = torch.sqrt(W ** 2 + (L / circles) ** 2) / 2.0 - 0.2
-        reach = scene.center_offset[rows].to(traj).abs() + (circles - 1) * L / (2 * circles) + r
+        reach = body_reach(scene.length[rows].to(traj), scene.width[rows].to(traj),
+                           scene.center_offset[rows].to(traj), circles)
         gap = (traj[:, others, :, :2] - traj[:, agent:agent + 1, :, :2]).norm(dim=-1).amin(dim=(0, 2))
         near = gap < margin + reach[0] + reach[1:]
     return [j for j, n in zip(others, near.tolist()) if n]
+
+
+def body_reach(length, width, offset, circles: int = 3):
+    """How far a body's coverage circles reach from its reference point (torch or numpy arrays): the centre
+    offset, the outermost circle's offset along the body, its radius (base.coverage_circles)."""
+    radius = (width ** 2 + (length / circles) ** 2) ** 0.5 / 2.0 - 0.2
+    return abs(offset) + (circles - 1) * length / (2 * circles) + radius
 
 
 @dataclass
