@@ -24,6 +24,11 @@ def dit():
 
 
 @pytest.fixture(scope="module")
+def ssds():
+    return DiffusionPlanner(decoder="ssds")
+
+
+@pytest.fixture(scope="module")
 def road():
     return highway_road()
 
@@ -37,10 +42,12 @@ def _batch(planner, road, ahead: float = 10.0):
         return model_batch(observation_tensors(obs, planner.model.cfg.agents), planner.stats, planner.model.cfg.agents)
 
 
-def test_onnx_runtime_gives_the_model_numbers_to_float_rounding(dit, road, monkeypatch):
+@pytest.mark.parametrize("decoder", ["dit", "ssds"])
+def test_onnx_runtime_gives_the_model_numbers_to_float_rounding(decoder, road, monkeypatch, request):
     monkeypatch.delenv(runtime.RUNTIME_ENV, raising=False)
-    model = dit.model
-    b = _batch(dit, road)
+    planner = request.getfixturevalue(decoder)
+    model = planner.model
+    b = _batch(planner, road)
     assert runtime.enabled(model)
     with torch.no_grad():
         ref_ctx = model.encode(b)
@@ -128,7 +135,3 @@ def test_torch_runs_where_onnx_runtime_cannot(dit, road, monkeypatch, tmp_path):
     with torch.no_grad(), pytest.warns(RuntimeWarning, match="encoder runs on eager torch"):
         assert all(torch.equal(x, y) for x, y in zip(encode(model, b), model.encode(b)))
 
-
-def test_ssds_stays_on_torch():
-    ssds = DiffusionPlanner(decoder="ssds")
-    assert not runtime.enabled(ssds.model)

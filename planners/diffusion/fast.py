@@ -9,9 +9,10 @@ the output is bit-identical to the model's (tests/test_guidance_fast.py checks t
 what the closed-loop pins (tests/test_refactor_pin.py) need: a 1e-7 relative change in one plan moves a
 15 s run's score by 2e-5.
 
-SSDS models (and anything else) fall back to DiffusionModel.denoise. Where ONNX Runtime runs the model
-(runtime.py: the same numbers to float rounding, ~2x faster again), encode and plan_denoiser hand over to it;
-this torch path is then the fallback and, with SUMO_BRIDGE_RUNTIME=torch, the pinned reference.
+SSDS models (and anything else) fall back to DiffusionModel.denoise on torch. Where ONNX Runtime runs the
+model (runtime.py: the same numbers to float rounding, 2-2.5x faster again; both decoders), encode and
+plan_denoiser hand over to it; this torch path is then the fallback and, with SUMO_BRIDGE_RUNTIME=torch, the
+pinned reference.
 """
 from __future__ import annotations
 

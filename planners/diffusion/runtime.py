@@ -24,9 +24,8 @@ from torch import nn
 
 RUNTIME_ENV = "SUMO_BRIDGE_RUNTIME"
 OPSET = 18
-# SSDS attends jointly over ~57 agent + scene tokens in every block: compute, not dispatch, bounds its calls, and
-# ONNX Runtime measured no faster there (117-155 against 123-133 ms a plan), so it stays on torch
-DECODERS = ("dit",)
+# both decoders: SSDS plans measured 81 -> 32 ms (session 11; an earlier, loaded measurement had seen no gain)
+DECODERS = ("dit", "ssds")
 _SOURCES = ("model.py", "encoder.py", "dit.py", "ssds.py", "layers.py", "runtime.py")
 _failed: set[tuple[str, str]] = set()  # (digest, part) whose export failed here: torch from then on, warned once
 _sessions: dict[tuple[str, int], "_Graph"] = {}  # (graph key, torch threads) -> session
