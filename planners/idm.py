@@ -7,6 +7,7 @@ amber one it can still stop for) is a standing leader at the stop line.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,11 +34,12 @@ class IDMParams:
     amber_decel: float = 3.0  # m/s^2: an amber light is stopped for when this braking stops the ego before the line
 
 
-def idm_accel(v: np.ndarray, v0: float, gap: np.ndarray, dv: np.ndarray, p: IDMParams) -> np.ndarray:
-    """IDM acceleration; gap = bumper-to-bumper distance, dv = v - v_leader (inf gap: free road)."""
-    s_star = p.min_gap + np.maximum(0.0, v * p.headway + v * dv / (2.0 * np.sqrt(p.accel * p.decel)))
+def idm_accel(v: float, v0: float, gap: float, dv: float, p: IDMParams) -> float:
+    """IDM acceleration; gap = bumper-to-bumper distance, dv = v - v_leader (inf gap: free road).
+    Scalars: the rollout is sequential, and Python floats are ~5x cheaper here than numpy scalars."""
+    s_star = p.min_gap + max(0.0, v * p.headway + v * dv / (2.0 * math.sqrt(p.accel * p.decel)))
     free = 1.0 - (v / max(v0, 0.1)) ** p.delta
-    return p.accel * (free - (s_star / np.maximum(gap, 0.1)) ** 2)
+    return p.accel * (free - (s_star / max(gap, 0.1)) ** 2)
 
 
 class IDMPlanner:
@@ -80,12 +82,12 @@ class IDMPlanner:
         s[0], speed[0] = s0, v
         lead_pos = s0 + gap
         target = p.target_speed if p.target_speed is not None else limit * p.speed_factor
+        sk, vk = s0, v
         for k in range(n):
-            a = float(idm_accel(np.array(speed[k]), target, np.array(lead_pos - s[k]), np.array(speed[k] - v_lead), p))
-            a = max(a, -8.0)
-            nv = max(speed[k] + a * dt, 0.0)
-            s[k + 1] = s[k] + 0.5 * (speed[k] + nv) * dt
-            speed[k + 1] = nv
+            a = max(idm_accel(vk, target, lead_pos - sk, vk - v_lead, p), -8.0)
+            nv = max(vk + a * dt, 0.0)
+            sk = sk + 0.5 * (vk + nv) * dt
+            s[k + 1], speed[k + 1], vk = sk, nv, nv
             lead_pos += v_lead * dt
         t = np.arange(n + 1) * dt
         d = d0 * np.exp(-t / p.lateral_time)

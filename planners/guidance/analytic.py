@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from planners.diffusion.normalise import TRAJ_SCALE, TRAJ_SHIFT
+
 from .composition import Sequence, Weighted
 from .energies.base import Scene
 from .energies.braking import Braking
@@ -20,11 +22,44 @@ from .energies.collision import CollisionAvoidance, body_reach
 from .energies.lane_change import LaneChange, ramp_weights
 from .geometry import Polylines, segment_distances
 
+_SCALE, _SHIFT = TRAJ_SCALE.double().numpy(), TRAJ_SHIFT.double().numpy()
+
 
 def position_grad(energy, traj: torch.Tensor, scene: Scene, rows: list[int]) -> torch.Tensor | None:
     """dE/dp [B, R, T, 2] of the energy at traj [B, A, T, >=2] (metres) for the positions of `rows`, or None."""
     g = _grad(energy, traj.detach().double().numpy(), scene, list(rows))
     return None if g is None else torch.from_numpy(g).to(traj.dtype)
+
+
+def position_step(x0: torch.Tensor, groups, scene: Scene, rows, lr: float, inner: int = 1,
+                  max_step: float | None = 2.0, recompute_heading: bool = True) -> torch.Tensor | None:
+    """dps.guidance_step, then common.recompute_headings, in one float64 numpy pass (normalised x0 in and out):
+    where every part of the energy (dps.step_groups) has a closed form here and takes a plain position step
+    (order 0, not tangential, unsmoothed). Else None: the sampler takes the torch path. Per guided step this
+    is a few dozen numpy ops instead of ~150 torch ones, and the same arithmetic to float rounding."""
+    if any(order != 0 or tangential for (order, tangential), _ in groups):
+        return None
+    idx = sorted(set(int(r) for r in rows))
+    x = x0.detach().double().numpy() * _SCALE + _SHIFT  # normalise.traj_from_model
+    T = x.shape[2]
+    for _ in range(inner):
+        delta = np.zeros((x.shape[0], len(idx), T, 2))
+        for _key, part in groups:
+            g = _grad(part, x, scene, idx)
+            if g is None:
+                return None
+            d = -lr * T * g  # common.explicit_step, order 0
+            if max_step is not None:
+                d *= np.minimum(max_step / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12), 1.0)
+            delta += d
+        x[:, idx, :, :2] += delta
+    if recompute_heading:
+        r = list(rows)
+        cur = scene.arrays()["current"][r]
+        B = x.shape[0]
+        pos = np.concatenate([np.broadcast_to(cur[None, :, None, :2], (B, len(r), 1, 2)), x[:, r, :, :2]], 2)
+        x[:, r, :, 2:4] = headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, len(r), 2)))
+    return torch.from_numpy((x - _SHIFT) / _SCALE).to(x0.dtype)
 
 
 def _grad(energy, x: np.ndarray, scene: Scene, rows: list[int]) -> np.ndarray | None:
@@ -54,7 +89,7 @@ def lateral(points: np.ndarray, lane: Polylines) -> tuple[np.ndarray, np.ndarray
     """Signed offsets [...] of points [..., 2] from the first polyline of `lane` (ends run on straight, as
     geometry.project(extend=True)) and their gradients, the unit left normals of the nearest segments [..., 2]."""
     tab = lane.segment_table(True)
-    A, U, uu = tab.search[:3]
+    (A, U), uu = tab.flat, tab.search[2]
     p = points.reshape(-1, 2)
     j = segment_distances(tab, p)[:, 0].argmin(-1)  # polyline 0's segments come first in the flat table
     u, a, norm = U[j], A[j], np.sqrt(uu[j])
@@ -78,7 +113,7 @@ def braking_grad(e: Braking, x: np.ndarray, scene: Scene, rows: list[int]) -> np
     if not e.active:
         return _own_row(e.agent, x, rows, None)
     T = x.shape[2]
-    cur = scene.current[e.agent].double().numpy()
+    cur = scene.arrays()["current"][e.agent]
     h = cur[2:4] / max(float(np.linalg.norm(cur[2:4])), 1e-6)
     p = x[:, e.agent, :, :2]
     r = ((p - cur[:2]) * h).sum(-1) - e.profile(T, scene.dt)[1].numpy()
@@ -106,9 +141,9 @@ def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: lis
     -2 relu(.) / T times the unit vector from j's circle to the agent's of the nearest pair."""
     if e.heading_grad or not e.lateral or not set(rows) <= {0, e.agent}:
         return None  # a heading gradient, the along-path form, or a bystander that is itself guided: autograd
-    others = [j for j in np.flatnonzero(scene.agent_mask.numpy()) if j not in (0, e.agent)]
-    L, W = scene.length.double().numpy(), scene.width.double().numpy()
-    off = scene.center_offset.double().numpy()
+    arr = scene.arrays()
+    others = [j for j in np.flatnonzero(arr["agent_mask"]) if j not in (0, e.agent)]
+    L, W, off = arr["length"], arr["width"], arr["center_offset"]
     if others:  # as collision.within_reach: bodies whose reference points stay margin + both reaches apart
         reach = body_reach(L, W, off, circles)
         gap = np.linalg.norm(x[:, others, :, :2] - x[:, e.agent:e.agent + 1, :, :2], axis=-1).min(axis=(0, 2))
@@ -117,7 +152,7 @@ def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: lis
         return _own_row(e.agent, x, rows, None)
     sel = [e.agent] + others
     B, T = x.shape[0], x.shape[2]
-    cur = scene.current[sel].double().numpy()
+    cur = arr["current"][sel]
     pos = np.concatenate([np.broadcast_to(cur[None, :, None, :2], (B, len(sel), 1, 2)), x[:, sel, :, :2]], 2)
     h = headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, len(sel), 2)))
     L, W, off = L[sel], W[sel], off[sel]

@@ -20,7 +20,7 @@ import torch
 from planners.diffusion import solver
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
-from .analytic import position_grad
+from .analytic import position_grad, position_step
 from .common import energy_step, recompute_headings
 from .energies.base import Energy, Scene, unit_headings
 
@@ -73,8 +73,7 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
     """
     idx = torch.as_tensor(sorted(set(int(r) for r in rows)), dtype=torch.long)
     m = traj_from_model(x0).detach()
-    groups = energy.by_order() if hasattr(energy, "by_order") else \
-        [((getattr(energy, "order", 0), bool(getattr(energy, "tangential", False))), energy)]
+    groups = step_groups(energy)
     for _ in range(inner):
         delta = None
         for (order, tangential), part in groups:
@@ -98,6 +97,13 @@ def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: floa
         moved = m[:, idx]
         m = m.index_copy(1, idx, torch.cat([moved[..., :2] + delta, moved[..., 2:]], -1))
     return traj_to_model(m)
+
+
+def step_groups(energy: Energy) -> list[tuple[tuple[int, bool], Energy]]:
+    """The energy's parts by how their steps are taken: ((order, tangential), part) (composition.Weighted.by_order)."""
+    if hasattr(energy, "by_order"):
+        return energy.by_order()
+    return [((getattr(energy, "order", 0), bool(getattr(energy, "tangential", False))), energy)]
 
 
 def slide_along(path: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
@@ -133,6 +139,11 @@ def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: Scene, cfg: DP
     def on_x0(x0, t, i):
         if t > cfg.t_guide + 1e-12 or not getattr(energy, "active", True):
             return None
+        if not cfg.exact and cfg.smooth_s <= 0:  # the fast sampler: one numpy pass where the energy allows it
+            out = position_step(x0, step_groups(energy), scene, rows, cfg.lr, cfg.inner, cfg.max_step,
+                                cfg.recompute_heading)
+            if out is not None:
+                return out
         out = guidance_step(x0, energy, scene, rows, cfg.lr, cfg.inner, cfg.max_step, cfg.smooth_s,
                             analytic=not cfg.exact)
         return recompute_headings(out, scene, rows) if cfg.recompute_heading else out

@@ -68,7 +68,8 @@ class SegmentTable:
     lo: torch.Tensor
     hi: torch.Tensor
     valid: torch.Tensor
-    search: tuple[np.ndarray, ...]  # A, U [L*S, 2]; |u|^2, a.u, |a|^2, lo, hi, valid [L*S]
+    search: tuple[np.ndarray, ...]  # U^T, -2 A^T [2, L*S]; |u|^2, a.u, |a|^2 (inf: invalid), lo, hi [L*S]
+    flat: tuple[np.ndarray, np.ndarray]  # A, U [L*S, 2] (float64)
 
     @staticmethod
     def build(lines: Polylines, extend: bool) -> "SegmentTable":
@@ -86,10 +87,11 @@ class SegmentTable:
             lo = torch.where(first, torch.full_like(lo, -1e6), lo)
             hi = torch.where(last, torch.full_like(hi, 1e6), hi)
         A, U = a.numpy().astype(np.float64).reshape(-1, 2), u.numpy().astype(np.float64).reshape(-1, 2)
-        search = (A, U, np.maximum((U * U).sum(-1), EPS), (A * U).sum(-1), (A * A).sum(-1),
-                  lo.numpy().astype(np.float64).reshape(-1), hi.numpy().astype(np.float64).reshape(-1),
-                  lines.seg_valid.numpy().reshape(-1))
-        return SegmentTable(a, u, seg_len2, lo, hi, lines.seg_valid, search)
+        aa = np.where(lines.seg_valid.numpy().reshape(-1), (A * A).sum(-1), np.inf)
+        search = (np.ascontiguousarray(U.T), np.ascontiguousarray(-2.0 * A.T), np.maximum((U * U).sum(-1), EPS),
+                  (A * U).sum(-1), aa, lo.numpy().astype(np.float64).reshape(-1),
+                  hi.numpy().astype(np.float64).reshape(-1))
+        return SegmentTable(a, u, seg_len2, lo, hi, lines.seg_valid, search, (A, U))
 
 
 CANDIDATES = 3  # segments per point and polyline measured exactly (project); the rest are ruled out first
@@ -128,13 +130,25 @@ def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[t
 
 def segment_distances(tab: SegmentTable, p: np.ndarray) -> np.ndarray:
     """Squared distances [N, L, S] of points p [N, 2] (float64) to every segment (inf where invalid), without a
-    graph and in a few whole-table ops: |p - a|^2 - 2 t (p - a).u + t^2 |u|^2, the dot products as matrix products."""
+    graph and in a few whole-table ops: |p - a|^2 - 2 t (p - a).u + t^2 |u|^2, the dot products as matrix products
+    (in place: at [80, 155] the allocations cost as much as the arithmetic)."""
     L, S = tab.valid.shape
-    A, U, uu, au, aa, lo, hi, valid = tab.search
-    pu = p @ U.T - au  # (p - a).u  [N, L*S]
-    t = np.clip(pu / uu, lo, hi)
-    d2 = (p * p).sum(-1, keepdims=True) - 2 * (p @ A.T) + aa - 2 * t * pu + t * t * uu
-    return np.where(valid, d2, np.inf).reshape(-1, L, S)
+    UT, A2T, uu, au, aa, lo, hi = tab.search
+    pu = p @ UT  # (p - a).u  [N, L*S]
+    pu -= au
+    t = pu / uu
+    np.minimum(t, hi, out=t)
+    np.maximum(t, lo, out=t)
+    d2 = p @ A2T  # -2 p.a
+    d2 += aa  # |a|^2, inf where the segment is invalid
+    d2 += (p * p).sum(-1)[:, None]
+    pu *= t
+    pu *= 2.0
+    d2 -= pu
+    t *= t
+    t *= uu
+    d2 += t
+    return d2.reshape(-1, L, S)
 
 
 def _nearest_segments(tab: SegmentTable, xy: torch.Tensor, k: int) -> torch.Tensor:
@@ -244,10 +258,18 @@ class SceneMap:
 
     lanes: Polylines
     ego_lane: Polylines  # one polyline: the ego lane centreline, ahead and behind
-    edges: Polylines | None = None  # road boundary near the scene (exact signed distance)
+    # road boundary near the scene (exact signed distance), or a function that makes it: only the drivable-area
+    # energy reads it, so a plan that has none does not clip the network's polygon (~1.3 ms a plan)
+    edges_source: "Polylines | None | Callable[[], Polylines | None]" = None
     # (ego-frame xy, heading) -> the lane path through that pose, like ego_lane (None: on no lane); only where
     # the network is known (not from an observation's lane pieces)
     path_of: Callable[[np.ndarray, float], Polylines | None] | None = field(default=None, repr=False)
+
+    @property
+    def edges(self) -> Polylines | None:
+        if callable(self.edges_source):
+            self.edges_source = self.edges_source()
+        return self.edges_source
 
     def signed_distance(self, xy: torch.Tensor) -> torch.Tensor:
         return signed_distance(self.lanes.to(xy.dtype), xy, None if self.edges is None else self.edges.to(xy.dtype))
@@ -297,7 +319,8 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     if ego < 0:
         ego = int(lanes[0]) if len(lanes) else 0
     window = max(radius, ahead)
-    edges = road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
+    def edges() -> Polylines | None:
+        return road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
 
     def path_of(xy: np.ndarray, heading: float) -> Polylines | None:
         """The lane path through an ego-frame pose (None: on no lane), as the ego's is made."""

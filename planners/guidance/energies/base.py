@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numpy as np
 import torch
 
 from ..geometry import SceneMap
@@ -33,6 +34,16 @@ class Scene:
     def __post_init__(self) -> None:
         if self.center_offset is None:
             self.center_offset = torch.zeros_like(self.length)
+        self._arrays: dict[str, np.ndarray] | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """current, length, width, center_offset (float64) and agent_mask as numpy, made once: the analytic
+        gradients read them at every guided step (a torch conversion each costs more than their arithmetic)."""
+        if self._arrays is None:
+            self._arrays = {k: getattr(self, k).double().numpy() for k in ("current", "length", "width",
+                                                                            "center_offset")}
+            self._arrays["agent_mask"] = self.agent_mask.numpy().astype(bool)
+        return self._arrays
 
     @property
     def speed(self) -> torch.Tensor:
@@ -41,8 +52,12 @@ class Scene:
     def to(self, dtype) -> "Scene":
         m = None
         if self.map is not None:
-            m = SceneMap(self.map.lanes.to(dtype), self.map.ego_lane.to(dtype),
-                         None if self.map.edges is None else self.map.edges.to(dtype), self.map.path_of)
+            src = self.map
+
+            def edges():
+                return None if src.edges is None else src.edges.to(dtype)
+
+            m = SceneMap(src.lanes.to(dtype), src.ego_lane.to(dtype), edges, src.path_of)
         return Scene(self.current.to(dtype), self.velocity.to(dtype), self.agent_mask, self.length.to(dtype),
                      self.width.to(dtype), m, self.dt, self.center_offset.to(dtype))
 

@@ -12,6 +12,7 @@ a jam), which keeps a stress adversary decelerating for most of a scene; holding
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -20,8 +21,9 @@ from ..geometry import Polylines, project
 from .base import OneShot, Scene, Triggered, longitudinal_gap, with_current
 
 
+@functools.lru_cache(maxsize=64)
 def braking_profile(v0: float, decel: float, v_min: float, steps: int, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(v*(k), s*(k)) for k = 1..steps."""
+    """(v*(k), s*(k)) for k = 1..steps. Cached: one profile serves every guided step of a plan (read only)."""
     k = torch.arange(1, steps + 1, dtype=torch.float64)
     v = torch.clamp(v0 - decel * k * dt, min=min(v_min, v0))
     return v, torch.cumsum(v * dt, 0)
