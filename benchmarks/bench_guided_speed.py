@@ -57,12 +57,12 @@ def on_autograd():
     """The fast sampler's energy gradients from autograd instead of planners/guidance/analytic.py (session 9)."""
     from planners.guidance import dps
 
-    analytic = dps.position_grad
-    dps.position_grad = lambda *args: None
+    analytic, step = dps.position_grad, dps.position_step
+    dps.position_grad = dps.position_step = lambda *args: None
     try:
         yield
     finally:
-        dps.position_grad = analytic
+        dps.position_grad, dps.position_step = analytic, step
 
 
 def with_exact(scn: StressScenario, exact: bool) -> StressScenario:

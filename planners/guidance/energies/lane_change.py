@@ -11,6 +11,7 @@ drive; the ramp lets the manoeuvre take about ramp_s seconds. 0 (default) is the
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -24,8 +25,10 @@ def lateral_deviation(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
     return project(lane, pos, extend=True)[1][..., 0]
 
 
+@functools.lru_cache(maxsize=32)
 def ramp_weights(steps: int, dt: float, ramp_s: float, dtype=torch.float32) -> torch.Tensor:
-    """[T] smoothstep(t_k / ramp_s) for t_k = (k + 1) dt; all ones when ramp_s <= 0."""
+    """[T] smoothstep(t_k / ramp_s) for t_k = (k + 1) dt; all ones when ramp_s <= 0. Cached (read only): the
+    same few weights at every guided step."""
     if ramp_s <= 0:
         return torch.ones(steps, dtype=dtype)
     u = torch.clamp(torch.arange(1, steps + 1, dtype=dtype) * dt / ramp_s, 0.0, 1.0)
