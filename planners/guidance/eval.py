@@ -60,6 +60,7 @@ class EvalConfig:
     aim_margin: float = 0.4  # m/s: the speed energy's band sits this far inside the goal's
     min_speed: float = 5.0
     dps_preset: str = "single"  # one open-loop sample must meet the goal (planners/guidance/dps.py)
+    dps_exact: bool = False  # the DPS rows with the exact reference sampler (benchmarks/bench_guidance_eval_exact.py)
     lane_change_ramp_s: float = 3.0  # as the scenario library: a cut-in over ~3 s, not a jump at 0.1 s
     brake_decel: float = 3.0
     brake_v_min: float = 2.0
@@ -131,7 +132,7 @@ def evaluate_weights(path: Path, arrays: dict, cfg: EvalConfig, progress: bool =
     rows: dict[tuple[str, str], dict[str, list]] = {}
     fast = replace(DAPSEConfig(**PRESETS["fast"]), beta=1.0)
     paper, default = DAPSEConfig(**PRESETS["paper"]), DAPSEConfig(**PRESETS["default"])  # evaluated beside fast
-    dps = DPSConfig(**DPS_PRESETS[cfg.dps_preset])
+    dps = replace(DPSConfig(**DPS_PRESETS[cfg.dps_preset]), exact=cfg.dps_exact)
     fig_done = figure is None
 
     def record(task, sampler, **vals):
