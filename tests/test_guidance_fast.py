@@ -198,6 +198,36 @@ def test_analytic_gradients_equal_autograd_of_the_torch_energies():
     assert position_grad(HeadwayGuard(), traj, sc, [0]) is None
 
 
+def test_the_numpy_step_equals_the_torch_step_and_declines_what_it_cannot_take():
+    """analytic.position_step (the fast sampler's one-pass step) against guidance_step + recompute_headings on the
+    torch path with the same analytic gradients, in float64: the same numbers to rounding; None for an energy with a
+    velocity-level or tangential part, or without a closed form, so the sampler falls back to the torch step."""
+    from planners.diffusion.normalise import traj_to_model
+    from planners.guidance.analytic import position_step
+    from planners.guidance.composition import Weighted
+    from planners.guidance.dps import step_groups
+    from planners.guidance.energies import Braking, HeadwayGuard, combined
+
+    sc = scene([(0, 0), (12, 3.5), (30, 0.2), (4, 3.3)], [22.0, 20.0, 18.0, 21.0])
+    rng = torch.Generator().manual_seed(1)
+    traj = constant_velocity(sc, lateral=[0.0, -3.0, 0.3, -0.4])
+    traj[..., :2] += 0.3 * torch.randn(traj[..., :2].shape, generator=rng, dtype=traj.dtype)
+    x0 = traj_to_model(traj)
+    for e in (Weighted([(1.0, combined(1, "cut_in_then_brake", ramp_s=3.0, hold=True)),
+                        (0.5, CollisionAvoidance(agent=1))]),
+              Braking(1, always=True, decel=4.0, v_min=10.0), LaneChange(1, always=True)):
+        e.update(sc)
+        for inner, max_step in ((1, 2.0), (2, 0.05)):  # 0.05 m: the clip binds
+            ref = recompute_headings(guidance_step(x0, e, sc, [1], 0.3, inner, max_step, analytic=True), sc, [1])
+            got = position_step(x0, step_groups(e), sc, [1], 0.3, inner, max_step)
+            assert float((ref - x0).abs().max()) > 1e-4  # the step moved something
+            torch.testing.assert_close(got, ref, rtol=1e-9, atol=1e-9)
+        no_heading = position_step(x0, step_groups(e), sc, [1], 0.3, recompute_heading=False)
+        torch.testing.assert_close(no_heading, guidance_step(x0, e, sc, [1], 0.3, analytic=True), rtol=1e-9, atol=1e-9)
+    assert position_step(x0, step_groups(HeadwayGuard()), sc, [0], 0.3) is None  # velocity-level, tangential
+    assert position_step(x0, step_groups(CollisionAvoidance(agent=1)), sc, [1, 2], 0.3) is None  # guided bystander
+
+
 @pytest.fixture(scope="module")
 def dit():
     return GuidedDiffusionPlanner(shipped_weights("dit"), "dit")

@@ -150,3 +150,20 @@ def test_dps_steps_bring_an_off_road_sample_back_on_a_curve():
     from planners.diffusion.normalise import traj_from_model
     after = float(e(traj_from_model(x0), scene))
     assert before > 1.0 and after < 0.1 * before
+
+
+def test_road_edges_are_built_only_when_an_energy_reads_them():
+    """The scene map clips the network's drivable area on first use (only the drivable-area energy reads it),
+    to the same polylines as building it at once; a scene converted to another dtype stays lazy too."""
+    from planners.guidance.geometry import road_edges
+
+    lm, _, _, _, origin = _curved_setup()
+    smap = scene_from_lanemap(lm, origin)
+    assert callable(smap.edges_source)
+    sc = Scene(torch.zeros(1, 4), torch.zeros(1, 2), torch.ones(1, dtype=torch.bool), torch.full((1,), 4.5),
+               torch.full((1,), 1.8), smap).to(torch.float64)
+    assert callable(sc.map.edges_source) and callable(smap.edges_source)
+    ref = road_edges(lm.drivable_area, 260.0, 2.0, origin=origin)
+    assert torch.equal(smap.edges.points, ref.points) and not callable(smap.edges_source)
+    assert sc.map.edges.points.dtype == torch.float64
+    torch.testing.assert_close(sc.map.edges.points, ref.points.double())
