@@ -86,6 +86,37 @@ def test_stitch_starts_a_row_where_the_vehicle_goes_and_keeps_its_far_part():
     assert np.all(np.diff(out[:, 0]) > 0) and np.allclose(out[:, 2] ** 2 + out[:, 3] ** 2, 1.0)
 
 
+def test_a_row_that_brakes_harder_than_the_stitch_does_not_turn_the_vehicle_round():
+    """A guided row told to give way stops at once from 7.7 m/s, its second waypoint 0.2 m behind the first (the
+    crossing adversary at the nuPlan intersection); the stitch starts it 0.77 m ahead. Read as directions, the
+    backward step flipped the heading by pi, the tracker steered to full lock and the vehicle spun (-1.7 rad/s).
+    Now a backward step keeps the heading, and the tracked vehicle brakes in a straight line."""
+    from planners.diffusion.planner import row_trajectory
+    from planners.diffusion.stitch import stitch
+    from sumo_bridge.controlled import ControlledVehicle, centers_to_rear_axle
+    from sumo_bridge.kinematics import BicycleState
+    from sumo_bridge.vehicle import VehicleParams
+
+    T, dt, v = 80, 0.1, 7.7
+    t = dt * np.arange(1, T + 1)
+    x = np.where(t < 0.15, 0.05, -0.15 + 0.6 * (t - 0.2))  # still at once, a step 0.2 m back, then creeping on
+    row = np.stack([x, np.zeros(T), np.ones(T), np.zeros(T)], 1)
+    current = np.array([0.0, 0.0, 1.0, 0.0, v, 0.0])
+    out = stitch(row, current, dt)
+    assert (np.diff(np.concatenate([[0.0], out[:, 0]])) < -0.05).any()  # the shift does make it step back
+    assert out[:, 2].min() > 0.9  # ... and the headings still point forward (cos > 0.9)
+    params = VehicleParams()
+    plan = centers_to_rear_axle(row_trajectory(out).to_world(0.0, 0.0, 0.0), params)
+    car = ControlledVehicle(None, BicycleState(-params.center_offset, 0.0, 0.0, v), dt, params)
+    headings = [car.advance(plan, 0.0).heading for _ in range(15)]
+    assert max(abs(h) for h in headings) < 1e-9  # straight on; before this rule it turned by 0.13 rad
+    # rows that move forward keep the vectorised headings: the same numbers as before this rule
+    fwd = np.stack([v * t, 0.3 * np.sin(t), np.ones(T), np.zeros(T)], 1)
+    d = np.diff(np.vstack([current[None, :2], stitch(fwd, current, dt)[:, :2]]), axis=0)
+    np.testing.assert_array_equal(np.arctan2(stitch(fwd, current, dt)[:, 3], stitch(fwd, current, dt)[:, 2]),
+                                  np.arctan2(np.sin(np.arctan2(d[:, 1], d[:, 0])), np.cos(np.arctan2(d[:, 1], d[:, 0]))))
+
+
 def test_diffusion_ego_plan_starts_at_the_current_speed():
     """The raw ego row's first waypoint is often a metre off (see stitch.py); the plan the tracker gets is not."""
     planner = load_planner("diffusion-dit")

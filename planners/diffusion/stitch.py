@@ -24,8 +24,29 @@ def stitch(row: np.ndarray, current: np.ndarray, dt: float, fade_s: float = STIT
     out = row.copy()
     out[:, :2] += w * (first - row[0, :2])
     d = np.diff(np.vstack([current[None, :2], out[:, :2]]), axis=0)
-    h = np.arctan2(d[:, 1], d[:, 0])
-    slow = np.hypot(d[:, 0], d[:, 1]) < 0.05  # standing still: keep the sampled heading
-    h = np.where(slow, np.arctan2(row[:, 3], row[:, 2]), h)
+    h = forward_headings(d, np.arctan2(row[:, 3], row[:, 2]), float(np.arctan2(current[3], current[2])))
     out[:, 2], out[:, 3] = np.cos(h), np.sin(h)
+    return out
+
+
+def forward_headings(steps: np.ndarray, sampled: np.ndarray, start: float, min_step: float = 0.05) -> np.ndarray:
+    """Headings [T] along position steps [T, 2] of a vehicle that never reverses.
+
+    A step shorter than min_step takes the sampled heading (standing still). A heading that points backward (more
+    than 90 deg from the one before it) is replaced by that one: the vehicle waits, it does not turn round. Such
+    steps come from guidance that slows a vehicle hard (a velocity-level step can push a waypoint back: the
+    crossing adversary, told to give way at 8 m/s, stopped at once 0.2 m behind its first waypoint) and from the
+    fading shift above: read as directions they flipped the plan's heading by pi, the tracker's feed-forward
+    steered to full lock, and the vehicle spun (docs/results.md, intersections).
+    """
+    h = np.arctan2(steps[:, 1], steps[:, 0])
+    slow = np.hypot(steps[:, 0], steps[:, 1]) < min_step
+    h = np.where(slow, sampled, h)
+    if not np.any(np.cos(h - np.concatenate([[start], h[:-1]])) < 0.0):
+        return h  # the common case, vectorised: no heading turns round
+    out, before = h.copy(), start
+    for k in range(len(h)):
+        if np.cos(h[k] - before) < 0.0:
+            out[k] = before
+        before = out[k]
     return out
