@@ -32,6 +32,8 @@ class Polylines:
     # project()'s segment tables, built once per polyline set (an energy projects onto the same lanes at every
     # guided step of a plan); the tensors above are never changed in place
     _tables: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    # the network lanes a lane path was chained from (SceneMap.path_of), () for any other polyline set
+    lanes: tuple[int, ...] = field(default=(), repr=False, compare=False)
 
     @staticmethod
     def from_list(lines: list[np.ndarray], half_widths, dtype=torch.float32) -> "Polylines":
@@ -261,9 +263,10 @@ class SceneMap:
     # road boundary near the scene (exact signed distance), or a function that makes it: only the drivable-area
     # energy reads it, so a plan that has none does not clip the network's polygon (~1.3 ms a plan)
     edges_source: "Polylines | None | Callable[[], Polylines | None]" = None
-    # (ego-frame xy, heading) -> the lane path through that pose, like ego_lane (None: on no lane); only where
-    # the network is known (not from an observation's lane pieces)
-    path_of: Callable[[np.ndarray, float], Polylines | None] | None = field(default=None, repr=False)
+    # (ego-frame xy, heading, prefer) -> the lane path through that pose, like ego_lane (None: on no lane); only
+    # where the network is known (not from an observation's lane pieces). `prefer`: the lanes of the path it gave
+    # last plan (Polylines.lanes): a pose still on one of them keeps that path
+    path_of: Callable[..., Polylines | None] | None = field(default=None, repr=False)
 
     @property
     def edges(self) -> Polylines | None:
@@ -322,10 +325,24 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     def edges() -> Polylines | None:
         return road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
 
-    def path_of(xy: np.ndarray, heading: float) -> Polylines | None:
-        """The lane path through an ego-frame pose (None: on no lane), as the ego's is made."""
+    def path_of(xy: np.ndarray, heading: float, prefer: tuple[int, ...] = ()) -> Polylines | None:
+        """The lane path through an ego-frame pose (None: on no lane), as the ego's is made.
+
+        With `prefer`, a pose that lies on one of those lanes (facing its way) keeps that lane: inside a junction
+        the internal lanes of a straight run and of a turn overlap, and matching afresh each plan flipped an
+        adversary's path between the two (it steered between them at full lock and left the lanes)."""
         world = points_out_of(np.asarray(xy, float)[None], origin)
-        lane = int(lm.match(world, np.array([heading + origin[2]]))[0])
+        h = heading + origin[2]
+        lane = -1
+        if prefer:
+            cand = np.asarray(prefer, dtype=np.intp)
+            on = lm.contains(np.repeat(world, len(cand), axis=0), cand)
+            facing = np.cos(lm.heading_at(cand, np.clip(lm.frenet(np.repeat(world, len(cand), axis=0), cand)[0],
+                                                          0.0, lm.length[cand])) - h) > 0.0
+            kept = np.flatnonzero(on & facing)
+            lane = int(cand[kept[-1]]) if len(kept) else -1  # the furthest along: the pose has reached it
+        if lane < 0:
+            lane = int(lm.match(world, np.array([h]))[0])
         return None if lane < 0 else lane_path(lm, lane, origin, window, spacing, behind, ahead)
 
     return SceneMap(Polylines.from_list(lines, hw), lane_path(lm, ego, origin, window, spacing, behind, ahead), edges,
@@ -343,7 +360,9 @@ def lane_path(lm: LaneMap, lane: int, origin: np.ndarray, window: float, spacing
                      lambda: _resample(np.concatenate([lm.centerline(i) for i in chain]), spacing))
     pts = points_into(line, origin)
     parts = _clip_window(pts, window)
-    return Polylines.from_list([parts[0] if parts else pts], [0.5 * lm.width[lane]])
+    out = Polylines.from_list([parts[0] if parts else pts], [0.5 * lm.width[lane]])
+    out.lanes = tuple(int(i) for i in chain)
+    return out
 
 
 def _chain(points: np.ndarray, start: int, tol: float = 0.5) -> list[int]:

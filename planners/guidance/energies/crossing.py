@@ -65,7 +65,11 @@ class CrossingTime:
     tangential = True  # ... along its own path (base.along_path)
     _target: tuple[int, torch.Tensor] | None = field(default=None, init=False, repr=False)
     _seen: bool = field(default=False, init=False, repr=False)  # a crossing ahead was found once
+    _path: Polylines | None = field(default=None, init=False, repr=False)  # the lane path of the last update
     passed: bool = field(default=False, init=False)
+
+    def _path_lanes(self) -> tuple[int, ...]:
+        return () if self._path is None else self._path.lanes
 
     @property
     def rows(self) -> tuple[int, ...]:
@@ -76,7 +80,7 @@ class CrossingTime:
         return self._target is not None
 
     def reset(self) -> None:
-        self._target, self._seen, self.passed = None, False, False
+        self._target, self._seen, self.passed, self._path = None, False, False, None
 
     def update(self, scene: Scene) -> None:
         self._target = None
@@ -86,7 +90,7 @@ class CrossingTime:
         if smap.path_of is None:
             raise ValueError("the crossing energy needs the network's lanes (a LaneMap), not an observation's")
         cur = scene.current[self.agent].detach().double().numpy()
-        path = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])))
+        path = self._path = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])), self._path_lanes())
         if path is None:
             return
         agent_line = path.points[0].double().numpy()
@@ -134,7 +138,9 @@ class OwnLane:
         if smap.path_of is None:
             raise ValueError("the own_lane energy needs the network's lanes (a LaneMap), not an observation's")
         cur = scene.current[self.agent].detach().double().numpy()
-        self._path: Polylines | None = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])))
+        last = getattr(self, "_path", None)
+        self._path: Polylines | None = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])),
+                                                    () if last is None else last.lanes)
 
     def reset(self) -> None:
         self._path = None
