@@ -91,3 +91,23 @@ def test_a_dps_step_whose_terms_are_all_idle_leaves_the_sample_alone():
     x0 = traj_to_model(traj.float())
     out = guidance_step(x0, idle, sc.to(torch.float32), (1,), lr=0.3)
     assert torch.equal(out, x0)
+
+
+
+def test_a_pose_on_overlapping_junction_lanes_keeps_the_path_it_was_given():
+    """Inside a junction the internal lanes of a straight run and of a turn start together: matching a pose afresh
+    may give either, plan after plan. With the lanes of last plan's path preferred, a pose on them keeps that path;
+    a pose no longer on them is matched afresh."""
+    lm = LaneMap.from_net(resolve_network("urban-grid"))
+    turn, straight = (int(j) for j in lm.successors[lm.index["B0B1_0"]])  # :B1_8_0 (right), :B1_9_0
+    xy, h = lm.to_xy(np.array([straight]), np.array([1.0]), np.zeros(1))  # 1 m in: on both internal lanes
+    assert lm.contains(np.repeat(xy, 2, axis=0), np.array([turn, straight])).all()
+    origin = np.array([xy[0, 0], xy[0, 1], h[0]])
+    smap = scene_from_lanemap(lm, origin)
+    fresh = smap.path_of(np.zeros(2), 0.0)
+    for lane in (turn, straight):
+        last = smap.path_of(*points_into(lm.to_xy(np.array([lane]), np.array([0.5]), np.zeros(1))[0], origin), 0.0)
+        assert lane in last.lanes
+        kept = smap.path_of(np.zeros(2), 0.0, last.lanes)
+        assert lane in kept.lanes and ({turn, straight} - {lane}).isdisjoint(kept.lanes)
+    assert smap.path_of(np.zeros(2), 0.0, (lm.index["A1B1_0"],)).lanes == fresh.lanes  # not on it: afresh
