@@ -11,7 +11,7 @@ speed grid and interpolated; a call is then a few dozen small numpy operations.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -155,6 +155,9 @@ class LQRTracker:
         curvature_window: float = 2.0,
         curvature_window_time: float = 0.5,
         speed_fit_horizon: float = 1.0,
+        max_lat_accel: float = 4.0,
+        curve_decel: float = 2.0,
+        curve_lookahead_s: float = 3.0,
     ):
         self.params = params
         self.dt = dt
@@ -174,6 +177,7 @@ class LQRTracker:
         self.curvature_window = curvature_window
         self.curvature_window_time = curvature_window_time
         self.speed_fit_horizon = speed_fit_horizon
+        self.max_lat_accel, self.curve_decel, self.curve_lookahead_s = max_lat_accel, curve_decel, curve_lookahead_s
         self._max_kappa = math.tan(params.max_steer) / params.wheelbase
 
     # ------------------------------------------------------------------ reference
@@ -229,15 +233,31 @@ class LQRTracker:
         a window of at least `curvature_window` metres (and `curvature_window_time` seconds of travel) keeps
         the feed-forward steering smooth, and being centred it adds no lag.
         """
+        kappa = self._curvatures(ref, np.array((s, s + v * self.dt)), v)
+        return float(kappa[0]), float(kappa[1])
+
+    def _curvatures(self, ref: _Reference, s0: np.ndarray, v: float) -> np.ndarray:
+        """_curvature's windowed curvature at each arc length of s0 [K]."""
         half = 0.5 * max(self.curvature_window, self.curvature_window_time * v)
         s_end = float(ref.s[-1])
-        s0 = np.array((s, s + v * self.dt))
         lo, hi = np.maximum(s0 - half, 0.0), np.minimum(s0 + half, s_end)
         h = np.interp(np.concatenate((lo, hi)), ref.s, ref.heading)
         base = hi - lo
-        kappa = np.where(base > 1e-3, (h[2:] - h[:2]) / np.maximum(base, 1e-3), 0.0)
-        kappa = np.clip(kappa, -self._max_kappa, self._max_kappa)
-        return float(kappa[0]), float(kappa[1])
+        n = len(s0)
+        kappa = np.where(base > 1e-3, (h[n:] - h[:n]) / np.maximum(base, 1e-3), 0.0)
+        return np.clip(kappa, -self._max_kappa, self._max_kappa)
+
+    def curve_speed(self, ref: _Reference, s: float, v: float) -> float:
+        """The fastest speed now from which the path ahead (curve_lookahead_s of travel) can be driven within
+        max_lat_accel, braking at curve_decel before its bends: min over d of sqrt(a_lat / |kappa(s + d)| + 2 b d).
+
+        A plan that asks for a tight turn at speed (a guided adversary sped up through a junction turn took it
+        at 7-8 m/s on full lock: 10 m/s^2 sideways, beyond any tyre) is driven at the speed the turn allows;
+        where no bend is that tight, the cap lies above the plan's speed and changes nothing."""
+        reach = max(v, ref.speed, 1.0) * self.curve_lookahead_s
+        d = np.linspace(0.0, reach, 16)
+        kappa = np.abs(self._curvatures(ref, s + d, v))
+        return float(np.min(np.sqrt(self.max_lat_accel / np.maximum(kappa, 1e-9) + 2.0 * self.curve_decel * d)))
 
     # ------------------------------------------------------------------ control
     def _longitudinal(self, state: BicycleState, ref: _Reference) -> float:
@@ -298,6 +318,9 @@ class LQRTracker:
         plan: the tracker cannot know the pose it was planned from.
         """
         r = self._prepare(ref)
+        cap = self.curve_speed(r, self._project(r, state.x, state.y)[0], state.speed)
+        if cap < r.speed:
+            r = replace(r, speed=cap, accel=min(r.accel, 0.0))
         accel, steer_rate = clip_inputs(self._longitudinal(state, r), self._lateral(state, r), self.params)
         p = self.params
         # Keep the command what the plant executes: the steering angle saturates at +-max_steer.
