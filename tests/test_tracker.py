@@ -224,3 +224,21 @@ def test_rejects_an_ego_frame_plan():
     ref = Trajectory(t=HORIZON, x=HORIZON * 10.0, y=0 * HORIZON, heading=0 * HORIZON, frame="ego")
     with pytest.raises(ValueError):
         LQRTracker(P).control(BicycleState(0.0, 0.0, 0.0, 10.0, 0.0), ref)
+
+
+def test_a_bend_asked_for_at_speed_is_taken_within_the_lateral_acceleration_limit():
+    """A 10 m radius turn planned at 8 m/s (6.4 m/s^2 sideways): the tracker slows before and through it to what
+    4 m/s^2 allows (6.3 m/s) and stays on the arc; the same turn planned at 5 m/s is driven as planned."""
+    radius = 10.0
+    tracker = LQRTracker(P)
+    for speed, slowed in ((8.0, True), (5.0, False)):
+        start = BicycleState(0.0, 0.0, 0.0, speed, math.atan(P.wheelbase / radius))
+        states, commands = _closed_loop(tracker, _arc(radius, speed), start, 40)
+        lat = [s.speed ** 2 * math.tan(s.steer) / P.wheelbase for s in states[10:]]
+        lateral = np.array([radius - math.hypot(s.x, s.y - radius) for s in states])
+        if slowed:
+            assert max(lat) < tracker.max_lat_accel + 0.3 and states[-1].speed < 6.6
+        else:
+            assert abs(states[-1].speed - speed) < 0.05  # far below the limit: untouched
+        assert np.max(np.abs(lateral)) < 0.5
+        _within_limits(commands, states)
