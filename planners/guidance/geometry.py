@@ -322,6 +322,7 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
     if ego < 0:
         ego = int(lanes[0]) if len(lanes) else 0
     window = max(radius, ahead)
+
     def edges() -> Polylines | None:
         return road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
 
