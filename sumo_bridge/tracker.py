@@ -276,7 +276,7 @@ class LQRTracker:
         accel = ref.accel + self.k_speed * (ref.speed - v)
         return max(accel, -v / self.dt)  # at most the braking that just stops: report what the plant does
 
-    def _lateral(self, state: BicycleState, ref: _Reference) -> float:
+    def _lateral(self, state: BicycleState, ref: _Reference, near: tuple[float, float, float, float]) -> float:
         """Steering rate from LQR on [e_y, e_h, c (delta - delta_ff)] about the reference curvature.
 
         The linearised heading dynamics are e_h' = v c / L (delta - delta_ff) with c = 1 / cos^2(delta_ff);
@@ -284,7 +284,7 @@ class LQRTracker:
         closed loop keeps its designed poles on tight curves.
         """
         p = self.params
-        s, cx, cy, h_ref = self._project(ref, state.x, state.y)
+        s, cx, cy, h_ref = near  # _project(ref, state.x, state.y)
         ch, sh = math.cos(h_ref), math.sin(h_ref)
         along, e_y = rotate_into(state.x - cx, state.y - cy, ch, sh)  # the vehicle in the reference point's frame
         v = state.speed
@@ -318,10 +318,11 @@ class LQRTracker:
         plan: the tracker cannot know the pose it was planned from.
         """
         r = self._prepare(ref)
-        cap = self.curve_speed(r, self._project(r, state.x, state.y)[0], state.speed)
+        near = self._project(r, state.x, state.y)
+        cap = self.curve_speed(r, near[0], state.speed)
         if cap < r.speed:
             r = replace(r, speed=cap, accel=min(r.accel, 0.0))
-        accel, steer_rate = clip_inputs(self._longitudinal(state, r), self._lateral(state, r), self.params)
+        accel, steer_rate = clip_inputs(self._longitudinal(state, r), self._lateral(state, r, near), self.params)
         p = self.params
         # Keep the command what the plant executes: the steering angle saturates at +-max_steer.
         lo, hi = (-p.max_steer - state.steer) / self.dt, (p.max_steer - state.steer) / self.dt

@@ -55,10 +55,7 @@ def position_step(x0: torch.Tensor, groups, scene: Scene, rows, lr: float, inner
         x[:, idx, :, :2] += delta
     if recompute_heading:
         r = list(rows)
-        cur = scene.arrays()["current"][r]
-        B = x.shape[0]
-        pos = np.concatenate([np.broadcast_to(cur[None, :, None, :2], (B, len(r), 1, 2)), x[:, r, :, :2]], 2)
-        x[:, r, :, 2:4] = headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, len(r), 2)))
+        x[:, r, :, 2:4] = row_headings(x, scene.arrays()["current"], r)
     return torch.from_numpy((x - _SHIFT) / _SCALE).to(x0.dtype)
 
 
@@ -134,6 +131,15 @@ def headings(pos: np.ndarray, first: np.ndarray, min_step: float = 0.05) -> np.n
     return np.take_along_axis(seeded, (last + 1)[..., None], axis=-2)
 
 
+def row_headings(x: np.ndarray, current: np.ndarray, rows: list[int]) -> np.ndarray:
+    """headings [B, R, T, 2] of the selected rows of x [B, A, T, >=2] along their waypoints from their current
+    poses (current [A, 4]: x, y, cos, sin), as the samplers write them back."""
+    cur = current[rows]
+    B, R = x.shape[0], len(rows)
+    pos = np.concatenate([np.broadcast_to(cur[None, :, None, :2], (B, R, 1, 2)), x[:, rows, :, :2]], 2)
+    return headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, R, 2)))
+
+
 def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: list[int],
                    circles: int = 3) -> np.ndarray | None:
     """E = sum_j mean_k relu(margin - clearance_jk)^2 with clearance the nearest circle pair's distance less the
@@ -152,9 +158,7 @@ def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: lis
         return _own_row(e.agent, x, rows, None)
     sel = [e.agent] + others
     B, T = x.shape[0], x.shape[2]
-    cur = arr["current"][sel]
-    pos = np.concatenate([np.broadcast_to(cur[None, :, None, :2], (B, len(sel), 1, 2)), x[:, sel, :, :2]], 2)
-    h = headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, len(sel), 2)))
+    h = row_headings(x, arr["current"], sel)
     L, W, off = L[sel], W[sel], off[sel]
     k = np.arange(circles) - (circles - 1) / 2.0
     c = (x[:, sel, :, None, :2] + (off[None, :, None, None, None] + (L[:, None] / circles * k)[None, :, None, :, None])

@@ -39,6 +39,11 @@ def _arc_at(line: np.ndarray, point: np.ndarray) -> float:
     return float(_cumulative(line)[j] + t[j] * np.linalg.norm(u[j]))
 
 
+def _lanes(path: Polylines | None) -> tuple[int, ...]:
+    """The network lanes of last plan's lane path: path_of keeps them while the agent is on them."""
+    return () if path is None else path.lanes
+
+
 def first_crossing(agent_line: np.ndarray, ego_line: np.ndarray, s_agent: float, s_ego: float
                    ) -> tuple[np.ndarray, float, float] | None:
     """(point, agent arc length, ego arc length) of the first point where the agent's path meets the ego's ahead
@@ -68,9 +73,6 @@ class CrossingTime:
     _path: Polylines | None = field(default=None, init=False, repr=False)  # the lane path of the last update
     passed: bool = field(default=False, init=False)
 
-    def _path_lanes(self) -> tuple[int, ...]:
-        return () if self._path is None else self._path.lanes
-
     @property
     def rows(self) -> tuple[int, ...]:
         return (self.agent,)
@@ -90,7 +92,7 @@ class CrossingTime:
         if smap.path_of is None:
             raise ValueError("the crossing energy needs the network's lanes (a LaneMap), not an observation's")
         cur = scene.current[self.agent].detach().double().numpy()
-        path = self._path = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])), self._path_lanes())
+        path = self._path = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])), _lanes(self._path))
         if path is None:
             return
         agent_line = path.points[0].double().numpy()
@@ -124,6 +126,7 @@ class OwnLane:
 
     agent: int
     ramp_s: float = 1.0
+    _path: Polylines | None = field(default=None, init=False, repr=False)  # the lane path of the last update
 
     @property
     def rows(self) -> tuple[int, ...]:
@@ -138,15 +141,13 @@ class OwnLane:
         if smap.path_of is None:
             raise ValueError("the own_lane energy needs the network's lanes (a LaneMap), not an observation's")
         cur = scene.current[self.agent].detach().double().numpy()
-        last = getattr(self, "_path", None)
-        self._path: Polylines | None = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])),
-                                                    () if last is None else last.lanes)
+        self._path = smap.path_of(cur[:2], float(np.arctan2(cur[3], cur[2])), _lanes(self._path))
 
     def reset(self) -> None:
         self._path = None
 
     def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
-        path = getattr(self, "_path", None)
+        path = self._path
         if path is None:
             return traj.new_zeros(traj.shape[0])
         w = ramp_weights(traj.shape[2], scene.dt, self.ramp_s, traj.dtype)
