@@ -339,6 +339,22 @@ class LaneMap:
         """
         return self._match(_as_points(xy), heading, max_dist)[0]
 
+    def match_keeping(self, xy: np.ndarray, heading: float, keep: tuple[int, ...] = ()) -> int:
+        """The lane of one pose (-1: none), keeping one of `keep` - the lane path a vehicle has followed so far -
+        while the pose lies on it facing its way (the furthest along of them: the pose has reached it); else
+        `match`. Inside a junction the internal lanes of a straight run and of a turn overlap, and matching
+        afresh each plan flipped a vehicle's path between the two (it steered between them and left the lanes)."""
+        p = _as_points(xy)[:1]
+        if keep:
+            cand = np.asarray(keep, dtype=np.intp)
+            pts = np.repeat(p, len(cand), axis=0)
+            s = np.clip(self.frenet(pts, cand)[0], 0.0, self.length[cand])
+            facing = np.cos(self.heading_at(cand, s) - heading) > 0.0
+            kept = np.flatnonzero(self.contains(pts, cand) & facing)
+            if len(kept):
+                return int(cand[kept[-1]])
+        return int(self.match(p, np.array([heading]))[0])
+
     def locate(
         self, xy: np.ndarray, heading: np.ndarray | None = None, max_dist: float = 10.0
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -327,23 +327,10 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
         return road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
 
     def path_of(xy: np.ndarray, heading: float, prefer: tuple[int, ...] = ()) -> Polylines | None:
-        """The lane path through an ego-frame pose (None: on no lane), as the ego's is made.
-
-        With `prefer`, a pose that lies on one of those lanes (facing its way) keeps that lane: inside a junction
-        the internal lanes of a straight run and of a turn overlap, and matching afresh each plan flipped an
-        adversary's path between the two (it steered between them at full lock and left the lanes)."""
+        """The lane path through an ego-frame pose (None: on no lane), as the ego's is made; a pose still on one
+        of the lanes `prefer` keeps it (LaneMap.match_keeping)."""
         world = points_out_of(np.asarray(xy, float)[None], origin)
-        h = heading + origin[2]
-        lane = -1
-        if prefer:
-            cand = np.asarray(prefer, dtype=np.intp)
-            on = lm.contains(np.repeat(world, len(cand), axis=0), cand)
-            facing = np.cos(lm.heading_at(cand, np.clip(lm.frenet(np.repeat(world, len(cand), axis=0), cand)[0],
-                                                          0.0, lm.length[cand])) - h) > 0.0
-            kept = np.flatnonzero(on & facing)
-            lane = int(cand[kept[-1]]) if len(kept) else -1  # the furthest along: the pose has reached it
-        if lane < 0:
-            lane = int(lm.match(world, np.array([h]))[0])
+        lane = lm.match_keeping(world, heading + origin[2], prefer)
         return None if lane < 0 else lane_path(lm, lane, origin, window, spacing, behind, ahead)
 
     return SceneMap(Polylines.from_list(lines, hw), lane_path(lm, ego, origin, window, spacing, behind, ahead), edges,

@@ -33,6 +33,8 @@ from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, PlannerContext, braking_
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.trajectory import Trajectory
 
+from .lane_bound import bind_to_lanes, lane_path_of
+
 VIEW_SHARE = 0.9  # take the vehicle over once it is this deep inside the observation radius
 
 
@@ -41,8 +43,10 @@ class Adversary:
 
     def __init__(self, session, lanemap: LaneMap, vehicle_id: str, ego_id: str, model: GuidedDiffusionPlanner,
                  context: PlannerContext, builder: ObservationBuilder, replan_every: int = 2,
-                 plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S):
+                 plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S, lane_bound: bool = False):
         self.session, self.lanemap, self.ego_id, self.model = session, lanemap, ego_id, model
+        self.lane_bound = lane_bound  # its plans driven along its lane path (lane_bound.py)
+        self._lanes: tuple[int, ...] = ()  # that path, kept while the vehicle is on it
         self.target = vehicle_id
         self.vehicle_id: str | None = None  # set once it drives
         self.route_lanes = np.asarray(context.route_lanes)
@@ -146,6 +150,12 @@ class Adversary:
         self.events.append({"t": round(k * self.dt, 3), "kind": "adversary_takeover", "vehicle": vid,
                             "speed": float(states.speed[r])})
 
+    def _on_lanes(self, centres: Trajectory) -> Trajectory:
+        """A world box-centre plan along the adversary's lane path; as sampled where it is on no lane."""
+        self._lanes = lane_path_of(self.lanemap, float(centres.x[0]), float(centres.y[0]), float(centres.heading[0]),
+                                   self._lanes)
+        return bind_to_lanes(centres, self.lanemap, self._lanes) if self._lanes else centres
+
     def _plan(self, k: int, history: AgentHistory) -> Trajectory | None:
         """A rear-axle world-frame plan from row 1 of a guided joint sample around the ego (None: out of view)."""
         tic = time.perf_counter()
@@ -166,6 +176,8 @@ class Adversary:
             cur = obs.neighbor_agents_past[0, -1]
             start = (float(cur[0]), float(cur[1]), float(np.arctan2(cur[3], cur[2])))
             centres = row_trajectory(stitch(row, cur, self.dt), start).to_world(*obs.origin)
+            if self.lane_bound:
+                centres = self._on_lanes(centres)
             self.plans[k] = np.stack([centres.x, centres.y, centres.heading], -1)  # RunLog plan layout
             plan = centers_to_rear_axle(centres, tracked.params)
         except Exception as err:  # never stop the run: brake in lane and record why (once, if abandoned)

@@ -55,7 +55,7 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
             agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, builder, a.replan_every,
-                                    plan_timeout))
+                                    plan_timeout, a.lane_bound))
         if recording is not None:
             adversary = agents[0] if agents else None
             agents.append(ReplayedBackground(session, recording,

@@ -70,6 +70,7 @@ class AdversaryRule:
     replan_every: int = 2    # simulation steps (0.1 s) between adversary plans
     decoder: str = "dit"     # dit | ssds (the shipped weights of that decoder)
     weights: str = ""        # optional checkpoint path overriding the shipped weights
+    lane_bound: bool = False  # its plans driven along its own lane path (lane_bound.py: the intersection kind)
 
 
 @dataclass(frozen=True)
@@ -123,15 +124,15 @@ class StressScenario:
 # ---------------------------------------------------------------- values
 
 def _typed(value: Any, kind: str, where: str, key: str) -> Any:
-    """`value` as `kind` (str, float, int, table) or a UserError naming where it came from."""
+    """`value` as `kind` (str, float, int, bool, table) or a UserError naming where it came from."""
     ok = {"str": isinstance(value, str),
           "float": isinstance(value, (int, float)) and not isinstance(value, bool),
-          "int": isinstance(value, int) and not isinstance(value, bool),
+          "int": isinstance(value, int) and not isinstance(value, bool), "bool": isinstance(value, bool),
           "table": isinstance(value, dict), "path": isinstance(value, str),
           "edges": isinstance(value, list) and bool(value) and all(isinstance(v, str) and v for v in value)}[kind]
     if not ok:
-        words = {"str": "a string", "float": "a number", "int": "an integer", "table": "a table",
-                 "path": "a file path", "edges": 'a list of edge ids (route = ["e1", "e2"])'}
+        words = {"str": "a string", "float": "a number", "int": "an integer", "bool": "true or false",
+                 "table": "a table", "path": "a file path", "edges": 'a list of edge ids (route = ["e1", "e2"])'}
         raise UserError(f"{where}: {key} = {value!r} must be {words[kind]}")
     if kind == "float":
         if not math.isfinite(value):
@@ -222,7 +223,8 @@ def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
 
 def parse_adversary(table: dict, base: Path, where: str) -> AdversaryRule:
     kinds = {f.name: "str" if f.name in ("rule", "decoder", "weights") else
-             "int" if f.name == "replan_every" else "float" for f in dataclasses.fields(AdversaryRule)}
+             "int" if f.name == "replan_every" else "bool" if f.name == "lane_bound" else "float"
+             for f in dataclasses.fields(AdversaryRule)}
     _known(table, kinds, where)
     _require("rule" in table, where, f"needs rule = one of {', '.join(RULES)}")
     values = {k: _typed(v, kinds[k], where, k) for k, v in table.items()}
