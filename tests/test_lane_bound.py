@@ -70,3 +70,28 @@ def test_the_lane_path_is_kept_on_overlapping_junction_lanes():
     for lane in (turn, straight):
         kept = lane_path_of(lm, xy[0, 0], xy[0, 1], h[0], (lm.index["B0B1_0"], lane))
         assert kept[0] == lane
+
+
+def test_the_intersection_adversary_stays_on_its_lanes_in_closed_loop(tmp_path):
+    """The urban grid's library scene, real SUMO, the IDM ego: the lane-bound adversary is taken over, never taken
+    out of SUMO for being on no lane (10 of 21 library runs before), and never turns round."""
+    from scenarios.stress.runner import run_scene
+    from scenarios.stress.spec import load_scenario
+    from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
+
+    scn = load_scenario("intersection-grid").with_seed(0).with_duration(6.0)
+    assert scn.adversary.lane_bound
+    record = run_scene(scn, "idm", tmp_path)
+    assert "skipped" not in record, record.get("skipped")
+    adv = tmp_path / record["adv"]["run"]
+    log = RunLog.load(adv / "runlog.npz")
+    kinds = [e["kind"] for e in log.events]
+    assert "adversary_takeover" in kinds and "adversary_removed" not in kinds
+    a = int(np.flatnonzero(log.role == ROLE_ADVERSARY)[0])
+    on = np.isfinite(log.x[:, a])
+    assert on.sum() == log.num_steps
+    lm = LaneMap.from_net(resolve_network("urban-grid"))
+    xy = np.stack([log.x[:, a], log.y[:, a]], -1)
+    _, _, d = lm.locate(xy, log.heading[:, a])
+    assert np.nanmax(np.abs(d)) < 1.0  # box centre within a metre of a lane centreline it faces
+    assert np.ptp(np.unwrap(log.heading[:, a])) < 2.0  # at most one turn, never round

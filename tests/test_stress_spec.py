@@ -197,6 +197,8 @@ def test_unknown_top_level_key_lists_valid_ones(tmp_path):
     ("ahead = 40.0", "replan_every = 1.5", "replan_every"),
     ("ahead = 40.0", 'decoder = "gpt"', "decoder"),
     ("ahead = 40.0", 'weights = "nowhere.pt"', "weights"),
+    ("ahead = 40.0", 'lane_bound = "yes"', "lane_bound = 'yes' must be true or false"),
+    ("ahead = 40.0", "lane_bound = 1", "lane_bound"),
     ('background = "reactive"', 'background = "frozen"', "frozen"),
     ('traffic_model = "idm"', 'traffic_model = "warp"', "warp"),
     ('network = "highway-3lane"', 'network = "highway-9lane"', "highway-9lane"),
