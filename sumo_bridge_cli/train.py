@@ -23,6 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument("--dim", type=number(Bound(8, 2048, integer=True)), default=96, help="model width (default 96)")
     p.add_argument("--eval-every", type=number(COUNT), default=1000, help="steps between validation + checkpoint")
     p.add_argument("--threads", type=number(THREADS), default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--device", default="cpu", help="where the optimiser steps run: cpu (default) or cuda[:N] on a "
+                                                 "machine with a GPU (data and validation stay on the CPU)")
     p.add_argument("--seed", type=number(SEED), default=0)
     p.add_argument("--init", default="", help="start from this checkpoint (training or shipped .pt, same "
                                               "architecture): fine-tune after a data change")
@@ -34,19 +36,20 @@ def add_parser(sub) -> None:
 
 def execute(args) -> int:
     from planners.diffusion.modelcard import export
-    from planners.diffusion.train import CHECKPOINT, TrainConfig, train
+    from planners.diffusion.train import CHECKPOINT, TrainConfig, train, training_device
 
     from planners.diffusion.encoder import ModelConfig
 
     heads = ModelConfig().heads
     if args.dim % heads:
         raise UserError(f"argument --dim: {args.dim} must be a multiple of {heads} (the attention heads)")
+    training_device(args.device)  # a GPU asked for where there is none: said now, before the data is read
     writable_dir(args.out)
     if args.card:
         writable_file(args.card, "--card")  # checked now, not after hours of training
     cfg = TrainConfig(decoder=args.decoder, steps=args.steps, batch=args.batch, lr=args.lr, dim=args.dim,
                       eval_every=min(args.eval_every, args.steps), threads=args.threads, seed=args.seed,
-                      init=args.init, warmup=args.warmup)
+                      init=args.init, warmup=args.warmup, device=args.device)
     meta = train(args.data, args.out, cfg, progress=not args.quiet)
     v = meta.get("validation", {})
     print(f"{args.decoder}: step {meta['step']}, val loss {v.get('val_loss', float('nan')):.4f}, "

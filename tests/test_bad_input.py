@@ -9,6 +9,7 @@ import hashlib
 from pathlib import Path
 
 import pytest
+import torch
 
 from scenarios.batch.store import ResultStore
 from sumo_bridge_cli.main import main
@@ -57,6 +58,8 @@ FLAGS = [
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--dim", "0"], "--dim"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--dim", "30"], "--dim"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--steps", "0"], "--steps"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "tpu"], "--device 'tpu': not a torch device"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "meta"], "--device 'meta': choose cpu or cuda"),
     (["batch", "{grid}", "-o", "{store}", "--timeout", "nan"], "--timeout"),
     (["batch", "{grid}", "-o", "{store}", "--workers", "0"], "--workers"),
     (["guidance-eval", "--scenes", "0"], "--scenes"),
@@ -64,6 +67,9 @@ FLAGS = [
     (["run", "--bogus-flag"], "--bogus-flag"),
     (["no-such-command"], "no-such-command"),
 ]
+
+if not torch.cuda.is_available():  # a GPU asked for on a machine without one (this CPU-only torch)
+    FLAGS.append((["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "cuda"], "sees no CUDA device"))
 
 OUTPUTS = [  # an output that cannot be written is found before any work
     (["run", "--duration", "1", "-o", "{file}"], "{file}"),

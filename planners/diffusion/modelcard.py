@@ -18,6 +18,13 @@ def export(ckpt: str | Path, out: str | Path) -> Path:
     return out
 
 
+def _where(train: dict) -> str:
+    """What ran the optimiser steps (checkpoints from before --device trained on the CPU)."""
+    device = train.get("device", "cpu")
+    cpu = f"{train['threads']} CPU thread(s)"
+    return cpu if device == "cpu" else f"{device} (data on {cpu})"
+
+
 def _init_lines(meta: dict) -> list[str]:
     """The weights' lineage, newest first: each checkpoint it was fine-tuned from, with its steps and data."""
     lines, init, first = [], meta.get("init"), True
@@ -43,7 +50,7 @@ def card(model_cfg: dict, obs_cfg: dict, meta: dict, params: int) -> str:
         f"{data['val_samples']:,}", f"- recipe: `{json.dumps(data['recipe'])}`", "",
         "## Training", f"- steps: {meta['step']:,} at batch {meta['train']['batch']} "
         f"({meta['step'] * meta['train']['batch']:,} sample-views)", f"- wall time: {meta['wall_s'] / 3600:.2f} h on "
-        f"{meta['train']['threads']} CPU thread(s)", *_init_lines(meta), "",
+        f"{_where(meta['train'])}", *_init_lines(meta), "",
         "## Validation (EMA weights, 10 DPM-Solver++ steps, temperature 0.5)",
         f"- x0 loss: {v.get('val_loss', float('nan')):.4f}",
         f"- ego ADE: {v.get('ade_model', float('nan')):.2f} m (constant velocity {v.get('ade_cv', float('nan')):.2f} m, "
