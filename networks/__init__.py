@@ -3,24 +3,23 @@
 The lowest layer of the project: it imports nothing from sumo_bridge, planners or scenarios.
 """
 
-from networks.errors import UserError
-from networks.highway import HighwayParams, build_highway, main_edge_ids
-from networks.lanemap import LaneMap
-from networks.presets import DEFAULT_NETWORK, PRESETS, resolve_network
-from networks.routes import main_route, route_lanes
-from networks.urban import UrbanGridParams, build_urban_grid
+import importlib
 
-__all__ = [
-    "DEFAULT_NETWORK",
-    "PRESETS",
-    "HighwayParams",
-    "LaneMap",
-    "UrbanGridParams",
-    "UserError",
-    "build_highway",
-    "build_urban_grid",
-    "main_edge_ids",
-    "main_route",
-    "route_lanes",
-    "resolve_network",
-]
+# the package's names, imported on first use: `import networks.errors` (every layer's errors) must not pull in
+# shapely, scipy and the generators (the training code runs where only torch and numpy are)
+_EXPORTS = {
+    "UserError": "networks.errors",
+    "HighwayParams": "networks.highway", "build_highway": "networks.highway", "main_edge_ids": "networks.highway",
+    "LaneMap": "networks.lanemap",
+    "DEFAULT_NETWORK": "networks.presets", "PRESETS": "networks.presets", "resolve_network": "networks.presets",
+    "main_route": "networks.routes", "route_lanes": "networks.routes",
+    "UrbanGridParams": "networks.urban", "build_urban_grid": "networks.urban",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'networks' has no attribute {name!r}")
