@@ -222,9 +222,7 @@ def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
 
 
 def parse_adversary(table: dict, base: Path, where: str) -> AdversaryRule:
-    kinds = {f.name: "str" if f.name in ("rule", "decoder", "weights") else
-             "int" if f.name == "replan_every" else "bool" if f.name == "lane_bound" else "float"
-             for f in dataclasses.fields(AdversaryRule)}
+    kinds = {f.name: f.type for f in dataclasses.fields(AdversaryRule)}  # "str", "float", "int", "bool"
     _known(table, kinds, where)
     _require("rule" in table, where, f"needs rule = one of {', '.join(RULES)}")
     values = {k: _typed(v, kinds[k], where, k) for k, v in table.items()}
