@@ -252,3 +252,25 @@ def side_flows(lm: LaneMap, main: list[str], vph: float, rng: np.random.Generato
         for dst in targets[:3]:
             flows.append(([lm.edge_ids[src], lm.edge_ids[dst]], vph * rng.uniform(0.3, 1.0)))
     return flows
+
+
+def first_route_signal(lm: LaneMap, edges: list[str], start: str, lane_index: int) -> tuple[str, int] | None:
+    """The first traffic light the route meets from edge `start` on: (light id, link index) of the connection
+    from the route's approach lane nearest SUMO index `lane_index` onto its next edge; None when no light
+    controls a turn of the route."""
+    links = lm.signals
+    for k in range(edges.index(start), len(edges) - 1):
+        nxt = lm.edge_index[edges[k + 1]]
+        rows = []
+        for r in range(len(links)):
+            if lm.edge_ids[lm.edge_of[links.approach[r]]] != edges[k]:
+                continue
+            lane = int(links.lane[r])
+            while lm.is_internal[lane] and len(lm.successors[lane]):
+                lane = int(lm.successors[lane][0])
+            if lm.edge_of[lane] == nxt:
+                rows.append(r)
+        if rows:
+            r = min(rows, key=lambda r: abs(int(lm.lane_index[links.approach[r]]) - lane_index))
+            return links.tls[r], int(links.link[r])
+    return None

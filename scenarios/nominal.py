@@ -23,11 +23,12 @@ SCENE_BOUNDS: dict[str, Bound] = {
     "warmup": Bound(0.0, 3600.0),  # s
     "side_traffic": Bound(0.0, 10.0),  # share of the main flow
     "ego_before_merge": Bound(0.0, 1e4),  # m
+    "ego_green_after": Bound(0.0, 3600.0),  # s
 }
 
 
 # fields added after scene keys were first stored: left out of a scene's identity while they are None
-UNSET_OMITTED = ("routes", "route", "ego_before_merge")
+UNSET_OMITTED = ("routes", "route", "ego_before_merge", "ego_green_after")
 
 
 @dataclass
@@ -48,6 +49,9 @@ class NominalScenario:
     routes: str | None = None  # the user's SUMO route file(s), comma-separated: the background demand instead
     route: list[str] | None = None  # the ego's route edges (None, or not on the network: networks.routes.choose_route)
     ego_before_merge: float | None = None  # m: the ego starts this far before the first on-ramp merge of its route
+    # s after the ego departs when the first traffic light on its route turns green for it (that light's program
+    # is shifted at the start, sumo_bridge.signal_timing); None: the programs run as the network has them
+    ego_green_after: float | None = None
 
     def to_dict(self) -> dict:
         """The fields; those added later are left out while unset, so earlier scene keys stay valid."""

@@ -9,11 +9,12 @@ import numpy as np
 from networks.errors import UserError
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import (RouteChoice, check_route, choose_route, edge_lane_indices, edge_sizes, merges,
-                             route_lanes, side_flows)
+from networks.routes import (RouteChoice, check_route, choose_route, edge_lane_indices, edge_sizes,
+                             first_route_signal, merges, route_lanes, side_flows)
 from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.session import SessionConfig, SumoSession
+from sumo_bridge.signal_timing import green_in
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 from sumo_bridge.vehicle import VehicleParams
 
@@ -37,6 +38,7 @@ class Scene:
     warnings: list[str] = field(default_factory=list)  # the ego's start, clamped to what the network offers
     route_reason: str = ""  # why this main route (result.json records it)
     unfit: str | None = None  # why the network cannot host the scene (no on-ramp for ego_before_merge), or None
+    ego_light: tuple[str, int] | None = None  # (light, link) that ego_green_after times, or None
 
 
 def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
@@ -78,7 +80,13 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
                         f"{', '.join(map(str, drivable))}): clamped to lane {lane}")
     lane_idx = lm.index[f"{edges[k]}_{lane}"]
     speed = scn.ego_speed if scn.ego_speed is not None else 0.8 * float(lm.speed_limit[lane_idx])
-    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, reason, unfit)
+    light = None
+    if scn.ego_green_after is not None:
+        light = first_route_signal(lm, edges, edges[k], lane)
+        if light is None:
+            warnings.append(f"ego_green_after {scn.ego_green_after:g} s: no traffic light on the ego's route "
+                            f"ahead of it on {Path(scn.network).name}; the lights run as programmed")
+    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, reason, unfit, light)
 
 
 def _ego_route(lm: LaneMap, scn: NominalScenario) -> tuple[RouteChoice, list[str]]:
@@ -187,6 +195,8 @@ def insert_ego(session: SumoSession, scene: Scene, external: bool) -> ExternalVe
     for _ in range(tries):  # insertion can wait a step or two for a gap
         session.step()
         if EGO_ID in v.getIDList():
+            if scene.ego_light is not None:  # timed from the ego's departure, whenever a gap let it in
+                green_in(session.api, *scene.ego_light, scene.scenario.ego_green_after)
             if external:
                 ego.detach(EGO_ID)
             return ego

@@ -20,6 +20,9 @@ def add_parser(sub) -> None:
     p.add_argument("--urban", choices=["grid", "mixed"], default="grid",
                    help="urban networks: the urban-grid preset (default), or 'mixed': grids of random size, block "
                         "and lanes plus the converted nuPlan intersection")
+    p.add_argument("--nuplan-share", type=number(Bound(0.0, 1.0)), default=0.25,
+                   help="with --urban mixed: share of the urban simulations on the converted nuPlan intersection "
+                        "(default 0.25)")
     p.add_argument("--workers", type=number(WORKERS), default=2, help="worker processes (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=execute)
@@ -31,7 +34,7 @@ def execute(args) -> int:
 
     writable_dir(args.out)
     manifest = collect(Recipe(sims=args.sims, seed=args.seed, record_s=args.record, urban_share=args.urban_share,
-                              urban=args.urban), args.out, args.workers,
+                              urban=args.urban, nuplan_share=args.nuplan_share), args.out, args.workers,
                        progress=not args.quiet)
     print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards, {manifest['wall_s']:.0f} s wall, "
           f"{manifest['samples_per_s_per_core']:.1f} samples/s per core -> {args.out}")

@@ -52,6 +52,7 @@ FLAGS = [
     (["collect", "-o", "{tmp}/d", "--record", "5"], "--record"),
     (["collect", "-o", "{tmp}/d", "--sims", "0"], "--sims"),
     (["collect", "-o", "{tmp}/d", "--workers", "0"], "--workers"),
+    (["collect", "-o", "{tmp}/d", "--urban", "mixed", "--nuplan-share", "1.5"], "--nuplan-share"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--lr", "nan"], "--lr"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--lr", "-1"], "--lr"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--threads", "0"], "--threads"),

@@ -62,3 +62,19 @@ def test_an_interrupted_collect_resumes_without_redoing_its_shards(tiny_data, tm
     assert not (tmp_path / PARTIAL).exists() and len(m["shards"]) == 2
     assert m["samples"] == read_manifest(tiny_data)["samples"]
     np.testing.assert_array_equal(load_shards(tmp_path)["future"], load_shards(tiny_data)["future"])
+
+
+def test_the_nuplan_share_draws_that_share_of_urban_networks_and_keeps_older_recipe_keys():
+    # the shipped weights' junction data (planners/weights/*.md): its key must not move with the new field
+    assert Recipe(sims=128, seed=1, urban_share=0.5, urban="mixed").key() == "358bf3e462ff"
+    assert Recipe(urban="grid", nuplan_share=0.9).key() == Recipe().key()  # a grid recipe draws no nuPlan map
+
+    def nuplan(share: float) -> float:
+        specs = Recipe(sims=400, urban_share=1.0, urban="mixed", nuplan_share=share).sim_specs()
+        return sum(s.network.get("preset") == "nuplan-intersection" for s in specs) / len(specs)
+
+    assert nuplan(0.0) == 0.0 and nuplan(1.0) == 1.0
+    assert abs(nuplan(0.25) - 0.25) < 0.06 and abs(nuplan(0.6) - 0.6) < 0.06
+    assert Recipe(urban="mixed", nuplan_share=0.6).key() != Recipe(urban="mixed").key()
+    with pytest.raises(ValueError, match="nuplan_share"):
+        Recipe(urban="mixed", nuplan_share=-0.1)

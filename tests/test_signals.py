@@ -124,3 +124,54 @@ def test_the_red_light_metric_catches_an_ego_that_runs_the_light(tmp_path):
     red = res.result["metrics"]["red_light"]
     assert red["violations"] == 1 and red["crossings"][0]["tls"] == "A2" and red["crossings"][0]["state"] == "red"
     assert res.result["metrics"]["score"] > 0  # the score itself (nuPlan's) does not count it
+
+
+def _ego_link_state(scn: NominalScenario, seconds: float) -> list[tuple[float, int]]:
+    """(time since the ego departed, state code of the ego's timed link) at every change over `seconds`."""
+    import tempfile
+    from pathlib import Path
+
+    from networks.routes import first_route_signal
+    from scenarios.scene import insert_ego, prepare_scene, start_session, write_demand
+
+    scene = prepare_scene(scn)
+    tls, link = first_route_signal(scene.lanemap, scene.route_edges, scene.ego_edge, scene.ego_lane)
+    changes = []
+    with tempfile.TemporaryDirectory() as tmp:
+        session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
+        try:
+            insert_ego(session, scene, external=False)
+            t0 = session.time
+            while session.time - t0 < seconds:
+                code = int(signal_codes(session.api.trafficlight.getRedYellowGreenState(tls))[link])
+                if not changes or changes[-1][1] != code:
+                    changes.append((round(session.time - t0, 1), code))
+                session.step()
+        finally:
+            session.close()
+    return changes
+
+
+@pytest.mark.slow
+def test_ego_green_after_turns_the_egos_light_green_that_long_after_it_departs():
+    from networks.routes import first_route_signal
+
+    lm = LaneMap.from_net(resolve_network("nuplan-intersection"))
+    straight, right = ["lg14", "lg41"], ["lg14", "lg23"]
+    tls, link = first_route_signal(lm, straight, "lg14", 0)
+    assert lm.lane_ids[int(lm.signals.lane[lm.signals.link.tolist().index(link)])].startswith(":i1_")
+    assert first_route_signal(lm, right, "lg14", 0) is None  # that right turn is an unsignalised link
+    base = dict(network="nuplan-intersection", ego_start=80.0, ego_speed=8.0, ego_lane=0, density=0.0,
+                route=straight)
+    # as programmed the ego's approach is red for the first 45 s of the cycle; re-timed it turns green on time
+    assert _ego_link_state(NominalScenario(**base), 8.0) == [(0.0, RED)]
+    for after, warmup in ((3.0, 0.0), (6.5, 20.0)):
+        changes = _ego_link_state(NominalScenario(**base, ego_green_after=after, warmup=warmup), 10.0)
+        assert changes[0][1] == RED and (after, GREEN) in changes, changes
+
+
+def test_ego_green_after_without_a_light_on_the_route_is_a_warning():
+    from scenarios.scene import prepare_scene
+
+    scene = prepare_scene(NominalScenario(network="highway-3lane", ego_green_after=4.0))
+    assert scene.ego_light is None and "no traffic light on the ego's route" in scene.warnings[-1]

@@ -95,10 +95,11 @@ def test_scene_keys_cover_nominal_scenario():
 
 
 # scene keys and job / scene hashes as the code before the fields added later (routes, route,
-# ego_before_merge) gave them: a scene that does not set those keeps its stored rows and rollouts
+# ego_before_merge, ego_green_after) gave them: a scene that does not set those keeps its stored rows and
+# rollouts; intersection-nuplan sets route and ego_green_after since session 13 (before: 3db1ca716a51aa90)
 PINNED_SCENE_KEYS = {"combined-curved": "bc741ed36d0d73f0", "combined-onramp": "6e306a47a0a77585",
                      "combined-straight": "4774ccd3df783186", "cut-in-onramp": "6e306a47a0a77585",
-                     "intersection-grid": "7654343bcb031cbd", "intersection-nuplan": "3db1ca716a51aa90",
+                     "intersection-grid": "7654343bcb031cbd", "intersection-nuplan": "2d07f55b81951e8e",
                      "lead-brake-curved": "94529a7819577a7d", "lead-brake-onramp": "faf08a4cd1a8c7fa",
                      "lead-brake-straight": "364f1c8575ab2ffb"}
 # a stress job's hash covers its adversary's weights: re-pinned for the junction fine-tune's shipped DiT (before:
@@ -206,6 +207,9 @@ def test_unknown_top_level_key_lists_valid_ones(tmp_path):
     ('network = "highway-3lane"', 'network = "missing.gpkg@1,2,3"', "not found"),
     ('network = "highway-3lane"', 'network = "missing.gpkg@1,2"', "MAP.gpkg"),
     ("ego_lane = 1", "ego_lane = -1", "ego_lane"),
+    ("ego_lane = 1", "ego_lane = 1\nego_green_after = -2.0", "ego_green_after"),
+    ("ego_lane = 1", 'ego_lane = 1\nego_green_after = "soon"', "ego_green_after"),
+    ("ego_lane = 1", "ego_lane = 1\nego_green_after = 4.0", "no traffic light on the ego's route"),
     ("lead = 10", "lead = 10\nagent = 3", "agent = 3"),
     ("lead = 10", "lead = 10\nagent = 0", "row 1"),
     ('type = "ttc"', 'type = "warp_drive"', "warp_drive"),

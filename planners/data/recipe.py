@@ -20,9 +20,9 @@ COMPACT_OBSERVATION = ObservationConfig(num_neighbors=16, past_frames=21, num_la
 URBAN_KINDS = ("grid", "mixed")
 
 
-def _urban_network(rng: np.random.Generator) -> dict:
-    """One urban network of the mixed recipe: a quarter the converted nuPlan intersection, else a grid."""
-    if rng.random() < 0.25:
+def _urban_network(rng: np.random.Generator, nuplan_share: float) -> dict:
+    """One urban network of the mixed recipe: the converted nuPlan intersection (a share), else a grid."""
+    if rng.random() < nuplan_share:
         return {"preset": "nuplan-intersection"}
     return {"urban": asdict(UrbanGridParams(columns=int(rng.integers(3, 6)), rows=int(rng.integers(3, 6)),
                                              block=float(rng.choice([120.0, 150.0, 180.0, 220.0])),
@@ -57,15 +57,20 @@ class Recipe:
     # "grid": every urban simulation on the urban-grid preset; "mixed": grids of random size, block and lane
     # count (signalised and priority junctions), and the converted nuPlan intersection (its own lights)
     urban: str = "grid"
+    nuplan_share: float = 0.25  # of the mixed recipe's urban simulations: the converted nuPlan intersection
 
     def __post_init__(self) -> None:
         if self.urban not in URBAN_KINDS:
             raise ValueError(f"urban must be one of {', '.join(URBAN_KINDS)}, not {self.urban!r}")
+        if not 0.0 <= self.nuplan_share <= 1.0:
+            raise ValueError(f"nuplan_share must lie in [0, 1], not {self.nuplan_share}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
         if d["urban"] == "grid":
             del d["urban"]  # added later: the recipes before it keep their keys
+        if self.urban == "grid" or self.nuplan_share == 0.25:
+            del d["nuplan_share"]  # likewise; a grid recipe draws no nuPlan network
         return d
 
     def key(self) -> str:
@@ -78,7 +83,7 @@ class Recipe:
         specs = []
         for k in range(self.sims):
             if rng.random() < self.urban_share:
-                net = {"preset": "urban-grid"} if self.urban == "grid" else _urban_network(rng)
+                net = {"preset": "urban-grid"} if self.urban == "grid" else _urban_network(rng, self.nuplan_share)
                 density = float(rng.uniform(8, 25))
             else:
                 curvature = str(rng.choice(["straight", "constant", "s-curve"], p=[0.4, 0.3, 0.3]))

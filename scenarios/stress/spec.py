@@ -52,7 +52,7 @@ SCENE_KEYS: dict[str, str] = {
     "network": "str", "traffic_model": "str", "lane_change": "str", "duration": "float", "seed": "int",
     "density": "float", "flow": "float", "ego_start": "float", "ego_lane": "int", "ego_speed": "float",
     "model_overrides": "table", "side_traffic": "float", "warmup": "float",
-    "routes": "path", "route": "edges", "ego_before_merge": "float",
+    "routes": "path", "route": "edges", "ego_before_merge": "float", "ego_green_after": "float",
 }
 
 
