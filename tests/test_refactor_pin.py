@@ -17,16 +17,17 @@ from scenarios.stress.spec import load_scenario
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
 PINNED = {
-    # re-pinned once for the shipped weights of the junction fine-tune (docs/model.md); with the weights before it
-    # the same code gives the values pinned before (98.26666267115615, 97.85028257629065, ...: checked then)
-    "no_adv_score": 99.12050877324074, "adv_score": 99.08025451742401,
-    "ego_end": [542.7124696533157, -5.281368521546076, 24.30032194944551],
-    "adv_end": [561.7512652742788, -7.475493409351229, 30.586938162087545],
-    "noadv_ego_end": [542.772592350044, -5.274345205068695],
+    # re-pinned for the shipped weights of the junction fine-tunes (docs/model.md): session 12's (before it
+    # 98.26666267115615, 97.85028257629065, ...) and session 13's (before it 99.12050877324074, 99.08025451742401,
+    # ...); with the weights before each, the code of that session gives the values pinned before it (checked then)
+    "no_adv_score": 99.92929649171487, "adv_score": 99.92629398041201,
+    "ego_end": [543.9760919218521, -5.223901494897803, 25.01030523314954],
+    "adv_end": [559.782477735029, -7.379882695350935, 28.57960132101267],
+    "noadv_ego_end": [543.980576393688, -5.23195761698474],
     # the plan sums changed once, by the one plan layout of the run log (box centres from t = 0; the ego's were
     # rear-axle, the adversary's lacked t = 0); see test_closed_loop.test_run_directory_contents and
     # test_stress.test_cut_in_moves_the_adversary_into_the_ego_lane
-    "adv_plan_sum": 1045755.9667126278, "ego_plan_sum": 988658.5486226298, "bg_sum": 2672957.0579909165,
+    "adv_plan_sum": 1035068.5803876119, "ego_plan_sum": 994888.1831009474, "bg_sum": 2672958.5093499506,
 }
 
 

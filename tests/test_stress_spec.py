@@ -104,10 +104,11 @@ PINNED_SCENE_KEYS = {"combined-curved": "bc741ed36d0d73f0", "combined-onramp": "
                      "lead-brake-straight": "364f1c8575ab2ffb"}
 # a stress job's hash covers its adversary's weights: re-pinned for the junction fine-tune's shipped DiT (before:
 # da2854c63bbd6ff1, d0a41c48909db72a), and again for the adversary's lane_bound field (1ddc2f72e496070e,
-# 7ae1a4a121af1716); the scene hashes and the nominal job's did not move
+# 7ae1a4a121af1716), and for session 13's fine-tuned weights (c56f5da046e24310, 2af10aa60b57ddd6); the scene
+# hashes and the nominal job's did not move
 PINNED_JOBS = {("nominal", 1): ("89572640a4e383fb", "d8314c4bb76d56e0"),
-               ("cut-in-onramp", 0): ("c56f5da046e24310", "ea99fb9fd86afd89"),
-               ("combined-straight", 1): ("2af10aa60b57ddd6", "2506d6aa066864d2")}
+               ("cut-in-onramp", 0): ("dc3b28ab45acccfc", "ea99fb9fd86afd89"),
+               ("combined-straight", 1): ("51ff640bfe0ef414", "2506d6aa066864d2")}
 
 
 def test_scene_keys_and_job_hashes_are_pinned(tmp_path):
