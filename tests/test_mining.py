@@ -185,6 +185,24 @@ def test_intersection_takes_only_the_first_vehicle_of_a_stream(net):
     assert alone.vehicle == "x"
 
 
+def test_intersection_skips_a_candidate_that_would_meet_the_egos_oncoming_traffic_first(net):
+    # x eastbound on left1A1 crosses the southbound lanes of A1 before the ego's northbound ones: timed to the ego,
+    # it would pass them just as an oncoming car (southbound on A2A1, 20-30 m before the junction) does
+    alone = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("x", "left1A1_0", 55, 10))
+    assert alone.vehicle == "x"
+    for s in (130, 135, 140):
+        sel = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("x", "left1A1_0", 55, 10),
+                   ("oncoming", "A2A1_0", s, 10))
+        assert sel.vehicle is None and "other cross traffic" in sel.reason, s
+    later = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("x", "left1A1_0", 55, 10),
+                 ("oncoming", "A2A1_0", 40, 10))  # 12 s from the junction: long after x has passed
+    assert later.vehicle == "x"
+    # from the east x crosses the ego's lanes first: the oncoming car is no obstacle on its way there
+    east = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("x", "B1A1_0", 110, 10),
+                ("oncoming", "A2A1_0", 135, 10))
+    assert east.vehicle == "x"
+
+
 def test_intersection_excludes_vehicles_past_the_crossing_or_moving_away(net):
     sel = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("away", "A1B1_0", 5, 10),
                ("past", "A1left1_0", 5, 10), ("follower", "A0A1_0", 90, 12),

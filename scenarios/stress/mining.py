@@ -24,7 +24,9 @@ Rules (ghost vehicles and the ego are never candidates):
                     never qualify; stopped vehicles (< 0.1 m/s) reach nothing. Crossings are searched only
                     where the other path is off the ego's lane path, so followers never count but merges do.
                     Only the first vehicle of its stream qualifies: one with another vehicle ahead of it before
-                    the crossing, on its path or a lane beside it, would be timed into that vehicle.
+                    the crossing, on its path or a lane beside it, would be timed into that vehicle; and only one
+                    whose path to the crossing no third vehicle crosses within CROSS_TRAFFIC_S of when it would
+                    pass there (timed to the ego's arrival): the oncoming traffic of the ego's green, say.
 """
 from __future__ import annotations
 
@@ -264,6 +266,31 @@ def _first_of_stream(c: _Ctx, p: _Path, i: int, to_crossing: float) -> bool:
     return not np.any(ahead & (np.abs(lat) < STREAM_HALF_WIDTH))
 
 
+CROSS_TRAFFIC_S = 1.5  # s: a third vehicle this close in time to the candidate's passing is in its way
+
+
+def _clear_of_cross_traffic(c: _Ctx, p: _Path, i: int, to_crossing: float, t_ego: float, horizon: float) -> bool:
+    """No third vehicle (at its speed along its own lane path) crosses vehicle i's path before i's crossing with the
+    ego's within CROSS_TRAFFIC_S of when i, timed to that crossing, would pass there. Timed to the ego it would run
+    into that vehicle first (measured at the nuPlan intersection: a red-runner from the ego's left crossing the
+    oncoming lanes, green like the ego's, hit the oncoming car in 10 of its 17 at-fault runs)."""
+    own0, own1, own_a, _ = _cut(p, c.s_lane[i], c.s_lane[i] + to_crossing)
+    if not len(own0):
+        return True
+    for j in np.flatnonzero(c.other & (c.lanes >= 0) & (c.speed >= MIN_SPEED)):
+        if j == i:
+            continue
+        reach = float(c.speed[j]) * horizon
+        q = _path(c.lm, c.lm.route_path(int(c.lanes[j]), float(c.s_lane[j]) + reach))
+        q0, q1, qa, _ = _cut(q, c.s_lane[j], c.s_lane[j] + reach)
+        if not len(q0):
+            continue
+        _, _, d_i, d_j = _crossings(own0, own1, own_a, q0, q1, qa)
+        if np.any(np.abs(d_j / c.speed[j] - t_ego * d_i / max(to_crossing, _EPS)) < CROSS_TRAFFIC_S):
+            return False
+    return True
+
+
 def _intersection(c: _Ctx, horizon: float) -> Selection:
     lm, e = c.lm, c.ego
     details = {**c.base, "horizon": horizon}
@@ -299,7 +326,13 @@ def _intersection(c: _Ctx, horizon: float) -> Selection:
     if not free.any():
         return Selection("intersection", None, f"every crossing vehicle follows another one to the crossing "
                          f"(within {horizon:g} s)", details)
-    row, veh, de, te, tc = row[free], veh[free], de[free], te[free], tc[free]
+    row, veh, de, dc, te, tc = row[free], veh[free], de[free], dc[free], te[free], tc[free]
+    clear = np.array([_clear_of_cross_traffic(c, paths[int(v)], int(v), float(d), float(t), horizon)
+                      for v, d, t in zip(veh, dc, te)], bool)
+    if not clear.any():
+        return Selection("intersection", None, f"every crossing vehicle would meet other cross traffic before the "
+                         f"ego (within {CROSS_TRAFFIC_S:g} s)", details)
+    row, veh, de, te, tc = row[clear], veh[clear], de[clear], te[clear], tc[clear]
     dt = np.abs(te - tc)
     order = np.lexsort((np.maximum(te, tc), dt, veh))  # per vehicle: smallest dt, then earliest crossing
     first = order[np.unique(veh[order], return_index=True)[1]]
