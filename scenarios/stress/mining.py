@@ -269,20 +269,28 @@ def _first_of_stream(c: _Ctx, p: _Path, i: int, to_crossing: float) -> bool:
 CROSS_TRAFFIC_S = 1.5  # s: a third vehicle this close in time to the candidate's passing is in its way
 
 
-def _clear_of_cross_traffic(c: _Ctx, p: _Path, i: int, to_crossing: float, t_ego: float, horizon: float) -> bool:
+def _reach(c: _Ctx, i: int, horizon: float, memo: dict) -> tuple[_Path, tuple]:
+    """Vehicle i's lane path ahead (straightest walk) and its segments within `horizon` s at its speed, once per
+    selection: the candidates' crossings with the ego and the cross-traffic check read the same."""
+    if i not in memo:
+        reach = float(c.speed[i]) * horizon
+        p = _path(c.lm, c.lm.route_path(int(c.lanes[i]), float(c.s_lane[i]) + reach))
+        memo[i] = p, _cut(p, c.s_lane[i], c.s_lane[i] + reach)
+    return memo[i]
+
+
+def _clear_of_cross_traffic(c: _Ctx, i: int, to_crossing: float, t_ego: float, horizon: float, memo: dict) -> bool:
     """No third vehicle (at its speed along its own lane path) crosses vehicle i's path before i's crossing with the
     ego's within CROSS_TRAFFIC_S of when i, timed to that crossing, would pass there. Timed to the ego it would run
     into that vehicle first (measured at the nuPlan intersection: a red-runner from the ego's left crossing the
     oncoming lanes, green like the ego's, hit the oncoming car in 10 of its 17 at-fault runs)."""
-    own0, own1, own_a, _ = _cut(p, c.s_lane[i], c.s_lane[i] + to_crossing)
+    own0, own1, own_a, _ = _cut(_reach(c, i, horizon, memo)[0], c.s_lane[i], c.s_lane[i] + to_crossing)
     if not len(own0):
         return True
     for j in np.flatnonzero(c.other & (c.lanes >= 0) & (c.speed >= MIN_SPEED)):
         if j == i:
             continue
-        reach = float(c.speed[j]) * horizon
-        q = _path(c.lm, c.lm.route_path(int(c.lanes[j]), float(c.s_lane[j]) + reach))
-        q0, q1, qa, _ = _cut(q, c.s_lane[j], c.s_lane[j] + reach)
+        q0, q1, qa, _ = _reach(c, int(j), horizon, memo)[1]
         if not len(q0):
             continue
         _, _, d_i, d_j = _crossings(own0, own1, own_a, q0, q1, qa)
@@ -302,11 +310,9 @@ def _intersection(c: _Ctx, horizon: float) -> Selection:
     cand = [int(i) for i in np.flatnonzero(c.other & (c.lanes >= 0) & (c.speed >= MIN_SPEED))
             if int(c.lanes[i]) not in on_path]
     e0, e1, ea, _ = _cut(c.path, c.s_ego, c.s_ego + v_e * horizon)
-    segs, owner, paths = [], [], {}
+    segs, owner, memo = [], [], {}
     for i in cand:
-        reach = float(c.speed[i]) * horizon
-        p = paths[i] = _path(lm, lm.route_path(int(c.lanes[i]), float(c.s_lane[i]) + reach))
-        s0, s1, sa, sl = _cut(p, c.s_lane[i], c.s_lane[i] + reach)
+        s0, s1, sa, sl = _reach(c, i, horizon, memo)[1]
         off = ~np.isin(sl, list(on_path))
         segs.append((s0[off], s1[off], sa[off]))
         owner.append(np.full(int(off.sum()), i))
@@ -322,12 +328,12 @@ def _intersection(c: _Ctx, horizon: float) -> Selection:
     if not ok.any():
         return Selection("intersection", None, none, details)
     row, veh, de, dc, te, tc = row[ok], veh[ok], de[ok], dc[ok], te[ok], tc[ok]
-    free = np.array([_first_of_stream(c, paths[int(v)], int(v), float(d)) for v, d in zip(veh, dc)], bool)
+    free = np.array([_first_of_stream(c, memo[int(v)][0], int(v), float(d)) for v, d in zip(veh, dc)], bool)
     if not free.any():
         return Selection("intersection", None, f"every crossing vehicle follows another one to the crossing "
                          f"(within {horizon:g} s)", details)
     row, veh, de, dc, te, tc = row[free], veh[free], de[free], dc[free], te[free], tc[free]
-    clear = np.array([_clear_of_cross_traffic(c, paths[int(v)], int(v), float(d), float(t), horizon)
+    clear = np.array([_clear_of_cross_traffic(c, int(v), float(d), float(t), horizon, memo)
                       for v, d, t in zip(veh, dc, te)], bool)
     if not clear.any():
         return Selection("intersection", None, f"every crossing vehicle would meet other cross traffic before the "
