@@ -29,6 +29,7 @@ _NEAR_RADIUS = 5.0  # m; fast-path search radius: points further from their lane
 _KNN = 16  # nearest segment midpoints looked at on the fast path
 _HEADING_PENALTY = 1e4  # ranks lanes facing the wrong way behind every lane facing the right way
 _OUTSIDE_PENALTY = 1e3  # ranks lanes the point is not inside (or internal ones) behind normal lanes containing it
+_PREFER_GAP = 1e2  # with `prefer`: ranks a normal lane containing the point behind a preferred lane the point lies on
 _NEIGHBOURS = np.array([-1, 0, 1])
 _CACHE: dict[tuple[str, int, str], LaneMap] = {}
 _CACHE_SIZE = 8
@@ -331,13 +332,20 @@ class LaneMap:
 
     # --- vectorised queries -----------------------------------------------------------------
 
-    def match(self, xy: np.ndarray, heading: np.ndarray | None = None, max_dist: float = 10.0) -> np.ndarray:
+    def match(self, xy: np.ndarray, heading: np.ndarray | None = None, max_dist: float = 10.0,
+              prefer: np.ndarray | None = None) -> np.ndarray:
         """Nearest lane per point, -1 if none within max_dist.
 
-        Ranking: lanes facing within 90 deg of ``heading`` (when given) first, then normal lanes
-        that contain the point, then distance to the centreline.
+        Ranking: lanes facing within 90 deg of ``heading`` (when given) first, then lanes of ``prefer`` (lane
+        indices) that the point lies on, then normal lanes that contain the point, then distance to the
+        centreline. `prefer` is for a vehicle's route: where a junction's internal lanes overlap (a straight run
+        and a turn start at the same stop line) the point lies on both, and only the route tells them apart.
         """
-        return self._match(_as_points(xy), heading, max_dist)[0]
+        mask = None
+        if prefer is not None and len(prefer):
+            mask = np.zeros(self.n_lanes, bool)
+            mask[np.asarray(prefer, dtype=np.intp)] = True
+        return self._match(_as_points(xy), heading, max_dist, mask)[0]
 
     def match_keeping(self, xy: np.ndarray, heading: float, keep: tuple[int, ...] = ()) -> int:
         """The lane of one pose (-1: none), keeping one of `keep` - the lane path a vehicle has followed so far -
@@ -364,7 +372,8 @@ class LaneMap:
         s, d = self._frenet(p, lanes, rows)
         return lanes, s, d
 
-    def _match(self, p: np.ndarray, heading: np.ndarray | None, max_dist: float) -> tuple[np.ndarray, _Near]:
+    def _match(self, p: np.ndarray, heading: np.ndarray | None, max_dist: float,
+               prefer: np.ndarray | None = None) -> tuple[np.ndarray, _Near]:
         n = len(p)
         h = None if heading is None else np.broadcast_to(np.asarray(heading, dtype=float).reshape(-1), n)
         out = np.full(n, -1, dtype=np.intp)
@@ -372,7 +381,7 @@ class LaneMap:
         near = self._near(p, min(_NEAR_RADIUS, max_dist))
         k = near.seg.shape[1]
         pt = np.repeat(np.arange(n), k)
-        lane, key = self._match_rows(h, pt, near.seg.ravel(), near.dist.ravel(), near.t.ravel())
+        lane, key = self._match_rows(h, pt, near.seg.ravel(), near.dist.ravel(), near.t.ravel(), prefer)
         key = np.where(near.found, key.reshape(n, k), np.inf)
         rows = np.arange(n)
         j = np.argmin(key, axis=1)
@@ -382,7 +391,7 @@ class LaneMap:
         if rest.size:  # off-lane or wrong-way points: search the full radius
             pt, seg = self._seg.near(p[rest], max_dist)
             dist, t = self._seg.distance(p[rest][pt], seg)
-            lane, key = self._match_rows(None if h is None else h[rest], pt, seg, dist, t)
+            lane, key = self._match_rows(None if h is None else h[rest], pt, seg, dist, t, prefer)
             best = best_per_point(pt, np.where(dist <= max_dist, key, np.inf), rest.size)
             hit = best >= 0
             out[rest[hit]] = lane[best[hit]]
@@ -395,14 +404,20 @@ class LaneMap:
         return _Near(seg, found, safe, dist.reshape(-1, k), t.reshape(-1, k))
 
     def _match_rows(
-        self, h: np.ndarray | None, pt: np.ndarray, seg: np.ndarray, dist: np.ndarray, t: np.ndarray
+        self, h: np.ndarray | None, pt: np.ndarray, seg: np.ndarray, dist: np.ndarray, t: np.ndarray,
+        prefer: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Per (point, segment) row: lane and ranking key (see match)."""
+        """Per (point, segment) row: lane and ranking key (see match); `prefer`: a per-lane mask."""
         lane = self._seg.owner[seg]
         g = self._seg_attrs[seg]
         beyond_ends = ((g[:, 0] > 0) & (t < 0.0)) | ((g[:, 1] > 0) & (t > 1.0))
-        inside_normal = (g[:, 2] > 0) & (dist <= g[:, 3]) & ~beyond_ends
-        key = dist + _OUTSIDE_PENALTY * ~inside_normal
+        on_lane = (dist <= g[:, 3]) & ~beyond_ends
+        inside_normal = (g[:, 2] > 0) & on_lane
+        if prefer is None:
+            key = dist + _OUTSIDE_PENALTY * ~inside_normal
+        else:
+            preferred = prefer[lane] & on_lane
+            key = dist + _OUTSIDE_PENALTY * ~(inside_normal | preferred) + _PREFER_GAP * ~preferred
         if h is not None:
             hh = h[pt]
             facing = g[:, 4] * np.cos(hh) + g[:, 5] * np.sin(hh)

@@ -112,7 +112,8 @@ def observed_route(config: ObservationConfig, lanemap: LaneMap, xy: np.ndarray, 
     """
     if config.route_mode == "all" or not len(route_lanes):
         return route_lanes
-    visited = lanemap.match(np.asarray(xy, float).reshape(-1, 2), np.asarray(heading, float).reshape(-1))
+    visited = lanemap.match(np.asarray(xy, float).reshape(-1, 2), np.asarray(heading, float).reshape(-1),
+                            prefer=route_lanes)
     return intended_lanes(lanemap, visited, route_lanes)
 
 
