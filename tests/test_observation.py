@@ -8,7 +8,7 @@ from networks.lanemap import LaneMap
 from networks.presets import resolve_network
 from networks.routes import main_route, route_lanes
 from sumo_bridge.history import AgentHistory
-from sumo_bridge.observation import ObservationBuilder, ObservationConfig
+from sumo_bridge.observation import ObservationBuilder, ObservationConfig, observed_route
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.vehicle import VehicleParams
 
@@ -85,3 +85,26 @@ def test_history_grows_past_any_capacity():
                                         np.zeros(n), np.full(n, 4.0), np.full(n, 2.0)))
     arrays = h.trimmed()
     assert arrays["x"].shape == (5, 50) and np.isnan(arrays["x"][0, 10:]).all() and arrays["x"][4, 49] == 49.0
+
+
+def test_route_at_a_junction_entrance_follows_the_route_not_the_nearest_internal_lane():
+    """Where a junction's straight and turning internal lanes start at one stop line, a pose there lies on both;
+    the closed loop used to name the nearer (the turn) and so told a straight-on ego to turn (session 14)."""
+    lm = LaneMap.from_net(resolve_network("urban-grid"))
+    exits = {}  # internal lane leaving A0A1_0 -> the edge it leads onto
+    for j in lm.successors[lm.index["A0A1_0"]]:
+        nxt = int(j)
+        while lm.is_internal[nxt]:
+            nxt = int(lm.successors[nxt][0])
+        exits[int(j)] = lm.edge_ids[lm.edge_of[nxt]]
+    assert len(exits) >= 2 and "A1A2" in exits.values()  # straight on and at least one turn
+    cfg = ObservationConfig(route_mode="lane")
+    for via, target in exits.items():
+        for other in (j for j in exits if j != via):
+            # 2 m past the stop line, 60 % of the way across to the other lane's centreline: nearer the other
+            (a, b), hd = lm.to_xy(np.array([via, other]), np.full(2, 2.0), np.zeros(2))
+            pose = a + 0.6 * (b - a)
+            assert lm.contains(np.stack([pose, pose]), np.array([via, other])).all()
+            shown = observed_route(cfg, lm, pose, hd[:1], route_lanes(lm, ["A0A1", target])).tolist()
+            assert shown[0] == via and lm.edge_ids[lm.edge_of[shown[1]]] == target, [lm.lane_ids[i] for i in shown]
+            assert other not in shown
