@@ -203,6 +203,16 @@ def test_intersection_skips_a_candidate_that_would_meet_the_egos_oncoming_traffi
     assert east.vehicle == "x"
 
 
+def test_intersection_skips_a_crossing_the_egos_leader_passes_just_before_it(net):
+    # x from the east, timed to the ego, would have to slip in between the ego and the car it follows
+    ego, x = ("ego", "A0A1_0", 120, 10), ("x", "B1A1_0", 110, 10)
+    sel = pick(net, "urban-grid", "intersection", ego, x, ("lead", "A0A1_0", 140, 10))  # 2 s ahead at the crossing
+    assert sel.vehicle is None and "follows another car" in sel.reason
+    assert pick(net, "urban-grid", "intersection", ego, x, ("lead", "A0A1_0", 150, 10)).vehicle == "x"  # 3 s
+    # a car queued at the light crawls: at constant speeds it would cross after the ego, which is no prediction
+    assert pick(net, "urban-grid", "intersection", ego, x, ("queued", "A0A1_0", 160, 0.5)).vehicle == "x"
+
+
 def test_intersection_excludes_vehicles_past_the_crossing_or_moving_away(net):
     sel = pick(net, "urban-grid", "intersection", ("ego", "A0A1_0", 120, 10), ("away", "A1B1_0", 5, 10),
                ("past", "A1left1_0", 5, 10), ("follower", "A0A1_0", 90, 12),

@@ -26,7 +26,9 @@ Rules (ghost vehicles and the ego are never candidates):
                     Only the first vehicle of its stream qualifies: one with another vehicle ahead of it before
                     the crossing, on its path or a lane beside it, would be timed into that vehicle; and only one
                     whose path to the crossing no third vehicle crosses within CROSS_TRAFFIC_S of when it would
-                    pass there (timed to the ego's arrival): the oncoming traffic of the ego's green, say.
+                    pass there (timed to the ego's arrival): the oncoming traffic of the ego's green, say. Nor
+                    may a car the ego follows pass the crossing less than LEADER_GAP_S before the ego: the
+                    adversary would have to slip in between the two.
 """
 from __future__ import annotations
 
@@ -299,6 +301,21 @@ def _clear_of_cross_traffic(c: _Ctx, i: int, to_crossing: float, t_ego: float, h
     return True
 
 
+LEADER_GAP_S = 2.5  # s: a car ahead of the ego crossing this shortly before it leaves the adversary no room
+
+
+def _clear_of_leaders(c: _Ctx, to_crossing: float, t_ego: float) -> bool:
+    """No vehicle ahead of the ego on its lane path (at its speed) passes the crossing less than LEADER_GAP_S before
+    the ego. Timed to the ego, the adversary would have to slip in between, and it needs about that long to clear the
+    ego's lane (~8 m of lane width and its own length at ~5 m/s, and the leader's length). Measured at the urban
+    grid: the one scene whose adversary was at fault, for every ego, hit the car the ego followed by 2.0 s. A leader
+    predicted to cross after the ego is not counted: at constant speeds that is a queue at a light, which moves."""
+    lead = np.flatnonzero(_on_path(c) & (c.lon > 0.0) & (c.lon < to_crossing))
+    t_lead = (to_crossing - c.lon[lead]) / np.maximum(c.speed[lead], MIN_SPEED)
+    before = t_lead[t_lead <= t_ego]
+    return not len(before) or bool(t_ego - before.max() >= LEADER_GAP_S)
+
+
 def _intersection(c: _Ctx, horizon: float) -> Selection:
     lm, e = c.lm, c.ego
     details = {**c.base, "horizon": horizon}
@@ -339,6 +356,11 @@ def _intersection(c: _Ctx, horizon: float) -> Selection:
         return Selection("intersection", None, f"every crossing vehicle would meet other cross traffic before the "
                          f"ego (within {CROSS_TRAFFIC_S:g} s)", details)
     row, veh, de, te, tc = row[clear], veh[clear], de[clear], te[clear], tc[clear]
+    alone = np.array([_clear_of_leaders(c, float(d), float(t)) for d, t in zip(de, te)], bool)
+    if not alone.any():
+        return Selection("intersection", None, f"the ego follows another car through every crossing (less than "
+                         f"{LEADER_GAP_S:g} s ahead of it): an adversary timed to the ego would meet that car", details)
+    row, veh, de, te, tc = row[alone], veh[alone], de[alone], te[alone], tc[alone]
     dt = np.abs(te - tc)
     order = np.lexsort((np.maximum(te, tc), dt, veh))  # per vehicle: smallest dt, then earliest crossing
     first = order[np.unique(veh[order], return_index=True)[1]]
