@@ -307,7 +307,7 @@ LEADER_GAP_S = 2.5  # s: a car ahead of the ego crossing this shortly before it 
 def _clear_of_leaders(c: _Ctx, to_crossing: float, t_ego: float) -> bool:
     """No vehicle ahead of the ego on its lane path (at its speed) passes the crossing less than LEADER_GAP_S before
     the ego. Timed to the ego, the adversary would have to slip in between, and it needs about that long to clear the
-    ego's lane (~8 m of lane width and its own length at ~5 m/s, and the leader's length). Measured at the urban
+    ego's lane (its own length and the lane's width, ~8 m, at ~5 m/s, and then the leader's length). Measured at the urban
     grid: the one scene whose adversary was at fault, for every ego, hit the car the ego followed by 2.0 s. A leader
     predicted to cross after the ego is not counted: at constant speeds that is a queue at a light, which moves."""
     lead = np.flatnonzero(_on_path(c) & (c.lon > 0.0) & (c.lon < to_crossing))
