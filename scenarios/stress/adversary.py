@@ -43,9 +43,11 @@ class Adversary:
 
     def __init__(self, session, lanemap: LaneMap, vehicle_id: str, ego_id: str, model: GuidedDiffusionPlanner,
                  context: PlannerContext, builder: ObservationBuilder, replan_every: int = 2,
-                 plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S, lane_bound: bool = False):
+                 plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S, lane_bound: bool = False,
+                 crossing: tuple[float, float] | None = None):
         self.session, self.lanemap, self.ego_id, self.model = session, lanemap, ego_id, model
         self.lane_bound = lane_bound  # its plans driven along its lane path (lane_bound.py)
+        self.crossing = crossing  # an intersection adversary's conflict point with the ego's path (selection)
         self._lanes: tuple[int, ...] = ()  # that path, kept while the vehicle is on it
         self.target = vehicle_id
         self.vehicle_id: str | None = None  # set once it drives
@@ -93,6 +95,8 @@ class Adversary:
             return
         if self._touches_ego(states):
             return self._release(k, "collided with the ego")
+        if self._ego_past_crossing(states):
+            return self._release(k, "the ego is past the crossing")
         if self._ref is None or k - self._ref_step >= self.replan_every:
             plan = self._plan(k, history)
             if plan is None:
@@ -129,6 +133,17 @@ class Adversary:
         rows = [states.row(self.ego_id), states.row(self.vehicle_id)]
         boxes = box_corners(states.x[rows], states.y[rows], states.heading[rows], states.length[rows], states.width[rows])
         return bool(boxes_overlap(boxes[:1], boxes[1:])[0, 0])
+
+    def _ego_past_crossing(self, states: VehicleStates) -> bool:
+        """The ego's rear is beyond the conflict point by half the adversary's length: it can no longer meet the ego
+        there. Measured at the nuPlan intersection: an adversary the ego had passed crossed behind it 2.4 s later,
+        still driven by the model, into the car on the lane beside the ego's."""
+        if self.crossing is None or self.ego_id not in states.ids:
+            return False
+        e, a = states.row(self.ego_id), states.row(self.vehicle_id)
+        h = states.heading[e]
+        ahead = (self.crossing[0] - states.x[e]) * np.cos(h) + (self.crossing[1] - states.y[e]) * np.sin(h)
+        return bool(ahead < -0.5 * (states.length[e] + states.length[a]))
 
     def _release(self, k: int, reason: str) -> None:
         self._tracked.external.release(keep_speed=self._tracked.state.speed)

@@ -43,10 +43,10 @@ def choose(scn: StressScenario, states, scene: Scene) -> Selection:
 
 
 def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog | None,
-                   plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S):
-    """What run_nominal calls to add the adversary (when `vehicle`; `plan_timeout` s per model call) and,
-    in replay mode, the replayed background beside the ego (a fresh guidance spec per run: energies keep
-    trigger state)."""
+                   plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S, crossing: tuple[float, float] | None = None):
+    """What run_nominal calls to add the adversary (when `vehicle`; `plan_timeout` s per model call; `crossing`:
+    an intersection adversary's conflict point, released once the ego is past it) and, in replay mode, the
+    replayed background beside the ego (a fresh guidance spec per run: energies keep trigger state)."""
     a = scn.adversary
 
     def make(session, scene: Scene, context: PlannerContext, builder) -> tuple:
@@ -55,7 +55,7 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
             agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, builder, a.replan_every,
-                                    plan_timeout, a.lane_bound))
+                                    plan_timeout, a.lane_bound, crossing))
         if recording is not None:
             adversary = agents[0] if agents else None
             agents.append(ReplayedBackground(session, recording,
@@ -148,7 +148,8 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollo
                           extra={**base, "mode": "no-adv"}, **common)
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal)}
     adv = run_nominal(scn.scene, planner, out, name="adv",
-                      agents=agents_factory(scn, sel.vehicle, recording, adversary_timeout),
+                      agents=agents_factory(scn, sel.vehicle, recording, adversary_timeout,
+                                            sel.details.get("crossing") if sel.rule == "intersection" else None),
                       extra={**base, "mode": "adv"}, **common)
     record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, nominal.log)}
     record["versions"] = adv.result["versions"]
