@@ -148,7 +148,8 @@ def test_replay_background_ignores_the_adversary(tmp_path):
 
 def test_intersection_adversary_goes_back_to_sumo_once_the_ego_is_past_the_crossing(tmp_path):
     """nuPlan intersection, seed 18: the IDM ego crosses first. Still driven by the model after that, the red-runner
-    crossed behind it into the car beside the ego's lane (session 14); now SUMO takes it back once the ego is past."""
+    crossed behind it into the car beside the ego's lane (session 14); now SUMO takes it back once the ego is past
+    a conflict point the adversary has not reached."""
     rec = run_scene(load_scenario("intersection-nuplan").with_seed(18).with_duration(13.0), "idm", tmp_path)
     log, result = _adv_log(tmp_path, rec)
     release = [e for e in result["events"] if e["kind"] == "adversary_release"]
@@ -157,10 +158,11 @@ def test_intersection_adversary_goes_back_to_sumo_once_the_ego_is_past_the_cross
     e = list(log.agent_ids).index("ego")
     a = int(np.flatnonzero(log.role == ROLE_ADVERSARY)[0])
     cx, cy = rec["selection"]["details"]["crossing"]
-    def ahead(j):  # the crossing's distance ahead of the ego's centre at frame j
-        return (cx - log.x[j, e]) * np.cos(log.heading[j, e]) + (cy - log.y[j, e]) * np.sin(log.heading[j, e])
+    def ahead(j, i=e):  # the crossing's distance ahead of vehicle i's centre at frame j
+        return (cx - log.x[j, i]) * np.cos(log.heading[j, i]) + (cy - log.y[j, i]) * np.sin(log.heading[j, i])
     margin = 0.5 * (log.length[e] + log.length[a])
-    assert ahead(k - 1) >= -margin > ahead(k)  # released the step its rear cleared the conflict point
+    assert ahead(k - 1) >= -margin > ahead(k)  # released the step the ego's rear cleared the conflict point
+    assert ahead(k, a) > 0  # which the adversary had not reached
     assert np.isnan(log.extras["adv_plan"][k:]).all() and np.isfinite(log.x[k:, a]).all()  # SUMO drives it on
     assert not rec["adv"]["adversary_at_fault"]
 

@@ -135,15 +135,20 @@ class Adversary:
         return bool(boxes_overlap(boxes[:1], boxes[1:])[0, 0])
 
     def _ego_past_crossing(self, states: VehicleStates) -> bool:
-        """The ego's rear is beyond the conflict point by half the adversary's length: it can no longer meet the ego
-        there. Measured at the nuPlan intersection: an adversary the ego had passed crossed behind it 2.4 s later,
-        still driven by the model, into the car on the lane beside the ego's."""
+        """The ego's rear is beyond the conflict point by half the adversary's length while the adversary has not
+        reached it: the two can no longer meet there, and the adversary would cross the ego's axis for nothing.
+        Measured at the nuPlan intersection: one the ego had passed crossed behind it 2.4 s later, still driven by
+        the model, into the car on the lane beside the ego's. One that crossed in front of the ego is on its exit
+        lane and drives on under the model."""
         if self.crossing is None or self.ego_id not in states.ids:
             return False
         e, a = states.row(self.ego_id), states.row(self.vehicle_id)
-        h = states.heading[e]
-        ahead = (self.crossing[0] - states.x[e]) * np.cos(h) + (self.crossing[1] - states.y[e]) * np.sin(h)
-        return bool(ahead < -0.5 * (states.length[e] + states.length[a]))
+
+        def ahead(i: int) -> float:  # the crossing's distance ahead of vehicle i's centre, along its heading
+            h = states.heading[i]
+            return float((self.crossing[0] - states.x[i]) * np.cos(h) + (self.crossing[1] - states.y[i]) * np.sin(h))
+
+        return ahead(e) < -0.5 * (states.length[e] + states.length[a]) and ahead(a) > 0.0
 
     def _release(self, k: int, reason: str) -> None:
         self._tracked.external.release(keep_speed=self._tracked.state.speed)
