@@ -25,6 +25,7 @@ from planners.diffusion.stitch import stitch
 from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.controlled import ControlledVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.external import ExternalVehicle
+from sumo_bridge.frames import into_frame
 from sumo_bridge.geometry import box_corners, boxes_overlap
 from sumo_bridge.guard import PlannerFault, PlannerGuard
 from sumo_bridge.history import AgentHistory
@@ -142,13 +143,10 @@ class Adversary:
         lane and drives on under the model."""
         if self.crossing is None or self.ego_id not in states.ids:
             return False
-        e, a = states.row(self.ego_id), states.row(self.vehicle_id)
-
-        def ahead(i: int) -> float:  # the crossing's distance ahead of vehicle i's centre, along its heading
-            h = states.heading[i]
-            return float((self.crossing[0] - states.x[i]) * np.cos(h) + (self.crossing[1] - states.y[i]) * np.sin(h))
-
-        return ahead(e) < -0.5 * (states.length[e] + states.length[a]) and ahead(a) > 0.0
+        rows = np.array([states.row(self.ego_id), states.row(self.vehicle_id)])
+        h = states.heading[rows]
+        ahead = into_frame(self.crossing[0], self.crossing[1], states.x[rows], states.y[rows], np.cos(h), np.sin(h))[0]
+        return bool(ahead[0] < -0.5 * states.length[rows].sum() and ahead[1] > 0.0)
 
     def _release(self, k: int, reason: str) -> None:
         self._tracked.external.release(keep_speed=self._tracked.state.speed)
