@@ -21,7 +21,8 @@ from sumo_bridge.trajectory import Trajectory
 
 @dataclass
 class IDMParams:
-    """nuPlan's IDM agents use headway 1.5 s, min gap 1 m, accel 1.0, decel 2.0 (REFERENCE 3)."""
+    """nuPlan's IDM agents use headway 1.5 s, min gap 1 m, accel 1.0, decel 2.0
+    (nuplan-devkit, idm_agents_observation.yaml)."""
 
     headway: float = 1.5
     min_gap: float = 2.0

@@ -2,8 +2,8 @@
 
 SUMO's own control is switched off; each step the speed is set and the pose is placed with
 moveToXY, so SUMO's followers react to it. A moveToXY vehicle occupies exactly one lane in SUMO's
-eyes (REFERENCE 1.2, the blind spot), so while its body straddles a lane boundary a ghost vehicle,
-as wide as the overlap, occupies the second lane.
+eyes and gets no shadow lane (SUMO 1.28, the blind spot: tests/test_blind_spot.py), so while its body
+straddles a lane boundary a ghost vehicle, as wide as the overlap, occupies the second lane.
 """
 from __future__ import annotations
 

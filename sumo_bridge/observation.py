@@ -1,4 +1,7 @@
-"""The observation contract: ego-centric arrays in the Diffusion Planner layout (REFERENCE 4).
+"""The observation contract: ego-centric arrays in the Diffusion Planner layout.
+
+Diffusion Planner: Zheng et al., Diffusion-Based Planning for Autonomous Driving with Flexible Guidance (ICLR
+2025), and its public code.
 
 ONE builder makes them, live in the closed loop and offline from recorded logs, so training and
 closed loop never disagree about features. Sizes are defaults; models store their configuration.

@@ -39,7 +39,8 @@ class SessionConfig:
         binary = find_tool("sumo-gui" if self.gui else "sumo")
         args = [binary, "-n", str(self.net_path), "--step-length", str(self.step_length), "--seed", str(self.seed),
                 "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
-                # collisions of remote-controlled vehicles are only seen with these (REFERENCE 1.2)
+                # collisions of remote-controlled vehicles are only seen with these
+                # (SUMO documentation: Simulation/Safety)
                 "--collision.action", "warn", "--collision.mingap-factor", "0",
                 "--collision.check-junctions", "true", "--time-to-teleport", "-1",
                 "--default.speeddev", "0.1"]

@@ -9,7 +9,8 @@ import math
 
 from networks.errors import UserError
 
-# nuPlan's reactive agents are IDM with these parameters (REFERENCE 3); the rest are SUMO defaults
+# nuPlan's reactive agents are IDM with these parameters (nuplan-devkit,
+# nuplan/planning/script/config/simulation/observation/idm_agents_observation.yaml); the rest are SUMO defaults
 # with a mild speed spread so traffic is not a platoon of clones.
 _COMMON = {"length": "4.8", "width": "1.9", "speedFactor": "1.0", "speedDev": "0.1", "sigma": "0.0"}
 

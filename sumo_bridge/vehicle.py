@@ -1,4 +1,4 @@
-"""Vehicle parameters and the reference-point conventions of ARCHITECTURE.md.
+"""Vehicle parameters and the reference-point conventions (docs/architecture.md, Contracts).
 
 State arrays hold box centres. SUMO speaks front bumpers; the ego frame, the bicycle model and the
 tracker speak rear axles. These helpers are the only place the offsets are applied.
@@ -12,7 +12,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Defaults are nuPlan's ego (Chrysler Pacifica), REFERENCE section 3."""
+    """Defaults are nuPlan's ego (Chrysler Pacifica): nuplan-devkit, nuplan/common/actor_state/vehicle_parameters.py."""
 
     width: float = 2.297
     front_length: float = 4.049  # rear axle -> front bumper

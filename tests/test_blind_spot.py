@@ -1,4 +1,4 @@
-"""SUMO's blind spot: a moveToXY vehicle straddling two lanes is seen on one only (REFERENCE 1.2).
+"""SUMO's blind spot: a moveToXY vehicle straddling two lanes is seen on one only (SUMO 1.28: it gets no shadow lane).
 
 A follower in the neighbour lane must brake for the straddling external vehicle thanks to its ghost,
 and - the control case, which shows the test can fail - drives through it without the ghost.

@@ -1,4 +1,4 @@
-"""nuPlan GeoPackage maps -> SUMO networks (REFERENCE section 2).
+"""nuPlan GeoPackage maps -> SUMO networks (the layers nuplan-devkit's map API reads: nuplan/common/maps/nuplan_map/).
 
 ``convert`` does the whole job; the modules are its stages: ``reader`` (pyogrio + pyproj),
 ``model`` (validation), ``crop``, ``plainxml`` (the mapping), ``idmap``, ``drivable``, ``fidelity``.

@@ -1,4 +1,5 @@
-"""The nuPlan GeoPackage schema as far as the converter relies on it (REFERENCE section 2).
+"""The nuPlan GeoPackage schema as far as the converter relies on it (as nuplan-devkit reads it:
+nuplan/common/maps/nuplan_map/).
 
 Kept as data so the reader, the validator and the test-map writer agree on one list.
 """

@@ -24,7 +24,7 @@ LAS_VEGAS_ORIGIN = (664000.0, 3996000.0)  # UTM 11N metres near the Las Vegas st
 LANE_WIDTH = 3.5
 STEP = 2.0  # m between baseline vertices on curves
 
-# boundary_type_fid values (REFERENCE section 2)
+# boundary_type_fid values (nuPlan maps, as nuplan-devkit's nuplan/common/maps/nuplan_map/ reads them)
 DIVIDER, ROADSIDE, VIRTUAL = 0, 2, 3
 
 # column kinds per layer beyond fid: "i" nullable integer, "f" float, "s" string

@@ -1,4 +1,4 @@
-"""State-perturbation augmentation (REFERENCE 4): displace the ego, re-join its future within 2 s.
+"""State-perturbation augmentation (Diffusion Planner's): displace the ego, re-join its future within 2 s.
 
 The scene is re-expressed in the frame of a perturbed ego pose (a rigid transform of every ego-frame
 point and direction), the ego is declared to stand at the new origin, and its recorded future is

@@ -15,7 +15,7 @@ STEP_S = 0.1
 
 
 def x0_loss(model: DiffusionModel, b: dict, x0: torch.Tensor, t: torch.Tensor, eps: torch.Tensor | None = None):
-    """Ego MSE plus the mean over valid neighbour points (REFERENCE 4), on normalised coordinates."""
+    """Ego MSE plus the mean over valid neighbour points (Diffusion Planner's loss), on normalised coordinates."""
     x_t = sde.noise(x0, t, eps)
     pred = model(b, x_t, t)
     err = ((pred - x0) ** 2).mean(-1)  # [B, A, F]

@@ -1,4 +1,4 @@
-"""Normalisation: trajectories by fixed affine maps (REFERENCE 4), other features z-scored per key.
+"""Normalisation: trajectories by fixed affine maps (Diffusion Planner's), other features z-scored per key.
 
 The statistics are computed once from training data and saved in every checkpoint, so a model
 always sees its inputs scaled as it was trained.

@@ -24,7 +24,7 @@ from torch import nn
 
 RUNTIME_ENV = "SUMO_BRIDGE_RUNTIME"
 OPSET = 18
-# both decoders: SSDS plans measured 81 -> 32 ms (session 11; an earlier, loaded measurement had seen no gain)
+# both decoders: SSDS plans measured 81 -> 32 ms (on a quiet host; an earlier, loaded measurement had seen no gain)
 DECODERS = ("dit", "ssds")
 _SOURCES = ("model.py", "encoder.py", "dit.py", "ssds.py", "layers.py", "runtime.py")
 _failed: set[tuple[str, str]] = set()  # (digest, part) whose export failed here: torch from then on, warned once

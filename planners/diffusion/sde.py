@@ -1,4 +1,7 @@
-"""VP SDE with a linear beta schedule (REFERENCE 6): marginal coefficients and the logSNR map."""
+"""VP SDE with a linear beta schedule: marginal coefficients and the logSNR map.
+
+The VP SDE of Song et al., Score-Based Generative Modeling through Stochastic Differential Equations (ICLR 2021).
+"""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""DPM-Solver++ 2M in data-prediction form, with hooks where guidance plugs in (REFERENCE 6).
+"""DPM-Solver++ 2M in data-prediction form, with hooks where guidance plugs in (Lu et al., DPM-Solver++, 2022).
 
 `denoise(x_t, t) -> x0` is the model. `on_x0(x0, t, i)` may return a modified x0 estimate (DPS-style
 guidance acts here, on the clean sample, with explicit step sizes); `on_step(x, t, i)` sees each new x_t.

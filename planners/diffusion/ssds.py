@@ -1,4 +1,5 @@
-"""SSDS decoder (the paper's): dual-stream blocks, then single-stream blocks (REFERENCE 5).
+"""SSDS decoder (the paper's): dual-stream blocks, then single-stream blocks
+(MMDiT-style, as in Stable Diffusion 3 and FLUX).
 
 Dual-stream: trajectory and context tokens keep their own modulation, QKV (RMS-normed q, k), output
 projection and MLP, but attend jointly in ONE attention over both. Single-stream: shared weights over

@@ -1,6 +1,6 @@
 """Analytic gradients of the stress adversaries' energies, in numpy: the fast DPS step without autograd.
 
-A guided adversary plan spent most of its time in its energies (issue 15): a few hundred small torch ops per
+A guided adversary plan spent most of its time in its energies: a few hundred small torch ops per
 guided step, each ~5-8 us of dispatch, recorded for autograd and replayed backwards. The library's adversaries
 use few energies - lane change, braking with its keep-in-lane term, the collision guard against bystanders,
 in weighted sums and sequences - and their gradients with respect to the guided waypoints have short closed

@@ -1,9 +1,9 @@
 """DPS for the adversary: gradient steps on the x0 estimate at low noise, on selected rows only.
 
-REFERENCE 6: guidance written into the noise prediction moves x0 by s sigma_t^2/alpha_t grad, which is
-~0 at t = 0.01, so "DPS at low noise" done that way does nothing. Here the step is applied to the model's
-x0 estimate itself (straight-through, dx0/dx_t = I as in Diffusion Planner) with an explicit size in
-metres, at every solver step with t <= t_guide and on the final output. The schedule has 20 steps (the fast
+DPS is Chung et al.'s (ICLR 2023). Under the VP SDE, guidance written into the noise prediction moves x0 by
+s sigma_t^2/alpha_t grad, which is ~0 at t = 0.01, so "DPS at low noise" done that way does nothing. Here the
+step is applied to the model's x0 estimate itself (straight-through, dx0/dx_t = I as in Diffusion Planner)
+with an explicit size in metres, at every solver step with t <= t_guide and on the final output. The schedule has 20 steps (the fast
 path, the default: 8), three quarters of them uniform in logSNR over [8e-4, 0.1]. Headings of the guided rows are recomputed from the
 guided waypoints, as the paper does before tracking.
 

@@ -2,7 +2,7 @@
 
 Held-out scenes are the validation shards of a data directory (whole simulations the model never saw).
 Per scene one initial noise is drawn and shared by every sampler, so "deviation from unguided" measures
-the guidance, not the sampling noise. Tasks and goals (issue 5):
+the guidance, not the sampling noise. Tasks and goals:
 - target_speed (ego; none / DPS / DAPSE fast, paper and default presets): band [f v0 - h, f v0 + h]; met if every speed over 0.5 s after
   settle_s lies inside the band;
 - lane_change (adversary = nearest neighbour 2-6 m beside the ego lane within 30 m; DPS, ramp_s 3 as the

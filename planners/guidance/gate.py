@@ -1,6 +1,6 @@
 """The threat gate: guide a plan only when the plan the model would drive unguided is threatened.
 
-A guided ego that guides every plan pays for it in nominal traffic (issue 19: the defence on every frame took
+A guided ego that guides every plan pays for it in nominal traffic (the defence on every frame took
 comfort 92 -> 35 % and the No-Adv score 95 -> 86, with no threat in sight). The gate asks the cheaper question
 first: the unguided sample (the plan an unguided ego would drive, and its own predictions of the neighbours)
 is scored by the threat energies; below `threshold` that plan is driven as it is, above it the plan is guided,

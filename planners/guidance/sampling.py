@@ -18,7 +18,7 @@ from .geometry import SceneMap
 
 
 def denoiser(model: DiffusionModel, b: dict, B: int = 1, exact: bool = False):
-    """denoise(x_t, t) -> x0 with the scene encoded once (REFERENCE 4.1: the encoder runs once per plan).
+    """denoise(x_t, t) -> x0 with the scene encoded once (as in Diffusion Planner, the encoder runs once per plan).
 
     Encoder and denoiser are fast.py's: ONNX Runtime where it runs, else torch (the encoder without autograd on
     the unfused attention path, the numbers an encode under autograd gives; the denoiser bit for bit the

@@ -1,4 +1,5 @@
-"""nuPlan-style closed-loop metrics: pure functions of a RunLog and a LaneMap (REFERENCE section 3)."""
+"""nuPlan-style closed-loop metrics: pure functions of a RunLog and a LaneMap (as nuplan-devkit's
+nuplan/planning/metrics/ defines them)."""
 # Bump when a metric's definition changes: every stored result and batch row records it, so numbers
 # computed by different metric code are never compared unknowingly.
 METRICS_VERSION = 2

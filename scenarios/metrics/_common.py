@@ -10,7 +10,7 @@ from sumo_bridge.geometry import box_corners, boxes_overlap
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.vehicle import center_to_rear_axle
 
-STOPPED_SPEED = 0.05  # m/s, collision classification (REFERENCE 3)
+STOPPED_SPEED = 0.05  # m/s, collision classification (nuplan-devkit, nuplan/planning/metrics/utils/collision_utils.py)
 
 
 def wrap_angle(a):

@@ -4,7 +4,8 @@ A stress run is only a fair test of the ego when the adversary's collisions are 
 prevented. The adversary (the agent with role ROLE_ADVERSARY; none -> not at fault) is checked with its
 oriented box against every other agent every frame; each pair counts once, at its first overlap.
 
-Definition (the nuPlan rules of REFERENCE 3, `classify_collision`, applied from two viewpoints):
+Definition (the nuPlan rules of nuplan-devkit's nuplan/planning/metrics/utils/collision_utils.py,
+`classify_collision`, applied from two viewpoints):
   * with the ego: at fault iff the adversary came from behind, seen from the ego - its box centre more than
     150 deg off the ego heading from the ego's rear axle (nuPlan "active-rear"). The ego's speed does not
     matter here, so rear-ending a stopped ego counts too. Side-swipes while cutting in and crashes into the

@@ -1,6 +1,6 @@
 """No at-fault collisions (multiplier): each track counts once, at its first overlap with the ego.
 
-Classification (REFERENCE 3), first rule that applies:
+Classification (nuplan-devkit, nuplan/planning/metrics/utils/collision_utils.py), first rule that applies:
   stopped-ego     ego speed <= 0.05 m/s
   stopped-track   track static or speed <= 0.05 m/s
   active-rear     track centre more than 150 deg off the ego heading, seen from the ego rear axle

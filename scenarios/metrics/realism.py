@@ -1,4 +1,6 @@
-"""Realism deviation (CTG, REFERENCE 8): how far an agent's driving statistics are from nominal traffic.
+"""Realism deviation (CTG's): how far an agent's driving statistics are from nominal traffic.
+
+CTG: Zhong et al., Guided Conditional Diffusion for Controllable Traffic Simulation (ICRA 2023).
 
 A guided adversary can reach a collision by driving in ways no driver would; this number says how much.
 

@@ -1,4 +1,4 @@
-"""The nuPlan closed-loop score of one run (REFERENCE 3):
+"""The nuPlan closed-loop score of one run (nuplan-devkit, nuplan/planning/metrics/):
 
     score = [no_at_fault_collisions x drivable_area x making_progress x driving_direction]
             x (5 progress + 5 ttc + 4 speed_limit + 2 comfort) / 16

@@ -194,7 +194,7 @@ def box_centres(traj: torch.Tensor, scene: Scene, rows, h: torch.Tensor | None =
 
 def coverage_circles(traj: torch.Tensor, scene: Scene, rows, n: int = 3,
                      heading_grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-    """PLUTO coverage circles: centres [B, R, T, n, 2] spread over the body, radii [R] (REFERENCE 7).
+    """PLUTO coverage circles: centres [B, R, T, n, 2] spread over the body, radii [R] (PLUTO: Cheng et al., 2024).
 
     radius = sqrt(W^2 + (L/n)^2)/2 - 0.2 m, centres at the box centre + (i - (n-1)/2) L/n along the heading
     (the direction of the waypoints, as the samplers write it back).
