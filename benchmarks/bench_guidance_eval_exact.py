@@ -1,4 +1,4 @@
-"""guidance-eval's DPS goal rates with the fast sampler (the default) against the exact reference (issue 15).
+"""guidance-eval's DPS goal rates with the fast sampler (the default) against the exact reference.
 
 Run: python benchmarks/bench_guidance_eval_exact.py --data DIR [--weights W] [--scenes 40]
 The same held-out scenes, seeds and weights, evaluated twice in this process: `[guidance.dps] exact` false, then

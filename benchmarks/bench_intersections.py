@@ -1,4 +1,4 @@
-"""Issue 20's targets at the urban intersections: learned egos that drive the signals, an adversary that tests them.
+"""The intersection targets: learned egos that drive the signals, an adversary that tests them.
 
 Run: python benchmarks/bench_intersections.py [--seeds 10] [-o runs/bench-intersections] [--workers 2]
          [--planners idm,diffusion-dit,diffusion-ssds] [--previous DIR] [--scenes intersection-grid,intersection-nuplan]

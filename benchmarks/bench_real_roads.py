@@ -1,4 +1,5 @@
-"""Stress on a real-road network: every highway kind of the library, the IDM ego, N seeds (issue 17's check).
+"""Stress on a real-road network: every highway kind of the library, the IDM ego, N seeds: does every
+scene find its adversary on a network that is not its own?
 
 Run: nice -n 10 python benchmarks/bench_real_roads.py [--network N] [--seeds 5] [--workers 1] [-o DIR]
 

@@ -1,4 +1,4 @@
-"""Stress targets of issue 6, measured over many scenes: >= 25 combined cut-in + brake, >= 10 of each other kind.
+"""The stress targets (the paper's Table 2), measured over many scenes: >= 25 combined cut-in + brake, >= 10 of each other kind.
 
 Run: python benchmarks/bench_stress.py [--planners idm,diffusion-dit] [-o runs/bench-stress] [--workers 2]
                                       [--sampler fast|exact|both]
@@ -7,7 +7,7 @@ OUT/results.sqlite; prints the Table 2 layout overall and per kind, and each tar
 `--sampler exact` drives the adversary with the reference sampler (`[guidance.dps] exact = true` added to each
 library scene); `both` runs fast into OUT/fast and then exact into OUT/exact in this invocation (the exact one
 on `--exact-kinds` with `--exact-planners`, to bound its time) and prints the wall time of each and their
-per-scene agreement (ego at fault, adversary realism) - issue 15's check.
+per-scene agreement (ego at fault, adversary realism): the fast sampler's check against the reference.
 """
 from __future__ import annotations
 

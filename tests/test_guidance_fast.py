@@ -1,4 +1,4 @@
-"""The fast guided-sampling path (issue 15): vectorised functions against their loop references (values,
+"""The fast guided-sampling path: vectorised functions against their loop references (values,
 gradients, finite differences), the fast denoiser bit for bit against the model, the fast DPS sampler's final
 energies against the exact sampler's on fixed seeds with the library's `replan` preset."""
 from __future__ import annotations
@@ -285,10 +285,9 @@ def test_fast_dps_final_energies_match_the_exact_sampler(road, stage, adv_lane, 
     """combined-straight's guidance (cut in, then brake and hold; collision with bystanders), `replan` preset:
     the fast path's final energy within 25 % (or 0.05) of the exact path's on every plan of fixed seeds.
 
-    It was 5 % with the weights before the junction fine-tune of session 12 (the code still meets it with them:
-    checked); with those the brake stage's fast energies were up to 16 % above the exact ones (303 against 262 on one
-    seed), with session 13's up to 20.1 % (264 against 220); cut-in within 5.1 % (docs/results.md, Fast guided
-    sampling). The closed-loop agreement is bench_stress.py --sampler both's to measure."""
+    It was 5 % with dit-v2 (the code still meets it with those weights: checked); with dit-v3 the brake stage's fast
+    energies were up to 16 % above the exact ones (303 against 262 on one seed), with dit-v4 up to 20.1 % (264
+    against 220); cut-in within 5.1 % (docs/results.md, Fast guided sampling). The closed-loop agreement is bench_stress.py --sampler both's to measure."""
     lm, edges, route, lane1 = road
     lane = lm.left[lane1] if adv_lane == "left" else lane1
     scn = load_scenario("combined-straight")

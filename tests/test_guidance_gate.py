@@ -1,4 +1,4 @@
-"""Issue 19: the threat gate - a guided ego guides a plan only when its unguided sample is threatened, and
+"""Ego defence, the threat gate: a guided ego guides a plan only when its unguided sample is threatened, and
 without a threat drives exactly the unguided plan."""
 from __future__ import annotations
 

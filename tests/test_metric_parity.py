@@ -1,5 +1,5 @@
-"""nuPlan metric parity (issue 16, items 1-3): hand-built run logs whose expected values follow from
-nuplan-devkit's definitions (REFERENCE 3.1). No SUMO, no map."""
+"""nuPlan metric parity: hand-built run logs whose expected values follow from nuplan-devkit's definitions
+(nuplan/planning/metrics/). No SUMO, no map."""
 from __future__ import annotations
 
 import numpy as np

@@ -89,7 +89,7 @@ def test_history_grows_past_any_capacity():
 
 def test_route_at_a_junction_entrance_follows_the_route_not_the_nearest_internal_lane():
     """Where a junction's straight and turning internal lanes start at one stop line, a pose there lies on both;
-    the closed loop used to name the nearer (the turn) and so told a straight-on ego to turn (session 14)."""
+    naming the nearer (the turn) would tell a straight-on ego to turn."""
     lm = LaneMap.from_net(resolve_network("urban-grid"))
     exits = {}  # internal lane leaving A0A1_0 -> the edge it leads onto
     for j in lm.successors[lm.index["A0A1_0"]]:

@@ -96,15 +96,15 @@ def test_scene_keys_cover_nominal_scenario():
 
 # scene keys and job / scene hashes as the code before the fields added later (routes, route,
 # ego_before_merge, ego_green_after) gave them: a scene that does not set those keeps its stored rows and
-# rollouts; intersection-nuplan sets route and ego_green_after since session 13 (before: 3db1ca716a51aa90)
+# rollouts; intersection-nuplan sets route and ego_green_after since commit 6b57a50 (before: 3db1ca716a51aa90)
 PINNED_SCENE_KEYS = {"combined-curved": "bc741ed36d0d73f0", "combined-onramp": "6e306a47a0a77585",
                      "combined-straight": "4774ccd3df783186", "cut-in-onramp": "6e306a47a0a77585",
                      "intersection-grid": "7654343bcb031cbd", "intersection-nuplan": "2d07f55b81951e8e",
                      "lead-brake-curved": "94529a7819577a7d", "lead-brake-onramp": "faf08a4cd1a8c7fa",
                      "lead-brake-straight": "364f1c8575ab2ffb"}
-# a stress job's hash covers its adversary's weights: re-pinned for the junction fine-tune's shipped DiT (before:
+# a stress job's hash covers its adversary's weights: re-pinned for dit-v3 (before:
 # da2854c63bbd6ff1, d0a41c48909db72a), and again for the adversary's lane_bound field (1ddc2f72e496070e,
-# 7ae1a4a121af1716), and for session 13's fine-tuned weights (c56f5da046e24310, 2af10aa60b57ddd6); the scene
+# 7ae1a4a121af1716), and for dit-v4 (c56f5da046e24310, 2af10aa60b57ddd6); the scene
 # hashes and the nominal job's did not move
 PINNED_JOBS = {("nominal", 1): ("89572640a4e383fb", "d8314c4bb76d56e0"),
                ("cut-in-onramp", 0): ("dc3b28ab45acccfc", "ea99fb9fd86afd89"),
