@@ -33,7 +33,8 @@ from planners.diffusion.planner import observation_tensors, shipped_weights
 from planners.diffusion.runtime import RUNTIME_ENV
 from planners.guidance import planner as guided_planner
 from planners.guidance.planner import GuidedDiffusionPlanner
-from scenarios.runner import run_nominal
+from scenarios.closed_loop import RunSetup, run
+from scenarios.scene import SceneWorld
 from scenarios.stress.runner import run_scene
 from scenarios.stress.spec import StressScenario, load_scenario
 
@@ -151,9 +152,9 @@ def scenes(scn: StressScenario, out: Path) -> tuple[list, dict]:
     """IDM No-Adv, then for the fast and the exact adversary: DiT No-Adv and DiT + adversary."""
     rows = []
     # one short DiT run first: the ego and the adversary share the weights, so this exports (or loads) their graphs
-    run_nominal(scn.with_duration(1.0).scene, "diffusion-dit", out / "warm-up", name="no-adv", progress=False,
-                stamp=False)
-    idm = run_nominal(scn.scene, "idm", out / "idm", name="no-adv", progress=False, stamp=False)
+    run(RunSetup(SceneWorld.of(scn.with_duration(1.0).scene), "diffusion-dit", progress=False), out / "warm-up",
+        name="no-adv", stamp=False)
+    idm = run(RunSetup(SceneWorld.of(scn.scene), "idm", progress=False), out / "idm", name="no-adv", stamp=False)
     rows.append(("IDM ego, No-Adv", *sim_over_wall(idm.run_dir)))
     walls = {}
     with Recorder() as rec:

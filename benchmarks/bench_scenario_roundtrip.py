@@ -26,7 +26,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from scenarios.openscenario.batch import export_store  # noqa: E402
-from scenarios.openscenario.replay import run_scenario  # noqa: E402
+from scenarios.closed_loop import RunSetup, run as run_setup  # noqa: E402
+from scenarios.openscenario.replay import ScriptWorld  # noqa: E402
 from scenarios.openscenario.schema import ODR_XSD, OSC_XSD, schema_errors  # noqa: E402
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog  # noqa: E402
 
@@ -86,8 +87,8 @@ def main() -> int:
         xsd = schema_errors(ex.xosc, OSC_XSD, engine="lxml")
         odr = schema_errors(ex.xodr, ODR_XSD, engine="lxml")
         tic = time.perf_counter()
-        replay = run_scenario(ex.xosc, run.planner, work / "replays", progress=False, stamp=False,
-                              name=f"{run.job}-{run.planner}")
+        replay = run_setup(RunSetup(ScriptWorld.of(ex.xosc), run.planner, progress=False, desc="scenario"),
+                           work / "replays", name=f"{run.job}-{run.planner}", stamp=False)
         orig = RunLog.load(run.run_dir / "runlog.npz")
         orig_fault = bool(json.loads((run.run_dir / "result.json").read_text())["metrics"]["at_fault_collisions"])
         new_fault = bool(replay.result["metrics"]["at_fault_collisions"])

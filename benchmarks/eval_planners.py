@@ -19,10 +19,11 @@ NETWORKS = ("highway-3lane", "highway-curved", "highway-onramp", "highway-2lane"
 def _one(job: tuple[str, int, float, str, str | None]) -> dict:
     planner, seed, duration, out, guidance = job
     from scenarios.nominal import NominalScenario
-    from scenarios.runner import run_nominal
+    from scenarios.closed_loop import RunSetup, run
+    from scenarios.scene import SceneWorld
 
     scn = NominalScenario(network=NETWORKS[seed % len(NETWORKS)], seed=seed, duration=duration)
-    res = run_nominal(scn, planner=planner, out=out, progress=False, guidance=guidance).result
+    res = run(RunSetup(SceneWorld.of(scn), planner, guidance, progress=False), out).result
     m = res["metrics"]
     return {"planner": planner, "seed": seed, "score": m["score"], "at_fault": len(m["at_fault_collisions"]) > 0,
             "collision": len(m["collisions"]) > 0, "progress": m["weighted"]["progress"],

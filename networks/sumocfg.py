@@ -84,14 +84,3 @@ def check_routes(text: str, what: str = "--routes", base: str | Path | None = No
     for f in files:
         check_xml(f, "routes", f"{what} file", ROUTES_HINT)
     return ",".join(str(f) for f in dict.fromkeys(files))
-
-
-def routes_digest(routes: str) -> str:
-    """sha256 over the route files' contents, in order: what a job's identity holds (not where they lie)."""
-    import hashlib  # noqa: PLC0415
-
-    h = hashlib.sha256()
-    for name in routes.split(","):
-        h.update(Path(name).read_bytes())
-        h.update(b"\0")
-    return h.hexdigest()

@@ -6,6 +6,7 @@ shipped weights, in one table).
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -48,16 +49,59 @@ BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example,
 GUIDABLE = ("diffusion-dit", "diffusion-ssds")
 
 
+class PlannerSpecError(UserError):
+    """A planner spec that names no loadable planner (the batch files such a failure under "planner")."""
+
+
+@dataclass(frozen=True)
+class PlannerRef:
+    """A planner spec parsed once: a built-in name, a diffusion planner on a checkpoint, or module:Class."""
+
+    spec: str
+    base: str  # the built-in name, or "package.module:Class"
+    weights: Path | None = None  # another checkpoint of a diffusion planner (`diffusion-dit@PATH`)
+
+    @property
+    def guidable(self) -> bool:
+        """A diffusion planner (on the shipped or another checkpoint): --guidance steers it."""
+        return self.base in GUIDABLE
+
+    @property
+    def builtin(self) -> bool:
+        return self.base in BUILTIN
+
+
+def parse_planner(spec: str) -> PlannerRef:
+    """Check a spec without constructing the planner: a built-in, `diffusion-X@PATH` with the file there, or
+    `package.module:Class` that imports and has the class. Every bad spec is a PlannerSpecError."""
+    base, sep, path = spec.partition("@")
+    if sep and base in GUIDABLE:
+        weights = Path(path).expanduser()
+        if not weights.is_file():
+            raise PlannerSpecError(f"planner {spec!r}: no checkpoint file {weights}")
+        return PlannerRef(spec, base, weights)
+    if spec in BUILTIN:
+        return PlannerRef(spec, spec)
+    if ":" not in spec:
+        raise PlannerSpecError(f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
+    module_name, _, cls_name = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as err:
+        raise PlannerSpecError(f"cannot import planner module {module_name!r}: {err}") from None
+    if getattr(module, cls_name, None) is None:
+        raise PlannerSpecError(f"module {module_name!r} has no class {cls_name!r}")
+    return PlannerRef(spec, spec)
+
+
 def split_weights(spec: str) -> tuple[str, Path | None]:
     """`diffusion-dit@PATH` -> ("diffusion-dit", PATH); any other spec -> (spec, None). A missing file is a
     UserError naming it."""
-    base, sep, path = spec.partition("@")
+    base, sep, _ = spec.partition("@")
     if not sep or base not in GUIDABLE:
         return spec, None
-    weights = Path(path).expanduser()
-    if not weights.is_file():
-        raise UserError(f"planner {spec!r}: no checkpoint file {weights}")
-    return base, weights
+    ref = parse_planner(spec)
+    return ref.base, ref.weights
 
 
 def is_guidable(spec: str) -> bool:
@@ -80,32 +124,24 @@ def planner_checkpoints(spec: str) -> list[Path]:
     return []
 
 
-def load_planner(spec: str, guidance: str | None = None) -> Planner:
+def load_planner(spec: str | PlannerRef, guidance: str | None = None) -> Planner:
     """A built-in name or `package.module:Class` (constructed without arguments).
 
     `guidance`: a TOML file with a [guidance] table, for the diffusion planners only.
     """
-    if guidance is not None and not is_guidable(spec):
-        raise UserError(f"--guidance steers the diffusion planners only ({', '.join(GUIDABLE)}), not {spec!r}")
-    if is_guidable(spec):
-        base, weights = split_weights(spec)
-        return BUILTIN[base](guidance, weights)
-    if spec in BUILTIN:
-        return BUILTIN[spec]()
-    if ":" not in spec:
-        raise UserError(f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
-    module_name, _, cls_name = spec.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as err:
-        raise UserError(f"cannot import planner module {module_name!r}: {err}")
-    cls = getattr(module, cls_name, None)
-    if cls is None:
-        raise UserError(f"module {module_name!r} has no class {cls_name!r}")
+    ref = spec if isinstance(spec, PlannerRef) else parse_planner(spec)
+    if guidance is not None and not ref.guidable:
+        raise UserError(f"--guidance steers the diffusion planners only ({', '.join(GUIDABLE)}), not {ref.spec!r}")
+    if ref.guidable:
+        return BUILTIN[ref.base](guidance, ref.weights)
+    if ref.builtin:
+        return BUILTIN[ref.base]()
+    module_name, _, cls_name = ref.base.partition(":")
+    cls = getattr(importlib.import_module(module_name), cls_name)
     try:
         planner = cls()
     except Exception as err:
-        raise UserError(f"cannot construct planner {spec!r}: {err}")
+        raise PlannerSpecError(f"cannot construct planner {ref.spec!r}: {err}") from None
     if not (callable(getattr(planner, "plan", None)) and callable(getattr(planner, "reset", None))):
-        raise UserError(f"planner {spec!r} needs reset(context) and plan(observation) methods")
+        raise PlannerSpecError(f"planner {ref.spec!r} needs reset(context) and plan(observation) methods")
     return planner

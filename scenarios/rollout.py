@@ -18,11 +18,10 @@ import numpy as np
 
 from networks.errors import UserError
 from networks.files import CORRUPT, expect, load_json, one_line
-from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.states import VehicleStates
 
-from .scene import EGO_ID, Scene, insert_ego, start_session, write_demand
+from .scene import EGO_ID, EgoNotInserted, Scene, SceneWorld
 
 ROLLOUT_VERSION = 2  # 2: runs end on the route's last edge, whatever its id (was the expert cache's version)
 LOG_FILE, NO_EGO_FILE = "rollout.npz", "no-ego.json"
@@ -90,35 +89,31 @@ class Rollout:
             return False
 
 
-def nominal_rollout(scene: Scene, progress: bool = False) -> Rollout:
+def sumo_rollout(scene: Scene, progress: bool = False) -> Rollout:
     """Run the scene with SUMO driving everyone (the ego too) for its duration (none where the network cannot
     host the scene: the stress job is skipped with why)."""
+    from .closed_loop import RunSetup, drive
+
     if scene.unfit:
         return Rollout(None, scene.unfit)
+    setup = RunSetup(SceneWorld(scene), planner=None, progress=progress, desc="sumo rollout")
     with tempfile.TemporaryDirectory() as tmp:
-        session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
         try:
-            try:
-                ego = insert_ego(session, scene, external=False)
-            except RuntimeError as err:  # no gap for the ego in this seed's traffic
-                return Rollout(None, str(err))
-            loop = ClosedLoop(session, scene.lanemap, ego, None, None, scene.route_lanes, scene.route_edges,
-                              LoopConfig(duration=scene.scenario.duration, progress=progress, desc="nominal"))
-            return Rollout(loop.run().log)
-        finally:
-            session.close()
+            return Rollout(drive(setup, work_dir=Path(tmp)).loop.log)
+        except EgoNotInserted as err:  # no gap for the ego in this seed's traffic
+            return Rollout(None, str(err))
 
 
 def cached_expert_path(scene: Scene, progress: bool = False) -> np.ndarray:
-    """The expert path for single runs (`sumo-bridge run`), cached on disk by the scene's configuration."""
+    """The expert path for single runs (`sumo-bridge run`), cached on disk by the scene's content (Scene.key)."""
     from networks.cache import cache_root
 
-    path = cache_root() / "experts" / f"{scene.scenario.key()}-v{ROLLOUT_VERSION}.npy"
+    path = cache_root() / "experts" / f"{scene.key()}-v{ROLLOUT_VERSION}.npy"
     if path.is_file():
         xy = _cached_path(path)
         if xy is not None:
             return xy
-    rollout = nominal_rollout(scene, progress)
+    rollout = sumo_rollout(scene, progress)
     if rollout.log is None:
         raise RuntimeError(rollout.reason)
     xy = rollout.expert_path()

@@ -1,6 +1,9 @@
 """Setting a scene up in SUMO: network, route, demand, session, the ego's start."""
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -9,11 +12,11 @@ import numpy as np
 from networks.errors import UserError
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import (RouteChoice, check_route, choose_route, edge_lane_indices, edge_sizes,
+from networks.routes import (RouteChoice, check_route, choose_route, edge_sizes,
                              first_route_signal, merges, route_lanes, side_flows)
-from sumo_bridge.demand import EGO_TYPE, Demand, EgoStart, write_route_file
+from sumo_bridge.demand import EGO_TYPE, EgoStart, free_speed, route_demand, write_route_file
 from sumo_bridge.external import ExternalVehicle
-from sumo_bridge.session import SessionConfig, SumoSession
+from sumo_bridge.session import SessionConfig, SumoError, SumoSession
 from sumo_bridge.signal_timing import green_in
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 from sumo_bridge.vehicle import VehicleParams
@@ -21,6 +24,10 @@ from sumo_bridge.vehicle import VehicleParams
 from .nominal import NominalScenario
 
 EGO_ID = "ego"
+
+
+class EgoNotInserted(SumoError, RuntimeError):
+    """SUMO found no gap to insert the ego in this seed's traffic (a scene without a run, not a failure)."""
 
 
 @dataclass
@@ -39,6 +46,16 @@ class Scene:
     route_reason: str = ""  # why this main route (result.json records it)
     unfit: str | None = None  # why the network cannot host the scene (no on-ramp for ego_before_merge), or None
     ego_light: tuple[str, int] | None = None  # (light, link) that ego_green_after times, or None
+
+    def key(self) -> str:
+        """The scene's identity by content: its configuration with the network and route files as their
+        sha256 (an edited .net.xml or a regenerated preset is another scene), for every cache of its runs."""
+        from networks.digests import file_sha256, net_digest
+
+        doc = {**self.scenario.to_dict(), "network": net_digest(self.net_path)}
+        if self.scenario.routes is not None:
+            doc["routes"] = [file_sha256(f) for f in self.scenario.routes.split(",")]
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
@@ -156,20 +173,17 @@ def _side_sources(scene: Scene, vph: float) -> list[tuple[list[str], float]]:
 
 def write_demand(scene: Scene, path: Path) -> Path:
     lm, scn = scene.lanemap, scene.scenario
-    lengths, counts = edge_sizes(lm, scene.route_edges)
+    lengths, _ = edge_sizes(lm, scene.route_edges)
     start = sum(lengths[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
-    first = int(lm.lanes_of(scene.route_edges[0])[0])
-    speed = 0.8 * float(lm.speed_limit[first])
+    speed = free_speed(lm, scene.route_edges)
     density = scn.density if scn.flow is None else scn.flow / (3.6 * speed)
     if scn.routes is not None:  # the user's route file is the background: nothing generated beside the ego
         density = 0.0  # (side flows scale with it)
-    demand = Demand(route_edges=scene.route_edges, edge_lengths=lengths, edge_lanes=counts,
-                    edge_lane_index=edge_lane_indices(lm, scene.route_edges),
-                    speed=speed, density=density,
-                    keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
-                    extra_sources=_side_sources(scene, scn.side_traffic * density * speed * 3.6),
-                    ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
-                                 scene.ego_speed, depart=scn.warmup))
+    demand = dataclasses.replace(
+        route_demand(lm, scene.route_edges, density, _side_sources(scene, scn.side_traffic * density * speed * 3.6)),
+        keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
+        ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
+                     scene.ego_speed, depart=scn.warmup))
     return write_route_file(path, demand, scn.traffic_model, scn.seed, scene.params, scn.model_overrides)
 
 
@@ -200,4 +214,70 @@ def insert_ego(session: SumoSession, scene: Scene, external: bool) -> ExternalVe
             if external:
                 ego.detach(EGO_ID)
             return ego
-    raise RuntimeError(f"SUMO could not insert the ego on {scene.ego_edge} lane {scene.ego_lane}")
+    raise EgoNotInserted(f"SUMO could not insert the ego on {scene.ego_edge} lane {scene.ego_lane}")
+
+
+@dataclass
+class SceneWorld:
+    """A scene of traffic as the closed loop's world (scenarios.closed_loop.World), prepared once.
+
+    `rollout`: the scene's SUMO-driven rollout where the caller has it (the batch engine, a stress job):
+    the expert comes from it; else from the single-run cache, keyed by the scene's content.
+    """
+
+    scene: Scene
+    rollout: object | None = None  # scenarios.rollout.Rollout
+    stop_on_collision: bool = False
+
+    @classmethod
+    def of(cls, scn: "NominalScenario | Scene", rollout: object | None = None) -> "SceneWorld":
+        return cls(scn if isinstance(scn, Scene) else prepare_scene(scn), rollout)
+
+    @property
+    def seed(self) -> int:
+        return self.scene.scenario.seed
+
+    @property
+    def duration(self) -> float:
+        return self.scene.scenario.duration
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.scene.warnings
+
+    @property
+    def lanemap(self) -> LaneMap:
+        return self.scene.lanemap
+
+    def start(self, external: bool, fcd_path: Path | None = None, gui: bool = False,
+              work_dir: Path | None = None):
+        from .closed_loop import Stage
+
+        scene = self.scene
+        if work_dir is None:
+            raise ValueError("a scene's run writes its demand: give the run a work directory")
+        session = start_session(scene, write_demand(scene, Path(work_dir) / "routes.rou.xml"), fcd_path=fcd_path,
+                                gui=gui)
+        try:
+            ego = insert_ego(session, scene, external=external)
+        except BaseException:
+            session.close()
+            raise
+        return Stage(session, ego, scene.lanemap, scene.net_path, scene.route_edges, scene.route_lanes, scene.params)
+
+    def expert(self, progress: bool) -> np.ndarray:
+        from .rollout import cached_expert_path
+
+        if self.rollout is not None:
+            return self.rollout.expert_path()
+        return cached_expert_path(self.scene, progress=progress)
+
+    def describe(self) -> dict:
+        scene = self.scene
+        return {"scenario": scene.scenario.to_dict(), "net_path": str(scene.net_path),
+                "route_edges": scene.route_edges, "route_reason": scene.route_reason,
+                "ego": {"edge": scene.ego_edge, "lane": scene.ego_lane, "pos": scene.ego_pos,
+                        "speed": scene.ego_speed}}
+
+    def label(self) -> str:
+        return self.scene.scenario.network

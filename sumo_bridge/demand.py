@@ -11,6 +11,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from networks.lanemap import LaneMap
+from networks.routes import edge_lane_indices, edge_sizes
+
 from .traffic_models import vtype_attributes
 from .vehicle import VehicleParams
 
@@ -42,6 +45,20 @@ class Demand:
     ego: EgoStart | None = None
     edge_lane_index: list[list[int]] = field(default_factory=list)  # their SUMO indices ([] : 0..edge_lanes-1;
     # a bicycle lane at index 0 of an OSM road makes them 1..n)
+
+
+def free_speed(lm: LaneMap, edges: list[str]) -> float:
+    """The typical free-flow speed of traffic entering `edges`: 80 % of the first lane's limit, m/s."""
+    return 0.8 * float(lm.speed_limit[lm.lanes_of(edges[0])[0]])
+
+
+def route_demand(lm: LaneMap, edges: list[str], density: float,
+                 extra_sources: list[tuple[list[str], float]] = ()) -> Demand:
+    """The background along `edges` at `density` (vehicles/km/lane), pre-filled and fed at q = k v, plus
+    `extra_sources`; scenes add the ego and its clear gap to it, recordings use it as it is."""
+    lengths, counts = edge_sizes(lm, edges)
+    return Demand(route_edges=list(edges), edge_lengths=lengths, edge_lanes=counts, speed=free_speed(lm, edges),
+                  density=density, extra_sources=list(extra_sources), edge_lane_index=edge_lane_indices(lm, edges))
 
 
 def _attrs(d: dict[str, str]) -> str:

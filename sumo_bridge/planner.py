@@ -1,7 +1,7 @@
 """The Planner protocol: the bridge calls planners through it and never imports a concrete one."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -15,6 +15,24 @@ from .vehicle import VehicleParams
 
 PLAN_HORIZON_S = 8.0
 DEFAULT_PLAN_TIMEOUT_S = 30.0  # wall-clock budget of one reset() or plan() (sumo_bridge.guard)
+ROLE_EGO, ROLE_ADVERSARY = "ego", "adversary"  # the model-driven roles of a run
+_ROLE_STREAMS = {ROLE_ADVERSARY: 1}
+
+
+def role_seed(seed: int, role: str) -> int:
+    """The seed of `role`'s own random stream in a run of seed `seed`.
+
+    One run seed feeds every model in it; without a stream per role the ego and its adversary, when they are
+    the same model, would draw identical initial noise and so be coupled. The ego keeps the run's seed (a
+    run without an adversary is unchanged by there being roles); every other role draws from numpy's
+    SeedSequence spawned on (seed, role), statistically independent of the ego's and of each other.
+    """
+    if role == ROLE_EGO:
+        return int(seed)
+    if role not in _ROLE_STREAMS:
+        raise ValueError(f"unknown planner role {role!r}; known: {ROLE_EGO}, {', '.join(_ROLE_STREAMS)}")
+    sequence = np.random.SeedSequence(int(seed), spawn_key=(_ROLE_STREAMS[role],))
+    return int(sequence.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))  # < 2^63: any generator takes it
 
 
 class RunAbort(BaseException):
@@ -34,7 +52,14 @@ class PlannerContext:
     route_lanes: np.ndarray  # lane indices (LaneMap) of every lane on the route, junction lanes included
     dt: float
     vehicle: VehicleParams
-    seed: int
+    seed: int  # the run's seed until for_role gives each model its own stream
+    role: str = "run"
+
+    def for_role(self, role: str) -> "PlannerContext":
+        """This context for the planner that drives `role`, with that role's own seed (role_seed)."""
+        if self.role != "run":
+            raise ValueError(f"for_role({role!r}) on a context already for {self.role!r}: derive from the run's")
+        return replace(self, seed=role_seed(self.seed, role), role=role)
 
 
 @runtime_checkable

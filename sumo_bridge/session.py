@@ -21,6 +21,14 @@ from .vehicle import front_to_center, sumo_angle_to_yaw
 GHOST_PREFIX = "ghost."
 
 
+
+class SumoError(Exception):
+    """SUMO itself failed (the batch files such a failure under "sumo", whatever the message says)."""
+
+
+class SumoStartError(SumoError, UserError):
+    """SUMO refused to start on the given network or route files: bad input, one line."""
+
 @dataclass
 class SessionConfig:
     net_path: Path
@@ -81,7 +89,8 @@ class SumoSession:
         try:
             self.api.start(self.config.command_line())
         except Exception as err:  # SUMO reports bad networks/routes here
-            raise UserError(f"SUMO could not start on {self.config.net_path}: {str(err).strip().splitlines()[-1]}")
+            raise SumoStartError(f"SUMO could not start on {self.config.net_path}: "
+                                 f"{str(err).strip().splitlines()[-1]}") from None
         self.running = True
 
     def close(self) -> None:

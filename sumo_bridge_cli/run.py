@@ -55,8 +55,9 @@ def add_parser(sub) -> None:
 
 def execute(args) -> int:
     from scenarios.nominal import NominalScenario
+    from scenarios.closed_loop import RunSetup, run
     from scenarios.report import score_table
-    from scenarios.runner import run_nominal
+    from scenarios.scene import SceneWorld
 
     from .args import demand
 
@@ -77,8 +78,9 @@ def execute(args) -> int:
     if args.scenario is not None:
         return run_scenario_file(args)
     writable_dir(args.out)
-    outcome = run_nominal(scn, planner=args.planner, out=args.out, progress=not args.quiet, gui=args.gui,
-                          guidance=args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout)
+    setup = RunSetup(SceneWorld.of(scn), args.planner, args.guidance, plan_timeout=args.plan_timeout,
+                     timeout=args.timeout, progress=not args.quiet, gui=args.gui)
+    outcome = run(setup, args.out)
     print(score_table(outcome.result))
     print(f"run directory: {outcome.run_dir}")
     if outcome.result["end_reason"] == "timeout":
@@ -89,14 +91,16 @@ def execute(args) -> int:
 
 def run_scenario_file(args) -> int:
     """`run --scenario`: the .xosc's road and script, the ego under --planner (scenarios.openscenario.replay)."""
-    from scenarios.openscenario.replay import run_scenario
+    from scenarios.closed_loop import RunSetup, run
+    from scenarios.openscenario.replay import ScriptWorld
     from scenarios.report import score_table
 
     if args.gui or args.routes is not None:
         raise UserError(f"--scenario: {'--gui' if args.gui else '--routes'} does not apply to a scenario replay")
     writable_dir(args.out)
-    outcome = run_scenario(args.scenario, planner=args.planner, out=args.out, progress=not args.quiet,
-                           guidance=args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout)
+    setup = RunSetup(ScriptWorld.of(args.scenario), args.planner, args.guidance, plan_timeout=args.plan_timeout,
+                     timeout=args.timeout, progress=not args.quiet, desc="scenario")
+    outcome = run(setup, args.out)
     print(score_table(outcome.result))
     print(f"run directory: {outcome.run_dir}")
     return 0

@@ -11,7 +11,7 @@ from networks.errors import UserError
 
 from scenarios.batch import BatchOptions, ResultStore, load_grid, plan, run_batch
 from scenarios.metrics import METRICS_VERSION
-from scenarios.rollout import nominal_rollout
+from scenarios.rollout import sumo_rollout
 from scenarios.scene import insert_ego, prepare_scene, start_session, write_demand
 from scenarios.stress.runner import choose, select
 from scenarios.stress.spec import library_names, load_scenario
@@ -85,7 +85,7 @@ def test_mixed_grid_runs_every_job_once_with_a_skipped_row(mixed):
     assert all(r["versions"]["metrics"] == str(METRICS_VERSION) for r in rows)
 
 
-def test_nominal_rollout_once_per_scene_key_across_workers_and_a_resume(mixed):
+def test_sumo_rollout_once_per_scene_key_across_workers_and_a_resume(mixed):
     tmp, grid, summary, rows, scenes = mixed
     keys = {p.scene_key for p in plan(grid)}
     assert summary.rollouts == len(keys) == 4 and set(scenes) == keys
@@ -163,7 +163,7 @@ def test_adversary_from_the_shared_rollout_equals_the_probe(name):
     for seed in range(5):
         scn = load_scenario(name).with_seed(seed).with_duration(0.1)
         scene = prepare_scene(scn.scene)
-        assert select(scn, scene, nominal_rollout(scene)).to_dict() == _probe(scn).to_dict(), (name, seed)
+        assert select(scn, scene, sumo_rollout(scene)).to_dict() == _probe(scn).to_dict(), (name, seed)
 
 
 def test_an_adversary_that_cannot_load_fails_its_job_with_kind_adversary(tmp_path):

@@ -17,17 +17,18 @@ from scenarios.stress.spec import load_scenario
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
 PINNED = {
-    # re-pinned for the shipped weights of the junction fine-tunes (docs/model.md): session 12's (before it
-    # 98.26666267115615, 97.85028257629065, ...) and session 13's (before it 99.12050877324074, 99.08025451742401,
-    # ...); with the weights before each, the code of that session gives the values pinned before it (checked then)
-    "no_adv_score": 99.92929649171487, "adv_score": 99.92629398041201,
-    "ego_end": [543.9760919218521, -5.223901494897803, 25.01030523314954],
-    "adv_end": [559.782477735029, -7.379882695350935, 28.57960132101267],
+    # the No-Adv values are those pinned before each role got its own random stream (PlannerContext.for_role);
+    # the Adv values moved with it on purpose: the adversary no longer draws the ego's initial noise (was Adv
+    # score 99.92629398041201, adv_end [559.782477735029, -7.379882695350935, 28.57960132101267], adv_plan_sum
+    # 1035068.5803876119); with the adversary on the ego's seed this code gives the values pinned before it
+    "no_adv_score": 99.92929649171487, "adv_score": 99.92709693667727,
+    "ego_end": [543.9772911961908, -5.2224619839701845, 24.96724331120789],
+    "adv_end": [559.3854663936849, -7.394928390199952, 28.166823232919214],
     "noadv_ego_end": [543.980576393688, -5.23195761698474],
     # the plan sums changed once, by the one plan layout of the run log (box centres from t = 0; the ego's were
     # rear-axle, the adversary's lacked t = 0); see test_closed_loop.test_run_directory_contents and
     # test_stress.test_cut_in_moves_the_adversary_into_the_ego_lane
-    "adv_plan_sum": 1035068.5803876119, "ego_plan_sum": 994888.1831009474, "bg_sum": 2672958.5093499506,
+    "adv_plan_sum": 1032369.0197741935, "ego_plan_sum": 994902.9650944492, "bg_sum": 2672955.8122743336,
 }
 
 

@@ -12,7 +12,8 @@ import pytest
 
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from scenarios.openscenario.replay import run_scenario
+from scenarios.closed_loop import RunSetup, run
+from scenarios.openscenario.replay import ScriptWorld
 from scenarios.openscenario.road import import_xodr, write_xodr
 from scenarios.openscenario.schema import ODR_XSD, OSC_XSD, schema_errors
 from scenarios.openscenario.batch import stored_adv_runs
@@ -85,7 +86,7 @@ def test_road_xodr_validates_and_reimports_with_the_same_lanes(exported, adv_run
 
 @pytest.mark.slow
 def test_round_trip_reproduces_the_adversary_and_the_ego(exported, adv_run, tmp_path):
-    out = run_scenario(exported / "scenario.xosc", "idm", tmp_path, progress=False)
+    out = run(RunSetup(ScriptWorld.of(exported / "scenario.xosc"), "idm", progress=False), tmp_path)
     orig = RunLog.load(adv_run / "runlog.npz")
     new = out.log
     assert new.num_steps == orig.num_steps

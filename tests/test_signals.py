@@ -8,7 +8,8 @@ from networks.lanemap import LaneMap
 from networks.presets import resolve_network
 from networks.signals import GREEN, RED, UNKNOWN, YELLOW, signal_codes
 from scenarios.nominal import NominalScenario
-from scenarios.runner import run_nominal
+from scenarios.closed_loop import RunSetup, run
+from scenarios.scene import SceneWorld
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.observation import ObservationBuilder
 from sumo_bridge.runlog import RunLog
@@ -96,7 +97,7 @@ def _red_light_run(tmp_path, planner: str):
         box["agent"] = _RedEverywhere(session, builder, scene.route_lanes, keep_step=60)
         return (box["agent"],)
 
-    res = run_nominal(scn, planner=planner, out=tmp_path, progress=False, agents=agents)
+    res = run(RunSetup(SceneWorld.of(scn), planner, agents=agents, progress=False), tmp_path)
     return res, box["agent"]
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from networks.lanemap import LaneMap
-from scenarios.rollout import nominal_rollout
+from scenarios.rollout import sumo_rollout
 from scenarios.scene import prepare_scene
 from scenarios.stress.runner import run_scene, select
 from scenarios.stress.spec import load_scenario
@@ -81,11 +81,11 @@ def test_same_seed_same_result(tmp_path):
 def test_selection_is_made_before_the_planner_and_skips_without_candidate():
     scn = load_scenario("lead-brake-straight").with_duration(0.5)
     scene = prepare_scene(scn.scene)
-    sel = select(scn, scene, nominal_rollout(scene))
+    sel = select(scn, scene, sumo_rollout(scene))
     assert sel.vehicle is not None and sel.rule == "lead_brake"
     empty = dataclasses.replace(scn, scene=dataclasses.replace(scn.scene, density=0.0))
     scene = prepare_scene(empty.scene)
-    none = select(empty, scene, nominal_rollout(scene))
+    none = select(empty, scene, sumo_rollout(scene))
     assert none.vehicle is None and none.reason
 
 

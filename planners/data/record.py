@@ -11,8 +11,8 @@ from networks.highway import HighwayParams
 from networks.urban import UrbanGridParams
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from networks.routes import edge_lane_indices, edge_sizes, main_route, route_lanes, side_flows
-from sumo_bridge.demand import Demand, write_route_file
+from networks.routes import main_route, route_lanes, side_flows
+from sumo_bridge.demand import free_speed, route_demand, write_route_file
 from sumo_bridge.history import AgentHistory
 from sumo_bridge.session import SessionConfig, SumoSession
 
@@ -40,11 +40,8 @@ def record(spec: SimSpec, warmup_s: float, record_s: float, dt: float = 0.1) -> 
     lm = LaneMap.from_net(net)
     rng = np.random.default_rng(spec.seed)
     main = main_route(lm)
-    lengths, counts = edge_sizes(lm, main)
-    speed = 0.8 * float(lm.speed_limit[lm.lanes_of(main[0])[0]])
-    demand = Demand(route_edges=main, edge_lengths=lengths, edge_lanes=counts, speed=speed, density=spec.density,
-                    edge_lane_index=edge_lane_indices(lm, main),
-                    extra_sources=side_flows(lm, main, spec.density * speed * 3.6 * 0.5, rng))
+    side = side_flows(lm, main, spec.density * free_speed(lm, main) * 3.6 * 0.5, rng)
+    demand = route_demand(lm, main, spec.density, side)
     history = AgentHistory(dt, num_signals=len(lm.signals))
     routes: dict[str, np.ndarray] = {}
     by_route: dict[tuple[str, ...], np.ndarray] = {}

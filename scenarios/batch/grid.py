@@ -24,13 +24,13 @@ bad grid fails with one line before any run starts.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from networks.digests import file_sha256
 from networks.errors import UserError
 from networks.files import read_text, reading
 from networks.bounds import TIMEOUT_S, Bound
@@ -40,7 +40,6 @@ from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
 
 from scenarios.rollout import ROLLOUT_VERSION
 
-from .identity import file_sha256
 from .netspec import NetworkSpec, PreparedNetwork, parse_networks
 from .registry import NOMINAL_TIMEOUT, factor_names, normalise, scenario_kinds, scene_params
 from .traffic import TrafficSpec, parse_traffic_models
@@ -100,7 +99,7 @@ class RunSpec:
         """The params as the hash sees them: route files by their content, not where they lie."""
         if not self.params.get("routes"):
             return self.params
-        from networks.sumocfg import routes_digest
+        from networks.digests import routes_digest
 
         return {**self.params, "routes": f"sha256:{routes_digest(self.params['routes'])}"}
 
@@ -242,26 +241,14 @@ def _names(grid: dict, key: str, default: str) -> list[str]:
 
 
 def check_planner(where: str, spec: str) -> None:
-    """Built-in name or an importable `package.module:Class` (constructed only in the workers)."""
-    from planners.registry import BUILTIN, is_guidable, split_weights
+    """The registry's one parse of a planner spec (constructed only in the workers), errors named by `where`."""
+    from planners.registry import PlannerSpecError, parse_planner
 
-    if spec in BUILTIN:
-        return
-    if is_guidable(spec):
-        try:
-            split_weights(spec)
-        except UserError as err:
-            raise fail(where, str(err).partition(": ")[2]) from None
-        return
-    if ":" not in spec:
-        raise fail(where, f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
-    module_name, _, cls_name = spec.partition(":")
     try:
-        module = importlib.import_module(module_name)
-    except Exception as err:
-        raise fail(where, f"cannot import planner module {module_name!r}: {err}") from None
-    if not hasattr(module, cls_name):
-        raise fail(where, f"module {module_name!r} has no class {cls_name!r}")
+        parse_planner(spec)
+    except PlannerSpecError as err:
+        message = str(err)
+        raise fail(where, message.partition(": ")[2] if message.startswith("planner ") else message) from None
 
 
 def _seeds(raw: Any, max_runs: int = MAX_RUNS) -> list[int]:

@@ -5,10 +5,8 @@ same duration because the scenario kind normalises numbers before the configurat
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
-from pathlib import Path
 
 
 def canonical(config: dict) -> str:
@@ -17,19 +15,3 @@ def canonical(config: dict) -> str:
 
 def config_hash(config: dict) -> str:
     return hashlib.sha256(canonical(config).encode()).hexdigest()
-
-
-def file_sha256(path: str | Path) -> str:
-    """sha256 of a file's content (weights): hashed once per process for each size and modification time."""
-    p = Path(path)
-    st = p.stat()
-    return _sha256(str(p.resolve()), st.st_size, st.st_mtime_ns)
-
-
-@functools.lru_cache(maxsize=64)
-def _sha256(path: str, size: int, mtime_ns: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()

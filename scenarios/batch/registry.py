@@ -79,17 +79,18 @@ def scene_params(params: dict) -> dict:
     return {**d, **params}
 
 
-def _run_nominal(params: dict, traffic: dict, net_path: Path, planner: str, out: Path, rollout,
+def _run_plain(params: dict, traffic: dict, net_path: Path, planner: str, out: Path, rollout,
                  guidance: str | None, plan_timeout: float | None = None) -> JobOutcome:
-    from scenarios.runner import run_nominal
+    from scenarios.closed_loop import RunSetup, run
+    from scenarios.scene import SceneWorld
 
     from .task import summarise
 
     if rollout.log is None:  # the same seed's traffic leaves the ego no gap in this run either
         raise RuntimeError(rollout.reason)
     limit = {} if plan_timeout is None else {"plan_timeout": plan_timeout}
-    outcome = run_nominal(scene_of(params, traffic, net_path), planner=planner, out=out, progress=False,
-                          guidance=guidance, rollout=rollout, **limit)
+    world = SceneWorld.of(scene_of(params, traffic, net_path), rollout)
+    outcome = run(RunSetup(world, planner, guidance, progress=False, **limit), out)
     return JobOutcome(outcome.run_dir, summarise(outcome.result), outcome.result.get("versions", {}))
 
 
@@ -168,7 +169,7 @@ STRESS_ONLY = {"warmup": _bounded("warmup"), "side_traffic": _bounded("side_traf
 def nominal_kind() -> ScenarioKind:
     from scenarios.nominal import NominalScenario
 
-    return ScenarioKind(NOMINAL, _params(NominalScenario()), _run_nominal)
+    return ScenarioKind(NOMINAL, _params(NominalScenario()), _run_plain)
 
 
 def stress_kind(scn) -> ScenarioKind:

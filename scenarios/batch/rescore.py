@@ -22,7 +22,7 @@ from ..metrics import METRICS_VERSION, score_run
 from ..nominal import NominalScenario
 from ..rollout import Rollout, cached_expert_path
 from ..rundir import write_result
-from ..runner import RunOutcome
+from ..closed_loop import RunOutcome
 from .driver import SCENES_DIR
 from .grid import scene_config
 from .identity import config_hash

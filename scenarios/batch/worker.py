@@ -25,7 +25,7 @@ from .task import SCENE, RunRecord, RunTask
 HARD_TIMEOUT_GRACE_S = 15.0  # the engines kill a worker this long after the soft timeout
 # imported once per worker before its first task (the local pool's forkserver, Ray's worker set-up hook).
 # Not torch: with torch imported in the forkserver, two forked workers ran stress jobs ~25 % slower.
-PRELOAD = ["scenarios.batch.worker", "scenarios.runner", "planners.idm"]
+PRELOAD = ["scenarios.batch.worker", "scenarios.closed_loop", "planners.idm"]
 
 
 def preload() -> None:
@@ -82,14 +82,15 @@ def _frames(exc: BaseException):
 
 
 def classify(exc: BaseException, planner: str) -> str:
-    """sumo, planner, adversary, timeout or error: who failed, from where the exception came."""
+    """sumo, planner, adversary, timeout or error: who failed, by the exception's type and where it came from."""
+    from planners.registry import PlannerSpecError
+    from sumo_bridge.session import SumoError
+
     if isinstance(exc, RunTimeout):
         return "timeout"
-    text = str(exc)
-    if text.startswith(("cannot import planner", "cannot construct planner", "unknown planner")) or (
-            text.startswith("planner ") and "needs reset" in text):
+    if isinstance(exc, PlannerSpecError):
         return "planner"
-    if text.startswith("SUMO") or type(exc).__module__.startswith(("libsumo", "traci")):
+    if isinstance(exc, SumoError) or type(exc).__module__.startswith(("libsumo", "traci")):
         return "sumo"
     if any(_adversary_frame(fs) for fs in _frames(exc)):
         return "adversary"
@@ -158,12 +159,12 @@ def execute(task: RunTask, net_path: Path, run_dir: Path, scene_dir: Path | None
 
 
 def _rollout(task: RunTask, net_path: Path, out: Path) -> JobOutcome:
-    from scenarios.rollout import nominal_rollout
+    from scenarios.rollout import sumo_rollout
     from scenarios.rundir import versions
     from scenarios.scene import prepare_scene
 
     scene = prepare_scene(scene_of(task.params, task.traffic, net_path))
-    rollout = nominal_rollout(scene)
+    rollout = sumo_rollout(scene)
     rollout.save(out)
     steps = rollout.log.num_steps if rollout.log is not None else 0
     return JobOutcome(out, {"steps": steps, "reason": rollout.reason, "warnings": scene.warnings}, versions())

@@ -10,8 +10,7 @@ fcd.xml, the sumo-gui replay), scored without an expert path (progress is then f
 """
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,22 +18,14 @@ import numpy as np
 from networks.errors import UserError
 from networks.lanemap import LaneMap
 from networks.routes import edge_graph, route_lanes
-from planners.registry import load_planner
 from sumo_bridge.controlled import params_for_size
-from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.external import ExternalVehicle, Pose, detach, place
-from sumo_bridge.guard import GuardedPlanner
 from sumo_bridge.history import AgentHistory
-from sumo_bridge.observation import ObservationBuilder, ObservationConfig
-from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, PlannerContext, planner_observation_config
 from sumo_bridge.session import SessionConfig, SumoSession
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.vehicle import VehicleParams
 
-from ..metrics import score_run
-from ..replay import write_replay
-from ..rundir import make_run_dir, versions, write_result
-from ..runner import RunOutcome, _slug
+from ..closed_loop import Stage
 from ..scene import EGO_ID
 from .motion import ScriptedMotion
 from .road import import_xodr
@@ -214,66 +205,71 @@ def _types(api, prep: Prepared) -> None:
     t.setWidth(EGO_TYPE, prep.params.width)
 
 
-def run_scenario(path: str | Path, planner: str = "idm", out: str | Path = "runs", progress: bool = True,
-                 guidance: str | None = None, plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S,
-                 timeout: float | None = None, stamp: bool = True, name: str | None = None) -> RunOutcome:
-    """Closed-loop run of `planner` as the file's ego; writes OUT/<run-id>/ as `sumo-bridge run` does."""
-    wall = time.perf_counter()
-    prep = prepare(path)
-    agent = GuardedPlanner(load_planner(planner, guidance), plan_timeout)
-    script = prep.script
-    seed = int(float(script.parameters.get("Seed", 0) or 0))
-    duration = script.duration if script.duration is not None else DEFAULT_DURATION_S
-    run = make_run_dir(out, name or f"{_slug(planner)}-{_slug(Path(path).stem)}", stamp=stamp)
-    session = SumoSession(SessionConfig(net_path=prep.net, seed=seed, fcd_path=run / "fcd.xml"))
-    session.start()
-    try:
-        api, lm, dt = session.api, prep.lanemap, session.config.step_length
-        _types(api, prep)
-        api.route.add("scenario.route.ego", prep.route_edges)
-        ego = ExternalVehicle(api, EGO_ID, "scenario.route.ego", EGO_TYPE, prep.params, lm)
-        x, y, h, v = prep.start
-        api.vehicle.add(EGO_ID, "scenario.route.ego", typeID=EGO_TYPE, depart="now", departSpeed=f"{v:.4f}")
-        ego.detach(EGO_ID)
-        traffic = ScriptedTraffic(session, prep, dt)
-        place(api, EGO_ID, Pose(x, y, h, v), prep.params.length)
-        traffic.move(0.0)
-        session.step()  # everyone at their t = 0 pose for the loop's first read
-        route = route_lanes(lm, prep.route_edges)
-        context = PlannerContext(net_path=prep.net, lanemap=lm, route_edges=prep.route_edges, route_lanes=route,
-                                 dt=dt, vehicle=prep.params, seed=seed)
-        agent.reset(context)
-        builder = ObservationBuilder(lm, planner_observation_config(agent, ObservationConfig()), ego_params=prep.params)
-        loop = ClosedLoop(session, lm, ego, agent, builder, route, prep.route_edges,
-                          LoopConfig(duration=duration, stop_on_collision=script.stop_on_collision,
-                                     timeout_s=timeout, progress=progress, desc="scenario"),
-                          agents=(traffic,))
-        outcome = loop.run()
-    finally:
-        agent.close()
-        session.close()
-    outcome.log.save(run / "runlog.npz")
-    metrics = score_run(outcome.log, lm, None)
-    result = {
-        "run_id": run.name,
-        "config": {"scenario": {"network": str(script.road), "file": str(Path(path).resolve()), "seed": seed,
-                                "duration": duration},
-                   "road": str(script.road), "planner": planner,
-                   "net_path": str(prep.net), "net_offset": list(prep.offset), "route_edges": prep.route_edges,
-                   "step_length": dt, "seed": seed, "duration": duration,
-                   "stop_on_collision": script.stop_on_collision, "guidance": guidance,
-                   "plan_timeout_s": agent.guard.budget_s, "timeout_s": timeout, "ego_entity": script.ego},
-        "versions": versions(),
-        "end_reason": outcome.end_reason,
-        "duration_s": float(outcome.log.t[-1]) if len(outcome.log.t) else 0.0,
-        "num_vehicles": int(len(outcome.log.agent_ids)),
-        "warnings": [],
-        "metrics": metrics,
-        "planner_faults": sum(e["kind"] in ("planner_fault", "planner_timeout") for e in outcome.events),
-        "events": outcome.events,
-        "timings_ms_per_step": outcome.timings.per_step_ms(),
-        "wall_time_s": time.perf_counter() - wall,
-    }
-    write_result(run, result)
-    write_replay(run)
-    return RunOutcome(run, result, outcome.log)
+@dataclass
+class ScriptWorld:
+    """An OpenSCENARIO file as the closed loop's world (scenarios.closed_loop.World): its road, the ego at its
+    initial pose and speed, the scripted vehicles as an agent; no expert (progress is flagged unavailable)."""
+
+    prep: Prepared
+    file: Path
+    warnings: list[str] = field(default_factory=list)
+
+    @classmethod
+    def of(cls, path: str | Path) -> "ScriptWorld":
+        return cls(prepare(path), Path(path).resolve())
+
+    @property
+    def seed(self) -> int:
+        return int(float(self.prep.script.parameters.get("Seed", 0) or 0))
+
+    @property
+    def duration(self) -> float:
+        d = self.prep.script.duration
+        return d if d is not None else DEFAULT_DURATION_S
+
+    @property
+    def stop_on_collision(self) -> bool:
+        return self.prep.script.stop_on_collision
+
+    @property
+    def lanemap(self) -> LaneMap:
+        return self.prep.lanemap
+
+    def start(self, external: bool, fcd_path: Path | None = None, gui: bool = False,
+              work_dir: Path | None = None) -> Stage:
+        prep = self.prep
+        if not external or gui:
+            raise ValueError("a scenario replay runs headless with a planner driving the ego")
+        session = SumoSession(SessionConfig(net_path=prep.net, seed=self.seed, fcd_path=fcd_path))
+        session.start()
+        try:
+            api, lm, dt = session.api, prep.lanemap, session.config.step_length
+            _types(api, prep)
+            api.route.add("scenario.route.ego", prep.route_edges)
+            ego = ExternalVehicle(api, EGO_ID, "scenario.route.ego", EGO_TYPE, prep.params, lm)
+            x, y, h, v = prep.start
+            api.vehicle.add(EGO_ID, "scenario.route.ego", typeID=EGO_TYPE, depart="now", departSpeed=f"{v:.4f}")
+            ego.detach(EGO_ID)
+            traffic = ScriptedTraffic(session, prep, dt)
+            place(api, EGO_ID, Pose(x, y, h, v), prep.params.length)
+            traffic.move(0.0)
+            session.step()  # everyone at their t = 0 pose for the loop's first read
+        except BaseException:
+            session.close()
+            raise
+        return Stage(session, ego, lm, prep.net, prep.route_edges, route_lanes(lm, prep.route_edges), prep.params,
+                     agents=(traffic,))
+
+    def expert(self, progress: bool) -> None:
+        return None
+
+    def describe(self) -> dict:
+        prep, script = self.prep, self.prep.script
+        return {"scenario": {"network": str(script.road), "file": str(self.file), "seed": self.seed,
+                             "duration": self.duration},
+                "road": str(script.road), "net_path": str(prep.net), "net_offset": list(prep.offset),
+                "route_edges": prep.route_edges, "seed": self.seed, "duration": self.duration,
+                "stop_on_collision": script.stop_on_collision, "ego_entity": script.ego}
+
+    def label(self) -> str:
+        return self.file.stem

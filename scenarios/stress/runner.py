@@ -12,15 +12,15 @@ import numpy as np
 
 from planners.diffusion.planner import shipped_weights
 from planners.guidance.planner import GuidedDiffusionPlanner
-from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, PlannerContext
+from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, ROLE_ADVERSARY as ADVERSARY_ROLE, PlannerContext
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
+from ..closed_loop import RunOutcome, RunSetup, Stage, run
 from ..metrics import (adversary_collisions, adversary_histograms, controlled_window, realism_deviation,
                        realism_floor, reference_histograms)
-from ..rollout import Rollout, nominal_rollout
+from ..rollout import Rollout, sumo_rollout
 from ..rundir import write_result
-from ..runner import RunOutcome, run_nominal
-from ..scene import EGO_ID, Scene, prepare_scene
+from ..scene import EGO_ID, Scene, SceneWorld, prepare_scene
 from .adversary import Adversary
 from .background import ReplayedBackground
 from .mining import Selection, select_adversary
@@ -44,18 +44,19 @@ def choose(scn: StressScenario, states, scene: Scene) -> Selection:
 
 def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog | None,
                    plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S, crossing: tuple[float, float] | None = None):
-    """What run_nominal calls to add the adversary (when `vehicle`; `plan_timeout` s per model call; `crossing`:
-    an intersection adversary's conflict point, released once the ego is past it) and, in replay mode, the
-    replayed background beside the ego (a fresh guidance spec per run: energies keep trigger state)."""
+    """What the run set-up calls to add the adversary (when `vehicle`; `plan_timeout` s per model call;
+    `crossing`: an intersection adversary's conflict point, released once the ego is past it) and, in replay
+    mode, the replayed background beside the ego (a fresh guidance spec per run: energies keep trigger state).
+    The adversary's model draws from its own random stream (PlannerContext.for_role), not the ego's."""
     a = scn.adversary
 
-    def make(session, scene: Scene, context: PlannerContext, builder) -> tuple:
+    def make(session, stage: Stage, context: PlannerContext, builder) -> tuple:
         agents: list = []
         if vehicle is not None:
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
-            agents.append(Adversary(session, scene.lanemap, vehicle, EGO_ID, model, context, builder, a.replan_every,
-                                    plan_timeout, a.lane_bound, crossing))
+            agents.append(Adversary(session, stage.lanemap, vehicle, EGO_ID, model, context.for_role(ADVERSARY_ROLE),
+                                    builder, a.replan_every, plan_timeout, a.lane_bound, crossing))
         if recording is not None:
             adversary = agents[0] if agents else None
             agents.append(ReplayedBackground(session, recording,
@@ -132,8 +133,8 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollo
     `plan_timeout`, `adversary_timeout`: seconds each call into the ego planner, into the adversary's model
     may take (sumo_bridge.guard).
     """
-    scene = prepare_scene(scn.scene)
-    rollout = rollout if rollout is not None else nominal_rollout(scene)
+    scene = prepare_scene(scn.scene)  # once per job: both runs and the selection share it
+    rollout = rollout if rollout is not None else sumo_rollout(scene)
     sel = select(scn, scene, rollout)
     label = planner_label(planner, guidance)
     record = {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed, "planner": label,
@@ -143,14 +144,17 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollo
         return record
     base = {"stress": {"scenario": scn.to_dict(), "selection": record["selection"], "background": scn.background}}
     recording = rollout.log if scn.background == "replay" else None
-    common = dict(progress=progress, guidance=guidance, rollout=rollout, stamp=False, plan_timeout=plan_timeout)
-    nominal = run_nominal(scn.scene, planner, out, name="no-adv", agents=agents_factory(scn, None, recording),
-                          extra={**base, "mode": "no-adv"}, **common)
+    world = SceneWorld(scene, rollout)
+    crossing = sel.details.get("crossing") if sel.rule == "intersection" else None
+
+    def setup(agents) -> RunSetup:
+        return RunSetup(world, planner, guidance, agents, plan_timeout, progress=progress)
+
+    nominal = run(setup(agents_factory(scn, None, recording)), out, name="no-adv", stamp=False,
+                  extra={**base, "mode": "no-adv"})
     record["no_adv"] = {"run": nominal.run_dir.name, **stress_metrics(nominal)}
-    adv = run_nominal(scn.scene, planner, out, name="adv",
-                      agents=agents_factory(scn, sel.vehicle, recording, adversary_timeout,
-                                            sel.details.get("crossing") if sel.rule == "intersection" else None),
-                      extra={**base, "mode": "adv"}, **common)
+    adv = run(setup(agents_factory(scn, sel.vehicle, recording, adversary_timeout, crossing)), out, name="adv",
+              stamp=False, extra={**base, "mode": "adv"})
     record["adv"] = {"run": adv.run_dir.name, **stress_metrics(adv, nominal.log)}
     record["versions"] = adv.result["versions"]
     adv.result["stress"]["metrics"] = record["adv"]
