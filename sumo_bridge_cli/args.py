@@ -81,16 +81,90 @@ def writable_file(path: str | Path, flag: str = "-o") -> Path:
     return p
 
 
+STOP_SIGNALS = ("SIGINT", "SIGTERM")  # what stops a command: a terminal's Ctrl-C, a scheduler's or kill's default
+_stopped_by: list[int] = []  # the stop signals that arrived during this command, in order
+_at_exit: list[bool] = []
+
+
 def install_signal_handlers() -> None:
-    """SIGTERM ends a command like Ctrl-C does: workers stopped, what is stored kept, exit 130."""
+    """SIGINT and SIGTERM end a command the same way: KeyboardInterrupt in the main thread, so workers are
+    stopped, what is stored is kept and the same command resumes; the exit code says which (`exit_code`).
+    The process exits only once its child processes are gone (`end_child_processes`, at exit).
+
+    Both handlers are installed whatever the process inherited. A shell starts the background jobs of a
+    script (`cmd &`, nohup, many CI runners and job schedulers) with SIGINT ignored, and Python keeps an
+    inherited SIG_IGN: such a batch would never see a SIGINT and would run to its end. Every command here
+    can be stopped and resumed, so an inherited SIG_IGN is not honoured; to keep a command out of reach of
+    a terminal's Ctrl-C, start it in its own session (setsid) instead."""
+    import atexit
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         return
+    _stopped_by.clear()
+    if not _at_exit:
+        atexit.register(end_child_processes)
+        _at_exit.append(True)
 
     def _interrupt(signum, frame):
+        _stopped_by.append(signum)
         raise KeyboardInterrupt
 
-    if hasattr(signal, "SIGTERM"):
-        signal.signal(signal.SIGTERM, _interrupt)
+    for name in STOP_SIGNALS:
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _interrupt)
+
+
+def exit_code() -> tuple[int, str]:
+    """(exit code, stderr line) of a command ended by KeyboardInterrupt: 143 after SIGTERM (128 + its number,
+    as shells report a process SIGTERM ended), else 130 (Ctrl-C, SIGINT)."""
+    import signal
+
+    if _stopped_by and _stopped_by[0] == getattr(signal, "SIGTERM", None):
+        return 128 + int(signal.SIGTERM), "sumo-bridge: terminated"
+    return 130, "sumo-bridge: interrupted"
+
+
+def end_child_processes(timeout_s: float = 10.0) -> None:
+    """Wait for every child process (killing any left after `timeout_s`), multiprocessing's forkserver and
+    resource tracker included: left alone they outlive the command by the time their interpreters take to shut
+    down, and whoever waits for the command would find its processes still running. Another Ctrl-C kills
+    what is left at once."""
+    import multiprocessing as mp
+    import os
+    import signal
+    import sys
+    import time
+
+    if "multiprocessing" not in sys.modules:
+        return
+    servers = [getattr(sys.modules.get(f"multiprocessing.{name}"), attr, None)
+               for name, attr in (("forkserver", "_forkserver"), ("resource_tracker", "_resource_tracker"))]
+    servers = [s for s in servers if s is not None]  # the tracker last: the forkserver and workers hold its pipe
+    children = mp.active_children()
+    try:
+        deadline = time.monotonic() + timeout_s
+        for child in children:
+            child.join(max(0.0, deadline - time.monotonic()))
+        for child in children:
+            if child.is_alive():
+                child.kill()
+                child.join(1.0)
+        for server in servers:
+            if getattr(server, "_forkserver_pid", getattr(server, "_pid", None)) is not None:
+                try:
+                    server._stop()  # closes the server's alive pipe and waits for it to exit (CPython 3.8+)
+                except (OSError, AttributeError):  # gone already, or another Python's internals
+                    pass
+    except KeyboardInterrupt:
+        for child in children:
+            if child.is_alive():
+                child.kill()
+        for server in servers:
+            pid = getattr(server, "_forkserver_pid", getattr(server, "_pid", None))
+            if pid is not None:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass

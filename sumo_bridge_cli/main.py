@@ -10,7 +10,7 @@ import sys
 
 from networks.errors import UserError
 
-from .args import Parser, install_signal_handlers
+from .args import Parser, exit_code, install_signal_handlers
 
 SUBCOMMANDS = ["stress", "run", "collect", "train", "render", "replay", "batch", "report", "convert-nuplan", "guidance-eval", "export"]
 
@@ -35,9 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as err:
         print(f"sumo-bridge: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("sumo-bridge: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM (sumo_bridge_cli.args.install_signal_handlers)
+        code, line = exit_code()
+        print(line, file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
-"""Ctrl-C (SIGINT) of `batch` mid-run, then the same command again: exit 130 with one line, no worker outlives
-its driver, every job ends up stored exactly once, no run directory stands without its record. (kill -9 of the
-driver, with stress jobs in the grid: tests/test_batch_resume.py; `stress` runs on the same engine.)"""
+"""Ctrl-C (SIGINT) or SIGTERM of `batch` mid-run, then the same command again: exit 130 (SIGTERM: 143) with one
+line, whether or not the process inherited SIGINT ignored; when the command returns none of its processes (workers,
+the forkserver) is left; every job ends up stored exactly once, no run directory stands without its record.
+(kill -9 of the driver, with stress jobs in the grid: tests/test_batch_resume.py; `stress` runs on the same engine.)"""
 from __future__ import annotations
 
 import os
@@ -14,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from scenarios.batch.store import done_count
-from tests.processes import assert_all_gone, descendants
+from tests.processes import assert_all_gone, default_signals, descendants, marked, marked_env
 
 pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
 
@@ -29,15 +30,29 @@ duration = 1
 """
 
 
-def start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "sumo_bridge_cli.main", *args], cwd=ROOT, env=os.environ.copy(),
-                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def start(*args: str, logs: Path, mark: str = "", ignore_sigint: bool = False) -> subprocess.Popen:
+    """The CLI in a session of its own, with the default SIGINT and SIGTERM dispositions whatever pytest
+    inherited (a background job of a script starts with SIGINT ignored, and a child keeps that), unless
+    ignore_sigint asks for that case. Its output goes to files, not pipes: a pipe stays open while any process
+    that inherited it lives, so reading it to its end would wait for the forkserver too; the test waits for the
+    command's own exit, as a shell or a scheduler does, and then looks for what is left."""
+    logs.mkdir(parents=True, exist_ok=True)
+    with open(logs / "stdout", "w") as out, open(logs / "stderr", "w") as err:
+        return subprocess.Popen([sys.executable, "-m", "sumo_bridge_cli.main", *args], cwd=ROOT,
+                                env=marked_env(mark), start_new_session=True,
+                                preexec_fn=default_signals(ignore_sigint=ignore_sigint), stdout=out, stderr=err)
+
+
+def finish(proc: subprocess.Popen, logs: Path, timeout: float) -> str:
+    """Wait for the command itself; its stderr."""
+    proc.wait(timeout=timeout)
+    return (logs / "stderr").read_text()
 
 
 def wait_for_a_finished_job(proc: subprocess.Popen, out: Path) -> set[int]:
     deadline = time.monotonic() + 120
     while done_count(out) < 1:
-        assert proc.poll() is None, f"ended before it could be interrupted: {proc.communicate()}"
+        assert proc.poll() is None, "ended before it could be interrupted"
         assert time.monotonic() < deadline, "no job finished within 120 s"
         time.sleep(0.05)
     kids = descendants(proc.pid)
@@ -59,26 +74,38 @@ def assert_every_dir_has_its_record(out: Path) -> None:
     assert dirs == recorded, (dirs, recorded)
 
 
-def test_ctrl_c_of_batch_stops_its_workers_and_a_resume_finishes_each_job_once(tmp_path):
+STOPS = {  # signal, SIGINT inherited ignored, exit code, the one stderr line
+    "ctrl-c": (signal.SIGINT, False, 130, "sumo-bridge: interrupted"),
+    "ctrl-c-with-sigint-inherited-ignored": (signal.SIGINT, True, 130, "sumo-bridge: interrupted"),
+    "sigterm": (signal.SIGTERM, False, 143, "sumo-bridge: terminated"),
+}
+
+
+@pytest.mark.parametrize("stop", list(STOPS))
+def test_ctrl_c_of_batch_stops_its_workers_and_a_resume_finishes_each_job_once(stop, tmp_path):
+    signum, ignored, code, line = STOPS[stop]
     grid = tmp_path / "grid.toml"
     grid.write_text(GRID)
     out = tmp_path / "out"
     cmd = ("batch", str(grid), "-o", str(out), "--workers", "1", "--quiet")
-    proc = start(*cmd)
+    mark = f"{tmp_path.name}-{stop}"
+    proc = start(*cmd, logs=tmp_path / "first", mark=mark, ignore_sigint=ignored)
     kids = wait_for_a_finished_job(proc, out)
-    os.kill(proc.pid, signal.SIGINT)  # the driver only, as a terminal's Ctrl-C reaches it (workers ignore it)
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
-    lines = [line for line in stderr.splitlines() if line.strip()]
-    assert lines == ["sumo-bridge: interrupted"], stderr
-    assert_all_gone(kids)
+    assert kids <= marked(mark)  # the forkserver and the worker carry the mark
+    os.kill(proc.pid, signum)  # the driver only, as a terminal's Ctrl-C reaches it (workers ignore it)
+    stderr = finish(proc, tmp_path / "first", 60)
+    assert_all_gone(marked(mark), within_s=0.0)  # at once: the command is over only when all its processes are
+    assert proc.returncode == code, stderr
+    lines = [text for text in stderr.splitlines() if text.strip()]
+    assert lines == [line], stderr
     first = rows(out)
     assert 1 <= len(first) < 4
     assert_every_dir_has_its_record(out)
 
-    proc = start(*cmd)
-    stdout, stderr = proc.communicate(timeout=180)
+    proc = start(*cmd, logs=tmp_path / "again", mark=mark)
+    stderr = finish(proc, tmp_path / "again", 180)
     assert proc.returncode == 0, stderr
+    assert_all_gone(marked(mark), within_s=0.0)
     final = rows(out)
     assert len(final) == 4 and len({h for h, _, _ in final}) == 4 and {s for _, s, _ in final} == {"done"}
     assert set(first) <= set(final)

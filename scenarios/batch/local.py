@@ -88,6 +88,7 @@ class LocalPool:
     def __init__(self, workers: int):
         self.workers = max(1, workers)
         self.ctx = _context()
+        self._started: list[_Slot] = []  # every worker of this run, stopped at its end whatever state it is in
 
     def _spawn(self) -> _Slot:
         parent, child = self.ctx.Pipe(duplex=True)
@@ -96,7 +97,9 @@ class LocalPool:
         proc.start()
         child.close()
         watch.close()
-        return _Slot(proc, parent, hold)
+        slot = _Slot(proc, parent, hold)
+        self._started.append(slot)
+        return slot
 
     def _ready(self, slots: list[_Slot]) -> list[_Slot]:
         """Wait for each worker's hello: one that dies first means no worker can start (fail the batch)."""
@@ -160,11 +163,13 @@ class LocalPool:
                     else:  # the worker exits after a failure by itself (or was killed at the hard timeout)
                         self._stop(slot)
                     queue.extend(on_record(rec) or ())
-        finally:
+        finally:  # an interrupt may come between any two lines above: stop every worker started, once
             for slot in idle:
                 self._stop(slot)
-            for slot in busy:
-                self._stop(slot, kill=True)
+            for slot in self._started:
+                if not slot.conn.closed:
+                    self._stop(slot, kill=True)
+            self._started.clear()
 
     def _collect(self, slot: _Slot) -> RunRecord | None:
         """The slot's record if its run is over: sent back, died, or past the hard timeout."""
