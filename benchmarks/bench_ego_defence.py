@@ -1,4 +1,4 @@
-"""Issue 19: does the same diffusion model, guided at planning time, defend the ego against its own adversary?
+"""Ego defence: does the same diffusion model, guided at planning time, defend the ego against its own adversary?
 
 Run: python benchmarks/bench_ego_defence.py [-o runs/bench-defence] [--planners diffusion-dit]
                                            [--strengths 1,3] [--kinds combined,cut_in,lead_brake] [--workers 2]
@@ -6,7 +6,7 @@ One batch per kind (the batch engine; resumable with the same -o): the unguided 
 each strength (its collision and TTC weights times s, written to OUT/guidance/) on the same scenes and seeds as
 benchmarks/bench_stress.py, with the same weights, adversary and metric code, in this invocation. Prints the
 Table 2 rows per kind, what guidance buys and costs per strength (ego at fault, TTC, comfort, progress, plan
-latency from the runs' own timings), the issue's targets, and a one-process latency check (both planners
+latency from the runs' own timings), the defence targets, and a one-process latency check (both planners
 planning the same observations in this process).
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Guided sampling speed (issue 15): the adversary's plan against the ego's, exact against fast, whole scenes.
+"""Guided sampling speed: the adversary's plan against the ego's, exact against fast, whole scenes.
 
 Run: python benchmarks/bench_guided_speed.py [--duration 8] [--scenario combined-straight] [--repeats 1]
 Prints figures measured in this one run, in one process (ratios, not absolute promises; say what else ran):
@@ -41,7 +41,7 @@ from scenarios.stress.spec import StressScenario, load_scenario
 
 @contextlib.contextmanager
 def on_torch():
-    """The fast paths on eager torch instead of ONNX Runtime (the session-7 code path), for comparison."""
+    """The fast paths on eager torch instead of ONNX Runtime (the torch fast path), for comparison."""
     old = os.environ.get(RUNTIME_ENV)
     os.environ[RUNTIME_ENV] = "torch"
     try:
@@ -55,7 +55,8 @@ def on_torch():
 
 @contextlib.contextmanager
 def on_autograd():
-    """The fast sampler's energy gradients from autograd instead of planners/guidance/analytic.py (session 9)."""
+    """The fast sampler's energy gradients from autograd instead of planners/guidance/analytic.py (the fast
+    sampler before the closed forms)."""
     from planners.guidance import dps
 
     analytic, step = dps.position_grad, dps.position_step

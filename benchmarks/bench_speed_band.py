@@ -1,4 +1,4 @@
-"""Issue 19: closed-loop DAPSE speed maintenance on nominal highways (the paper's "Guidance: DAPSE" in closed loop).
+"""Closed-loop DAPSE speed maintenance on nominal highways (the paper's "Guidance: DAPSE" in closed loop).
 
 Run: python benchmarks/bench_speed_band.py [--seeds 20] [--duration 10] [--unguided-seeds 20] [-o runs/bench-band]
 The shipped DiT ego with the `speed-band` preset (DAPSE, band 0.8 v0 +- 1 m/s, v0 = its speed at the first

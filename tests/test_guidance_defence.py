@@ -1,4 +1,4 @@
-"""Issue 19: the ego's defence energies, the presets by name, the denoiser-call count of every preset, and in
+"""Ego defence: the defence energies, the presets by name, the denoiser-call count of every preset, and in
 closed loop a guided ego that brakes earlier than the unguided one in a scripted cut-in (same seed)."""
 from __future__ import annotations
 
@@ -227,5 +227,5 @@ def test_a_defending_ego_brakes_earlier_in_a_scripted_cut_in():
     assert not first_free.size or first_guided[0] <= first_free[0]
     assert guided[-1] < free[-1] - 1.0  # and it is slower when the cut-in car is in its lane
     # (the gated ego sees the threat in its unguided sample within 0.5 s of the cut-in's start and brakes 24 -> 15
-    # m/s clear of it; with the weights before session 13 the unguided ego did not brake and drove into the car at
-    # t = 3.0 s, with the session-13 weights it starts braking at the same step as the guided one, to 22.4 m/s)
+    # m/s clear of it; with dit-v3 the unguided ego did not brake and drove into the car at t = 3.0 s, with dit-v4
+    # it starts braking at the same step as the guided one, to 22.4 m/s)

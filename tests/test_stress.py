@@ -148,7 +148,7 @@ def test_replay_background_ignores_the_adversary(tmp_path):
 
 def test_intersection_adversary_goes_back_to_sumo_once_the_ego_is_past_the_crossing(tmp_path):
     """nuPlan intersection, seed 18: the IDM ego crosses first. Still driven by the model after that, the red-runner
-    crossed behind it into the car beside the ego's lane (session 14); now SUMO takes it back once the ego is past
+    crossed behind it into the car beside the ego's lane; SUMO takes it back once the ego is past
     a conflict point the adversary has not reached."""
     rec = run_scene(load_scenario("intersection-nuplan").with_seed(18).with_duration(13.0), "idm", tmp_path)
     log, result = _adv_log(tmp_path, rec)
