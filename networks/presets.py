@@ -88,28 +88,12 @@ def check_net_file(path: Path) -> Path:
     return path
 
 
-def resolve_network(spec: str | Path) -> Path:
+def resolve_network(spec: "str | Path | NetworkRef") -> Path:
     """A preset name -> its cached build; an existing .net.xml(.gz) path -> that path (checked);
     an OpenStreetMap (.osm) or OpenDRIVE (.xodr) file -> its cached netconvert import; a nuPlan map
-    ``MAP.gpkg[@X,Y,R | @X0,Y0,X1,Y1]`` -> its cached conversion (cropped); a ``.sumocfg`` -> its net-file."""
-    text = str(spec)
-    if text in PRESETS:
-        return build_preset(text)
-    if text.endswith(NET_SUFFIXES):
-        return check_net_file(Path(text).expanduser())
-    from networks.sumocfg import config_net, is_sumocfg  # noqa: PLC0415
+    ``MAP.gpkg[@X,Y,R | @X0,Y0,X1,Y1]`` -> its cached conversion (cropped); a ``.sumocfg`` -> its net-file.
+    Strings are parsed by networks.reference.NetworkRef, the one place that tells these apart."""
+    from networks.reference import NetworkRef  # noqa: PLC0415
 
-    if is_sumocfg(text):
-        return resolve_network(config_net(text))
-    from networks.imports import convert_import, import_kind  # noqa: PLC0415
-
-    if import_kind(text):
-        return convert_import(text)
-    from networks.nuplan.spec import is_nuplan_spec, resolve_nuplan  # noqa: PLC0415 - pyogrio only when needed
-
-    if is_nuplan_spec(text):
-        return resolve_nuplan(text)
-    raise UserError(
-        f"unknown network '{text}': expected a preset ({', '.join(PRESETS)}), a path to a .net.xml, .osm, "
-        ".xodr or .sumocfg file or a nuPlan map MAP.gpkg[@X,Y,R]"
-    )
+    ref = spec if isinstance(spec, NetworkRef) else NetworkRef.parse(spec)
+    return ref.resolve()

@@ -79,14 +79,14 @@ def _split(values: list[str] | None) -> list[str] | None:
     return [v.strip() for item in values for v in item.split(",") if v.strip()]
 
 
-def _absolute_network(text: str) -> str:
-    """A network file (or the map of MAP.gpkg@X,Y,R) made absolute; presets stay names."""
-    from networks.presets import PRESETS
+def _network(text: str) -> str:
+    """A --network value parsed at the edge: files made absolute (named from where the command runs)."""
+    from networks.reference import NetworkRef
 
-    if text in PRESETS:
-        return text
-    path, at, crop = text.partition("@")
-    return f"{Path(path).expanduser().absolute()}{at}{crop}"
+    try:
+        return str(NetworkRef.parse(text))
+    except UserError as err:
+        raise UserError(f"--network: {err}") from None
 
 
 def stress_grid(args) -> dict:
@@ -103,7 +103,7 @@ def stress_grid(args) -> dict:
     if args.traffic_model:
         grid["traffic_models"] = _split(args.traffic_model)
     if args.network:  # files named relative to where the command runs, too
-        grid["networks"] = [_absolute_network(n) for n in _split(args.network)]
+        grid["networks"] = [_network(n) for n in _split(args.network)]
     routes = demand(args.routes, grid.get("networks", []))
     if routes is not None:
         grid["routes"] = [routes]

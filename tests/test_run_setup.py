@@ -105,3 +105,30 @@ def test_each_role_draws_its_own_stream_and_streams_are_reproducible():
             assert torch.equal(draw, noise[role])  # the same run draws the same noise again
         noise[role] = draw
     assert not torch.allclose(noise[ROLE_EGO], noise[ROLE_ADVERSARY])
+
+
+def test_a_network_string_is_classified_once_the_same_everywhere(tmp_path, monkeypatch):
+    from networks.errors import UserError
+    from networks.reference import IMPORT, NET, PRESET, NetworkRef
+    from scenarios.batch.netspec import parse_networks
+    from scenarios.stress.spec import check_network
+
+    path = _copy_network(tmp_path)
+    (tmp_path / "road.osm").write_text("<osm/>")
+    monkeypatch.chdir(tmp_path)
+    assert NetworkRef.parse("highway-3lane") == NetworkRef(PRESET, "highway-3lane")
+    assert NetworkRef.parse("road.net.xml") == NetworkRef(NET, str(path.resolve()))  # made absolute, once
+    assert NetworkRef.parse("road.osm").kind == IMPORT
+    with pytest.raises(UserError, match="nuPlan map not found"):
+        NetworkRef.parse("missing.gpkg@1,2,3")
+    for text in ("highway-3lane", "road.net.xml"):  # the scene file, the grid and the CLI agree
+        ref = NetworkRef.parse(text)
+        assert check_network(text, tmp_path, "scene") == str(ref)
+        (spec,) = parse_networks([text], tmp_path)
+        assert spec.value == str(ref) and spec.resolve() == ref.resolve()
+    for bad in ("highway-9lane", "road.txt", "missing.net.xml"):
+        with pytest.raises(UserError) as err:
+            NetworkRef.parse(bad)
+        with pytest.raises(UserError) as in_scene:
+            check_network(bad, tmp_path, "scene")
+        assert str(in_scene.value) == f"scene: {err.value}"

@@ -8,23 +8,20 @@ timestamp and is left out of the digest).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from networks.digests import net_digest
 from networks.errors import UserError
+from networks.reference import NUPLAN, PRESET, NetworkRef
 from networks.highway import HighwayParams
-from networks.imports import import_kind
-from networks.presets import NET_SUFFIXES, PRESETS, check_net_file, resolve_network
-from networks.sumocfg import is_sumocfg
+from networks.presets import PRESETS, resolve_network
 from networks.urban import UrbanGridParams
 
 from .values import expand, fail
 
 FAMILIES: dict[str, type] = {"highway": HighwayParams, "urban-grid": UrbanGridParams}
-_COMMENT = re.compile(rb"<!--.*?-->", re.S)
 
 
 @dataclass(frozen=True)
@@ -72,14 +69,6 @@ class NetworkSpec:
         return out
 
 
-def net_digest(path: Path) -> str:
-    """sha256 of the network file without XML comments (netconvert's dated header)."""
-    import gzip
-
-    data = gzip.decompress(path.read_bytes()) if path.name.endswith(".gz") else path.read_bytes()
-    return hashlib.sha256(_COMMENT.sub(b"", data)).hexdigest()
-
-
 def parse_networks(raw: Any, base_dir: Path) -> list[NetworkSpec]:
     """The networks factor: strings (preset, path, region) and family tables, each checked."""
     where = "networks"
@@ -100,26 +89,18 @@ def parse_networks(raw: Any, base_dir: Path) -> list[NetworkSpec]:
 
 
 def _parse_string(where: str, text: str, base_dir: Path) -> NetworkSpec:
-    if text in PRESETS:
-        return NetworkSpec("preset", text)
-    if text.endswith(NET_SUFFIXES):
-        path = Path(text).expanduser()
-        path = path if path.is_absolute() else (base_dir / path)
-        try:
-            check_net_file(path)
-        except UserError as err:
-            raise fail(where, str(err)) from None
-        return NetworkSpec("file", str(path.resolve()))
-    if import_kind(text) or is_sumocfg(text):
-        path = Path(text).expanduser()
-        path = path if path.is_absolute() else (base_dir / path)
-        if not path.is_file():
-            raise fail(where, f"network file not found: {path}")
-        return NetworkSpec("file", str(path.resolve()))  # resolve() converts it (cached) or reads the net-file
-    if "@" in text and ".gpkg" in text:
-        return NetworkSpec("region", text)  # resolve_network (the nuPlan converter) checks it
-    raise fail(where, f"unknown network {text!r}: expected a preset ({', '.join(PRESETS)}), a .net.xml, .osm, "
-                      f".xodr or .sumocfg path, a MAP.gpkg@X,Y,R region or a family table ({', '.join(FAMILIES)})")
+    try:
+        ref = NetworkRef.parse(text, base_dir)
+    except UserError as err:
+        message = str(err)
+        if message.startswith("unknown network"):
+            message += f" or a family table ({', '.join(FAMILIES)})"
+        raise fail(where, message) from None
+    if ref.kind == PRESET:
+        return NetworkSpec("preset", ref.text)
+    if ref.kind == NUPLAN:
+        return NetworkSpec("region", ref.text)  # resolve_network (the nuPlan converter) builds it
+    return NetworkSpec("file", ref.text)  # resolve() converts an import (cached) or reads a net-file
 
 
 def _parse_family(where: str, table: dict) -> list[NetworkSpec]:

@@ -31,7 +31,7 @@ from typing import Any
 
 from networks.errors import UserError
 from networks.files import load_toml
-from networks.presets import NET_SUFFIXES, PRESETS, check_net_file
+from networks.presets import NET_SUFFIXES, PRESETS
 from planners.guidance.config import ENERGIES, GuidanceSpec, parse_guidance
 from scenarios.nominal import SCENE_BOUNDS, NominalScenario
 from sumo_bridge.session import SessionConfig
@@ -166,35 +166,14 @@ def _local_path(text: str, base: Path) -> Path:
 # ---------------------------------------------------------------- tables
 
 def check_network(text: str, base: Path, where: str) -> str:
-    """A preset name, a .net.xml / .osm / .xodr path or MAP.gpkg@X,Y,R, checked without building (an import
-    converts when the scene is prepared); paths made absolute."""
-    if text in PRESETS:
-        return text
-    if text.endswith(NET_SUFFIXES):
-        try:
-            return str(check_net_file(_local_path(text, base)))
-        except UserError as err:
-            raise UserError(f"{where}: {err}") from None
-    from networks.imports import import_kind  # noqa: PLC0415
-    from networks.sumocfg import is_sumocfg  # noqa: PLC0415
+    """A preset name, a .net.xml / .osm / .xodr / .sumocfg path or MAP.gpkg@X,Y,R, checked without building (an
+    import converts when the scene is prepared); paths made absolute (networks.reference)."""
+    from networks.reference import NetworkRef  # noqa: PLC0415
 
-    if import_kind(text) or is_sumocfg(text):
-        path = _local_path(text, base)
-        _require(path.is_file(), where, f"network file not found: {path}")
-        return str(path)
-    from networks.nuplan.spec import is_nuplan_spec, parse_spec  # noqa: PLC0415
-
-    if is_nuplan_spec(text):
-        path_text, at, crop = text.partition("@")
-        try:
-            parse_spec(text)
-        except UserError as err:
-            raise UserError(f"{where}: {err}") from None
-        path = _local_path(path_text, base)
-        _require(path.is_file(), where, f"nuPlan map not found: {path}")
-        return f"{path}{at}{crop}"
-    raise UserError(f"{where}: unknown network {text!r}: expected a preset ({', '.join(PRESETS)}), "
-                    "a .net.xml, .osm, .xodr or .sumocfg path or a nuPlan map MAP.gpkg@X,Y,R")
+    try:
+        return str(NetworkRef.parse(text, base))
+    except UserError as err:
+        raise UserError(f"{where}: {err}") from None
 
 
 def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
