@@ -1,4 +1,5 @@
-"""The one user-facing error type. It lives in the lowest layer so every layer can raise it."""
+"""The one user-facing error type, and the one warning line. They live in the lowest layer so every layer can
+use them."""
 
 
 class UserError(Exception):
@@ -6,3 +7,11 @@ class UserError(Exception):
 
     The message names the problem and, where there are any, the valid choices.
     """
+
+
+def warn(message: str) -> None:
+    """One `sumo-bridge: warning: ...` line on stderr: something worth telling, not worth failing for (a cache
+    entry rebuilt, a value clamped)."""
+    import sys  # noqa: PLC0415
+
+    print(f"sumo-bridge: warning: {message}", file=sys.stderr)

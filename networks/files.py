@@ -21,10 +21,29 @@ from typing import Any
 
 from .errors import UserError
 
+
+def _xml_errors() -> tuple[type[BaseException], ...]:
+    """What every XML parser a reader may meet raises on bad bytes: ElementTree (ParseError, a SyntaxError),
+    SAX, expat (minidom, pyexpat users) and lxml, which sumolib and scenariogeneration use where it is
+    installed (its errors derive from lxml.etree.Error, only the syntax ones from SyntaxError)."""
+    import xml.parsers.expat  # noqa: PLC0415
+
+    errors: list[type[BaseException]] = [SyntaxError, xml.sax.SAXException, xml.parsers.expat.ExpatError]
+    try:
+        import lxml.etree  # noqa: PLC0415
+
+        errors.append(lxml.etree.Error)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+XML_ERRORS = _xml_errors()
+
 # what parsers raise on bad bytes; OSErrors of access (missing, permissions) are told apart below
 CORRUPT: tuple[type[BaseException], ...] = (
-    OSError, ValueError, KeyError, IndexError, TypeError, EOFError, SyntaxError,  # SyntaxError: ET.ParseError
-    xml.sax.SAXException, zipfile.BadZipFile, zlib.error, pickle.UnpicklingError, sqlite3.DatabaseError)
+    OSError, ValueError, KeyError, IndexError, TypeError, EOFError, *XML_ERRORS,
+    zipfile.BadZipFile, zlib.error, pickle.UnpicklingError, sqlite3.DatabaseError)
 ACCESS: tuple[type[OSError], ...] = (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError)
 
 
@@ -45,7 +64,7 @@ def _problem(err: BaseException) -> str:
         return "is not valid TOML"
     if isinstance(err, json.JSONDecodeError):
         return "is not valid JSON"
-    if isinstance(err, (SyntaxError, xml.sax.SAXException)):
+    if isinstance(err, XML_ERRORS):
         return "is not well-formed XML"
     return "is corrupt or truncated"
 
@@ -109,9 +128,10 @@ def expect_magic(path: str | Path, magic: bytes, what: str, kind: str, hint: str
     expect(head == magic, path, what, "is empty" if not head else f"is not {kind}", hint)
 
 
-def check_xml(path: str | Path, root: str, what: str, hint: str = "") -> Path:
-    """Cheap sanity check of a (possibly large) XML file: readable, its first element is <root>, and it is
-    not truncated (the closing </root> is in its last bytes). Not a full parse: bit flips inside pass."""
+def check_xml(path: str | Path, root: str | None, what: str, hint: str = "") -> Path:
+    """Cheap sanity check of a (possibly large) XML file: readable, its first element is <root> (any, for
+    None), and it is not truncated (the closing tag is in its last bytes; where it is not - a self-closing
+    root, a long comment after it - the whole file is parsed to tell). Not a full parse: bit flips inside pass."""
     import gzip  # noqa: PLC0415
     import xml.etree.ElementTree as ET  # noqa: PLC0415
 
@@ -122,13 +142,18 @@ def check_xml(path: str | Path, root: str, what: str, hint: str = "") -> Path:
         with (gzip.open(path, "rb") if gz else open(path, "rb")) as fh:
             _event, first = next(ET.iterparse(fh, events=("start",)), (None, None))
         expect(first is not None, path, what, "holds no XML element", hint)
-        if first.tag != root:
+        if root is not None and first.tag != root:
             raise bad_file(path, what, f"has root <{first.tag}>, expected <{root}>", hint)
         if not gz:
             with open(path, "rb") as fh:
                 fh.seek(max(0, path.stat().st_size - 256))
-                if f"</{root}>".encode() not in fh.read():
-                    raise bad_file(path, what, f"is truncated (no closing </{root}>)", hint)
+                whole = f"</{first.tag}>".encode() in fh.read()
+            if not whole:
+                try:
+                    ET.parse(path)
+                except ET.ParseError as err:
+                    raise bad_file(path, what, f"is truncated (no closing </{first.tag}>: {one_line(err)})",
+                                   hint) from None
     return path
 
 

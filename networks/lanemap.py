@@ -8,7 +8,6 @@ a lateral offset ``d`` positive to the left of the direction of travel.
 
 from __future__ import annotations
 
-import xml.sax
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -18,6 +17,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 from networks.errors import UserError
+from networks.files import CORRUPT, file_error
 from networks.lanewalk import walk
 from networks.permissions import EGO_VCLASS, check_vclass, describe, normalise
 from networks.polylines import SegmentTable, best_per_point
@@ -90,7 +90,7 @@ def _root_attrs(path: Path) -> dict[str, str]:
     try:
         with opener(path, "rb") as fh:
             _event, root = next(ET.iterparse(fh, events=("start",)))
-    except (ET.ParseError, OSError, EOFError, StopIteration):
+    except (*CORRUPT, StopIteration):
         return {}
     return dict(root.attrib)
 
@@ -198,10 +198,12 @@ class LaneMap:
     def _read(cls, path: Path, vclass: str = EGO_VCLASS) -> LaneMap:
         import sumolib  # noqa: PLC0415 - heavy import, only needed when reading
 
-        try:
+        try:  # sumolib parses with lxml where it is installed, else with xml.sax: CORRUPT holds both's errors
             net = sumolib.net.readNet(str(path), withInternal=True)
-        except (xml.sax.SAXException, OSError, ValueError, KeyError, TypeError) as exc:
-            raise UserError(f"cannot read SUMO network {path}: {exc}") from exc
+        except CORRUPT as exc:
+            from networks.cache import entry_hint  # noqa: PLC0415
+
+            raise file_error(path, "SUMO network", exc, entry_hint(path)) from None
         every = [lane for edge in net.getEdges(withInternal=True) for lane in edge.getLanes()]
         if not every:
             raise UserError(f"SUMO network {path} has no lanes")

@@ -410,3 +410,76 @@ def test_corrupt_scene_rollout_is_removed_for_recompute(tmp_path, real_run, caps
     assert not Rollout.usable(bad) and not (bad / LOG_FILE).exists()
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "recomputing" in err and str(bad / LOG_FILE) in err
+
+
+# --- networks: a corrupt cache entry is rebuilt, a corrupt file of the user's is one line ---------
+
+def _damaged(kind: str, path: Path) -> bytes:
+    data = path.read_bytes()
+    return {"empty": b"", "truncated-early": data[:200], "truncated-mid": truncated(path),
+            "truncated-late": data[:-20], "bit-flipped": bit_flipped(path), "random-bytes": RNG_BYTES}[kind]
+
+
+DAMAGE = ["empty", "truncated-early", "truncated-mid", "truncated-late", "bit-flipped", "random-bytes"]
+
+
+def _net_case(kind: str) -> Callable[[Ctx], tuple]:
+    def build(ctx: Ctx) -> tuple[list[str], Path]:
+        net = Path(json.loads((ctx.real / "result.json").read_text())["config"]["net_path"])
+        bad = write(ctx.tmp / "my.net.xml", _damaged(kind, net))
+        return ["run", "--network", str(bad), "--duration", "1", "--quiet", "-o", str(ctx.tmp / "out")], bad
+
+    return build
+
+
+NET_CASES = {f"net-{kind}": _net_case(kind) for kind in DAMAGE}
+
+
+@pytest.mark.parametrize("case", list(NET_CASES))
+def test_a_corrupt_network_file_is_one_line_naming_it(case, tmp_path, real_run, capsys):
+    argv, bad = NET_CASES[case](Ctx(tmp_path, real_run))
+    capsys.readouterr()
+    rc = main(argv)
+    cap = capsys.readouterr()
+    lines = [line for line in cap.err.splitlines() if line.strip()]
+    assert rc == 2 and len(lines) == 1 and str(bad) in lines[0], cap.err
+    assert lines[0].startswith("sumo-bridge: error: ") and "Traceback" not in cap.out + cap.err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+@pytest.mark.parametrize("legacy", [False, True], ids=["recorded", "earlier-version-entry"])
+@pytest.mark.parametrize("kind", DAMAGE)
+def test_a_corrupt_network_cache_entry_is_rebuilt_with_one_warning(kind, legacy, capsys):
+    """Whatever happened to a cached network (an entry of an earlier version, without the record of what was
+    built, included), the next use rebuilds it and says so on one line."""
+    from networks.highway import HighwayParams
+    from networks.lanemap import LaneMap
+
+    params = HighwayParams(lanes=2, length=200.0)
+    net = params.build()
+    entry = net.parent
+    if legacy:
+        meta = json.loads((entry / "params.json").read_text())
+        meta.pop("files")
+        (entry / "params.json").write_text(json.dumps(meta))
+    write(net, _damaged(kind, net))
+    capsys.readouterr()
+    assert params.build() == net
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("sumo-bridge: warning: network cache entry") and \
+        str(entry) in lines[0] and "rebuilding it" in lines[0], lines
+    assert LaneMap.from_net(net).n_lanes > 0
+    assert "files" in json.loads((entry / "params.json").read_text())  # the record of what was built
+    params.build()
+    assert not capsys.readouterr().err  # whole again: no second warning
+
+
+def test_a_run_on_a_truncated_cached_network_rebuilds_it_and_finishes(tmp_path, real_run, capsys):
+    net = Path(json.loads((real_run / "result.json").read_text())["config"]["net_path"])
+    write(net, truncated(net))
+    capsys.readouterr()
+    assert main(["run", "--duration", "1", "--quiet", "-o", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "network cache entry" in err and "rebuilding it" in err and "Traceback" not in err, err
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    assert (run / "result.json").is_file()
