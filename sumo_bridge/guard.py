@@ -2,9 +2,12 @@
 
 Every call into a planner (the ego's reset() and plan(), the stress adversary's reset() and sample())
 goes through a PlannerGuard: it runs in the planner's own daemon thread while the main thread waits
-at most the budget. Whatever the call raises - SystemExit and other BaseExceptions included - becomes a
-PlannerFault the caller turns into the braking fallback and an event; only KeyboardInterrupt and
-RunAbort (the batch engine's soft timeout) stop the run. A call past its budget is a timeout: the
+at most the budget. Whatever the call raises - SystemExit, KeyboardInterrupt and other BaseExceptions
+included - becomes a PlannerFault the caller turns into the braking fallback and an event: Python runs
+signal handlers in the main thread only, so a KeyboardInterrupt that comes out of the planner's thread is
+the planner's own doing, never the user's Ctrl-C. What stops the run is what reaches the waiting main
+thread - a real Ctrl-C or SIGTERM (KeyboardInterrupt), the batch engine's soft timeout (RunAbort) - and a
+RunAbort raised on purpose (sumo_bridge.planner's contract). A call past its budget is a timeout: the
 planner is abandoned (its thread may stay busy; it is a daemon) and every later call gets the
 fallback without a new event. A guard whose reset() failed is abandoned the same way.
 
@@ -65,8 +68,8 @@ class PlannerGuard:
         self._seq = 0
 
     def call(self, fn: Callable, *args) -> Any:
-        """fn(*args) in the planner's thread: its value, else PlannerFault (KeyboardInterrupt and RunAbort,
-        raised by the planner or delivered to the waiting main thread, propagate)."""
+        """fn(*args) in the planner's thread: its value, else PlannerFault (a KeyboardInterrupt the planner
+        raises is one too; KeyboardInterrupt delivered to the waiting main thread and RunAbort propagate)."""
         if self.abandoned is not None:
             raise PlannerFault(ABANDONED, self.abandoned, self.budget_s)
         if self._thread is None:
@@ -90,7 +93,7 @@ class PlannerGuard:
             raise
         if err is None:
             return value
-        if isinstance(err, (KeyboardInterrupt, RunAbort)):
+        if isinstance(err, RunAbort):
             raise err
         raise PlannerFault(FAULT, f"{type(err).__name__}: {err}", self.budget_s) from err
 

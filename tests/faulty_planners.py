@@ -102,3 +102,35 @@ class RunsRedLights(IDMPlanner):
 
     def _stop_line(self, obs, path, s0, lanes, v):
         return np.inf
+
+
+class InterruptsInPlan(IDMPlanner):
+    """Raises KeyboardInterrupt from its third plan on, as code that stops itself that way would: a planner
+    fault, not the user's Ctrl-C."""
+
+    def plan(self, obs):
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls >= 3:
+            raise KeyboardInterrupt("the planner's own")
+        return super().plan(obs)
+
+
+class InterruptsOnReset(IDMPlanner):
+    def reset(self, context):
+        raise KeyboardInterrupt
+
+
+class HangsAfterSaying(IDMPlanner):
+    """Plans like IDM twice, then creates the file $SUMO_BRIDGE_TEST_HANG_FLAG and never returns: the moment a
+    test interrupts the run while the main thread waits on the planner."""
+
+    def plan(self, obs):
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls > 2:
+            import os
+            from pathlib import Path
+
+            Path(os.environ["SUMO_BRIDGE_TEST_HANG_FLAG"]).touch()
+            while True:
+                time.sleep(60.0)
+        return super().plan(obs)

@@ -110,3 +110,29 @@ def test_ctrl_c_of_batch_stops_its_workers_and_a_resume_finishes_each_job_once(s
     assert len(final) == 4 and len({h for h, _, _ in final}) == 4 and {s for _, s, _ in final} == {"done"}
     assert set(first) <= set(final)
     assert_every_dir_has_its_record(out)
+
+
+def test_ctrl_c_while_the_run_waits_on_its_planner_stops_the_run(tmp_path):
+    """A real SIGINT reaches the main thread as it waits on a planner stuck in plan(): the run stops (exit 130,
+    the run directory without result.json), unlike a KeyboardInterrupt the planner raises itself
+    (tests/test_planner_faults.py)."""
+    flag = tmp_path / "planning"
+    env = {**marked_env(tmp_path.name), "SUMO_BRIDGE_TEST_HANG_FLAG": str(flag)}
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    with open(logs / "stderr", "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "sumo_bridge_cli.main", "run", "--duration", "5", "--quiet",
+                                 "--planner", "tests.faulty_planners:HangsAfterSaying", "--plan-timeout", "120",
+                                 "-o", str(tmp_path / "runs")], cwd=ROOT, env=env, start_new_session=True,
+                                preexec_fn=default_signals(), stdout=subprocess.DEVNULL, stderr=err)
+    deadline = time.monotonic() + 60
+    while not flag.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, (logs / "stderr").read_text()
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGINT)
+    proc.wait(timeout=20)
+    lines = [line for line in (logs / "stderr").read_text().splitlines() if line.strip()]
+    assert proc.returncode == 130 and lines == ["sumo-bridge: interrupted"], lines
+    (run,) = (tmp_path / "runs").iterdir()
+    assert not (run / "result.json").exists()
+    assert_all_gone(marked(tmp_path.name), within_s=0.0)

@@ -57,6 +57,17 @@ def test_system_exit_in_plan_is_a_fault_not_the_end_of_the_run(tmp_path):
     assert r["end_reason"] == "duration" and r["duration_s"] >= 1.8
 
 
+@pytest.mark.parametrize("planner, phase", [("InterruptsInPlan", "plan"), ("InterruptsOnReset", "reset")])
+def test_a_keyboard_interrupt_the_planner_raises_is_a_fault_not_a_ctrl_c(planner, phase, tmp_path):
+    """Signals reach the main thread only: a KeyboardInterrupt out of the planner's own thread is its fault
+    (a real Ctrl-C while the run waits on the planner: tests/test_interrupts.py)."""
+    r = _run(tmp_path, planner)
+    faults = _events(r, "planner_fault")
+    assert faults and all(e["phase"] == phase and e["error"].startswith("KeyboardInterrupt") for e in faults)
+    assert r["end_reason"] == "duration" and r["duration_s"] >= 1.8
+    assert r["planner_faults"] == len(faults) == (18 if phase == "plan" else 1)
+
+
 def test_run_timeout_ends_the_loop_and_scores_what_ran(tmp_path, capsys):
     r = _run(tmp_path, "Slow", "--duration", "5", "--timeout", "0.8")
     assert r["end_reason"] == "timeout" and 0.3 <= r["duration_s"] < 4.0
