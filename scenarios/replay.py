@@ -135,16 +135,14 @@ def _rel(path: Path, base: Path) -> str:
 
 def write_replay(run_dir: str | Path, out_dir: str | Path | None = None) -> ReplayFiles:
     """Write the replay config for RUN into `out_dir` (default: the run directory itself)."""
-    from scenarios.render.data import check_run_dir, read_log, read_result  # noqa: PLC0415
+    from scenarios.render.data import check_run_dir, read_log, read_result, run_network  # noqa: PLC0415
 
     run = check_run_dir(run_dir)
     fcd = run / "fcd.xml"
     if not fcd.is_file():
         raise UserError(f"{run} has no fcd.xml to replay")
     result = read_result(run)
-    net = Path(result.get("config", {}).get("net_path", ""))
-    if not net.is_file():
-        raise UserError(f"the run's network {net} is gone (it lives in the network cache); re-run to rebuild it")
+    net = run_network(result, run / "result.json")
     log = read_log(run / "runlog.npz")[0]
     times, types = parse_fcd(fcd)
     if not len(times):

@@ -483,3 +483,15 @@ def test_a_run_on_a_truncated_cached_network_rebuilds_it_and_finishes(tmp_path, 
     assert "network cache entry" in err and "rebuilding it" in err and "Traceback" not in err, err
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert (run / "result.json").is_file()
+
+
+@pytest.mark.parametrize("command", ["replay", "export", "render"])
+def test_a_result_without_a_network_path_says_so(command, tmp_path, real_run, capsys):
+    run = Ctx(tmp_path, real_run).run_copy()
+    write(run / "result.json", _result_edit(lambda r: _set(r, ("config", "net_path"), ""))(run / "result.json"))
+    extra = {"replay": [], "export": ["-o", str(tmp_path / "x")], "render": ["-o", str(tmp_path / "x.png")]}[command]
+    capsys.readouterr()
+    assert main([command, str(run), *extra]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "has no network path (config.net_path is empty)" in lines[0], lines
+    assert str(run / "result.json") in lines[0] and " . " not in lines[0]

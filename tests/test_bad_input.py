@@ -61,6 +61,8 @@ FLAGS = [
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--steps", "0"], "--steps"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "tpu"], "--device 'tpu': not a torch device"),
     (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "meta"], "--device 'meta': choose cpu or cuda"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "cpu:7"], "--device 'cpu:7'"),
+    (["train", "--data", "{tmp}", "-o", "{tmp}/t", "--device", "cpu:0"], "choose cpu, cuda or cuda:N"),
     (["batch", "{grid}", "-o", "{store}", "--timeout", "nan"], "--timeout"),
     (["batch", "{grid}", "-o", "{store}", "--workers", "0"], "--workers"),
     (["guidance-eval", "--scenes", "0"], "--scenes"),

@@ -97,6 +97,8 @@ def training_device(name: str) -> torch.device:
         raise UserError(f"--device {name!r}: not a torch device (cpu, cuda, cuda:N)") from None
     if device.type not in ("cpu", "cuda"):
         raise UserError(f"--device {name!r}: choose cpu or cuda[:N]")
+    if device.type == "cpu" and device.index is not None:  # torch takes cpu:N and ignores the N
+        raise UserError(f"--device {name!r}: the CPU takes no device index; choose cpu, cuda or cuda:N")
     if device.type == "cuda":
         if not torch.cuda.is_available():
             raise UserError(f"--device {name}: this torch ({torch.__version__}) sees no CUDA device; train with "

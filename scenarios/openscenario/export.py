@@ -200,9 +200,9 @@ def export_run(run_dir: str | Path, out_dir: str | Path, background: str = "near
     if not isinstance(result, dict):
         raise UserError(f"run result {run / 'result.json'} is not a JSON object; {hint}")
     log = RunLog.load(run / "runlog.npz")
-    net = Path(result.get("config", {}).get("net_path", ""))
-    if not net.is_file():
-        raise UserError(f"the run's network {net} is gone (it lives in the network cache); re-run to rebuild it")
+    from ..render.data import run_network  # noqa: PLC0415 - the render package imports matplotlib
+
+    net = run_network(result, run / "result.json")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     xodr = write_xodr(net, out / XODR)

@@ -104,6 +104,20 @@ def read_result(run_dir: Path) -> dict:
     return {**result, "config": result.get("config") or {}}  # readers do result.get("config", {}).get(...)
 
 
+def run_network(result: dict, result_path: Path) -> Path:
+    """The SUMO network a run drove on (result.json's config.net_path): named, and still there."""
+    config = result.get("config")
+    net = config.get("net_path") if isinstance(config, dict) else None
+    if not isinstance(net, str) or not net.strip():
+        said = "is empty" if isinstance(net, str) else "is missing" if net is None else f"is {net!r}, not a path"
+        raise UserError(f"run result {result_path} has no network path (config.net_path {said}); "
+                        "re-run the scene to get a run that names its network")
+    path = Path(net)
+    if not path.is_file():
+        raise UserError(f"the run's network {path} is gone (it lives in the network cache); re-run to rebuild it")
+    return path
+
+
 def read_log(npz: Path) -> tuple[RunLog, dict[str, np.ndarray]]:
     """(the run log, the overlays among its optional recordings)."""
     log = RunLog.load(npz)
@@ -116,9 +130,7 @@ def load_run(run_dir: str | Path) -> RunView:
     """Read everything a render needs; bad or incomplete run directories are user errors."""
     path = check_run_dir(run_dir)
     result = read_result(path)
-    net = result.get("config", {}).get("net_path")
-    if not net:
-        raise UserError(f"{path / 'result.json'} names no network (config.net_path)")
+    net = run_network(result, path / "result.json")
     log, overlays = read_log(path / "runlog.npz")
     if log.num_steps == 0:
         raise UserError(f"{path} holds an empty run log")
