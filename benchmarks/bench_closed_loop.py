@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from planners.registry import load_planner
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.scene import insert_ego, prepare_scene, start_session, write_demand
 from sumo_bridge.engine import ClosedLoop, LoopConfig
 from sumo_bridge.observation import ObservationBuilder
@@ -63,7 +63,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--density", type=float, default=7.0, help="vehicles/km/lane (7 gives about 50 on highway-3lane)")
     args = ap.parse_args()
-    scene = prepare_scene(NominalScenario(duration=args.steps * 0.1, density=args.density, seed=0))
+    scene = prepare_scene(SceneConfig(duration=args.steps * 0.1, density=args.density, seed=0))
     with tempfile.TemporaryDirectory() as tmp:
         route_file = write_demand(scene, Path(tmp) / "routes.rou.xml")
         step_only, n_bare = bare(scene, route_file, args.steps, read=False)

@@ -86,7 +86,7 @@ def costs(records: list[dict]) -> dict[str, dict]:
 
 def one_process_latency(planners: list[str], guidance: list[str | None], plans: int = 30) -> dict[str, float]:
     """Each planner (unguided and guided) drives the same 3 s nominal scene in this process: ms per plan."""
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.closed_loop import RunSetup, run
     from scenarios.scene import SceneWorld
     import tempfile
@@ -95,7 +95,7 @@ def one_process_latency(planners: list[str], guidance: list[str | None], plans: 
     with tempfile.TemporaryDirectory() as tmp:
         for p in planners:
             for g in guidance:
-                o = run(RunSetup(SceneWorld.of(NominalScenario(duration=plans * 0.1, seed=0)), p,
+                o = run(RunSetup(SceneWorld.of(SceneConfig(duration=plans * 0.1, seed=0)), p,
                                  None if g is None else str(guidance_path(g)), progress=False), tmp)
                 label = p if g is None else f"{p}+{Path(g).stem}"
                 out[label] = o.result["timings_ms_per_step"]["planner_per_call"]

@@ -21,11 +21,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         run = args.run
         if run is None:
-            from scenarios.nominal import NominalScenario
+            from scenarios.scene_config import SceneConfig
             from scenarios.closed_loop import RunSetup, run as run_setup
             from scenarios.scene import SceneWorld
 
-            run = run_setup(RunSetup(SceneWorld.of(NominalScenario(duration=20.0)), "idm", progress=False), tmp).run_dir
+            run = run_setup(RunSetup(SceneWorld.of(SceneConfig(duration=20.0)), "idm", progress=False), tmp).run_dir
         gif = render_run(run, Path(tmp) / "run.gif", fps=args.fps)
         t0 = time.perf_counter()
         render_run(run, Path(tmp) / "frame.png")

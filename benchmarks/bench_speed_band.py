@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from planners.guidance.config import load_guidance
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.closed_loop import RunSetup, run
 from scenarios.scene import SceneWorld
 from sumo_bridge.runlog import RunLog
@@ -45,7 +45,7 @@ def main() -> None:
     for guidance, n in (("speed-band", args.seeds), (None, args.unguided_seeds)):
         for seed in range(n):
             tic = time.perf_counter()
-            o = run(RunSetup(SceneWorld.of(NominalScenario(duration=args.duration, seed=seed)), "diffusion-dit", guidance,
+            o = run(RunSetup(SceneWorld.of(SceneConfig(duration=args.duration, seed=seed)), "diffusion-dit", guidance,
                              progress=False), out, name=f"{guidance or 'unguided'}-s{seed}", stamp=False)
             log = RunLog.load(Path(o.run_dir) / "runlog.npz")
             share, v0 = band_share(log.speed[:, log.ego_index], log.dt, band.factor, band.half)

@@ -84,6 +84,33 @@ def report(records: list[dict], planners: list[str], out: Path, title: str) -> N
     (out / "bench_summary.json").write_text(json.dumps({"all": summary, "by_kind": kinds}, indent=2, default=float))
 
 
+REALISTIC = 0.38  # realism deviation within which a failure counts as realistic (the paper's adversary: 0.36-0.38)
+
+
+def realistic_failures(records: list[dict], wall_s: float, workers: int) -> None:
+    """The headline: Adv runs with the ego at fault, the adversary not, and the adversary's realism within
+    REALISTIC over its controlled window, per planner and per core-hour of this invocation (a fresh store:
+    a resumed one ran fewer jobs than it reports)."""
+    core_h = wall_s * workers / 3600.0
+    found: dict[str, list[int]] = {}
+    for r in records:
+        adv = r.get("adv")
+        if not adv:
+            continue
+        failure = bool(adv.get("ego_at_fault")) and not adv.get("adversary_at_fault", False)
+        realism = (adv.get("realism") or {}).get("mean", float("nan"))
+        counts = found.setdefault(r["planner"], [0, 0])
+        counts[0] += failure
+        counts[1] += failure and realism <= REALISTIC
+    total_fail, total_real = (sum(c[i] for c in found.values()) for i in (0, 1))
+    print(f"\nrealistic failures (ego at fault, adversary not, realism <= {REALISTIC}):")
+    for planner, (fail, real) in found.items():
+        print(f"  {planner:<20} {real:3d} of {fail:3d} ego-at-fault failures")
+    print(f"  all planners: {total_real} of {total_fail} in {core_h:.2f} core-hours = "
+          f"{total_real / max(core_h, 1e-9):.1f} realistic failures per core-hour "
+          f"({total_fail / max(core_h, 1e-9):.1f} failures per core-hour)")
+
+
 def agreement(exact: list[dict], fast: list[dict]) -> None:
     """Per scene (scenario, seed, planner) that both ran: the same ego-at-fault outcome, realism within 0.05."""
     key = lambda r: (r["scenario"], r["seed"], r["planner"])  # noqa: E731
@@ -127,6 +154,7 @@ def main() -> None:
         records, wall = run(mine, where, sampler, args, these)
         results[sampler] = records
         report(records, mine, where, f"{sampler} sampler")
+        realistic_failures(records, wall, args.workers)
         print(f"\n{sampler} sampler: {wall / 60:.1f} min wall for this invocation's jobs ({args.workers} workers)\n")
     if len(results) == 2:
         agreement(results["exact"], results["fast"])

@@ -18,11 +18,11 @@ NETWORKS = ("highway-3lane", "highway-curved", "highway-onramp", "highway-2lane"
 
 def _one(job: tuple[str, int, float, str, str | None]) -> dict:
     planner, seed, duration, out, guidance = job
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.closed_loop import RunSetup, run
     from scenarios.scene import SceneWorld
 
-    scn = NominalScenario(network=NETWORKS[seed % len(NETWORKS)], seed=seed, duration=duration)
+    scn = SceneConfig(network=NETWORKS[seed % len(NETWORKS)], seed=seed, duration=duration)
     res = run(RunSetup(SceneWorld.of(scn), planner, guidance, progress=False), out).result
     m = res["metrics"]
     return {"planner": planner, "seed": seed, "score": m["score"], "at_fault": len(m["at_fault_collisions"]) > 0,

@@ -68,3 +68,4 @@ NON_NEGATIVE = Bound(0.0)
 SEED = Bound(0, 2**31 - 1, integer=True)  # SUMO's --seed is a C int
 WORKERS = Bound(1, 1024, integer=True)
 TIMEOUT_S = Bound(0.0, 7 * 24 * 3600.0, above=True)
+DURATION_S = Bound(0.0, 3600.0, above=True)  # simulated seconds of one run: a scene's, an OpenSCENARIO file's

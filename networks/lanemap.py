@@ -20,7 +20,7 @@ from networks.errors import UserError
 from networks.files import CORRUPT, file_error
 from networks.lanewalk import walk
 from networks.permissions import EGO_VCLASS, check_vclass, describe, normalise
-from networks.polylines import SegmentTable, best_per_point
+from networks.segment_table import SegmentTable, best_per_point
 from networks.signals import SignalLinks
 
 SEGMENT_MAX = 4.0  # m; longer centreline segments are split so midpoint search stays local

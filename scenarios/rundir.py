@@ -16,7 +16,9 @@ def versions() -> dict[str, str]:
     """Package versions and the metric code's version (scenarios.metrics.METRICS_VERSION)."""
     from .metrics import METRICS_VERSION
 
-    out = {"metrics": str(METRICS_VERSION)}
+    from planners.diffusion.cards import shipped_versions  # noqa: PLC0415 - no torch: the cards are text
+
+    out = {"metrics": str(METRICS_VERSION), "weights": shipped_versions()}
     for dist in ("sumo-bridge", "eclipse-sumo", "libsumo", "sumolib", "numpy", "torch"):
         try:
             out[dist] = metadata.version(dist)

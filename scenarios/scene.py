@@ -21,7 +21,7 @@ from sumo_bridge.signal_timing import green_in
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 from sumo_bridge.vehicle import VehicleParams
 
-from .nominal import NominalScenario
+from .scene_config import SceneConfig
 
 EGO_ID = "ego"
 
@@ -32,7 +32,7 @@ class EgoNotInserted(SumoError, RuntimeError):
 
 @dataclass
 class Scene:
-    scenario: NominalScenario
+    scenario: SceneConfig
     net_path: Path
     lanemap: LaneMap
     route_edges: list[str]
@@ -58,7 +58,7 @@ class Scene:
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams()) -> Scene:
+def prepare_scene(scn: SceneConfig, params: VehicleParams = VehicleParams()) -> Scene:
     """Resolve the network and place the ego; validates every name before anything runs.
 
     The ego drives the scene's `route` where the network has it for the ego's class, else the route
@@ -106,7 +106,7 @@ def prepare_scene(scn: NominalScenario, params: VehicleParams = VehicleParams())
     return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, reason, unfit, light)
 
 
-def _ego_route(lm: LaneMap, scn: NominalScenario) -> tuple[RouteChoice, list[str]]:
+def _ego_route(lm: LaneMap, scn: SceneConfig) -> tuple[RouteChoice, list[str]]:
     """The scene's named route where the network has it, else choose_route's (with a warning for a named one)."""
     if not scn.route:
         return choose_route(lm), []
@@ -132,7 +132,7 @@ def _before_merge(lm: LaneMap, edges: list[str], before: float, net: str) -> tup
 MERGE_WINDOW = 300.0  # m: a scene whose ego starts at most this far before an on-ramp merge is a merge scene
 
 
-def merge_anchor(scn: NominalScenario) -> float | None:
+def merge_anchor(scn: SceneConfig) -> float | None:
     """How far before the first on-ramp merge of its own route the scene starts the ego (within MERGE_WINDOW;
     None: not a merge scene). On another network the ego then starts as far before that network's merge."""
     key = (scn.network, scn.ego_start, scn.ego_lane, tuple(scn.route or ()), scn.ego_before_merge)
@@ -148,7 +148,7 @@ def merge_anchor(scn: NominalScenario) -> float | None:
 _ANCHORS: dict[tuple, float | None] = {}
 
 
-def check_fits(scn: NominalScenario, where: str) -> None:
+def check_fits(scn: SceneConfig, where: str) -> None:
     """Refuse a scene whose own route, ego_start or ego_lane its own network cannot offer (a grid's `networks`
     factor may still move it to another network: there prepare_scene falls back and clamps with a warning)."""
     scene = prepare_scene(scn)
@@ -230,7 +230,7 @@ class SceneWorld:
     stop_on_collision: bool = False
 
     @classmethod
-    def of(cls, scn: "NominalScenario | Scene", rollout: object | None = None) -> "SceneWorld":
+    def of(cls, scn: "SceneConfig | Scene", rollout: object | None = None) -> "SceneWorld":
         return cls(scn if isinstance(scn, Scene) else prepare_scene(scn), rollout)
 
     @property

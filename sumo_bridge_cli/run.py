@@ -12,7 +12,7 @@ from .args import ROUTES_HELP, number, writable_dir
 def add_parser(sub) -> None:
     from networks.presets import DEFAULT_NETWORK, PRESETS
     from networks.bounds import TIMEOUT_S
-    from scenarios.nominal import SCENE_BOUNDS as B
+    from scenarios.scene_config import SCENE_BOUNDS as B
     from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S
     from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL, LANE_CHANGE_MODELS, PROFILES
 
@@ -54,7 +54,7 @@ def add_parser(sub) -> None:
 
 
 def execute(args) -> int:
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.closed_loop import RunSetup, run
     from scenarios.report import score_table
     from scenarios.scene import SceneWorld
@@ -62,7 +62,7 @@ def execute(args) -> int:
     from .args import demand
 
     routes = demand(args.routes, [args.network])
-    scn = NominalScenario(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
+    scn = SceneConfig(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
                           duration=args.duration, seed=args.seed, density=args.density, flow=args.flow,
                           routes=routes)
     if args.guidance is not None:

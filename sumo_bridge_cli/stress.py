@@ -19,7 +19,7 @@ DEFAULT_PLANNERS = ["idm", "diffusion-dit"]
 
 def add_parser(sub) -> None:
     from scenarios.batch.grid import MAX_RUNS
-    from scenarios.nominal import SCENE_BOUNDS
+    from scenarios.scene_config import SCENE_BOUNDS
 
     p = sub.add_parser("stress", help="stress-test planners against a diffusion adversary (No-Adv vs Adv table)",
                        description="Run each planner in each scenario without (No-Adv) and with (Adv) a guided "

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from planners.guidance.energies.base import Scene
-from planners.guidance.geometry import Polylines, SceneMap
+from planners.guidance.energies.base import GuidanceScene
+from planners.guidance.geometry import LineTensors, SceneMap
 
 DT = 0.1
 
@@ -13,12 +13,12 @@ DT = 0.1
 def straight_map(dtype=torch.float64) -> SceneMap:
     xs = np.linspace(-100.0, 200.0, 61)
     lines = [np.stack([xs, np.full_like(xs, y)], -1) for y in (-3.5, 0.0, 3.5)]
-    lanes = Polylines.from_list(lines, [1.75] * 3, dtype)
-    edges = Polylines.from_list([np.stack([xs, np.full_like(xs, y)], -1) for y in (-5.25, 5.25)], [0.0, 0.0], dtype)
-    return SceneMap(lanes, Polylines.from_list([lines[1]], [1.75], dtype), edges)
+    lanes = LineTensors.from_list(lines, [1.75] * 3, dtype)
+    edges = LineTensors.from_list([np.stack([xs, np.full_like(xs, y)], -1) for y in (-5.25, 5.25)], [0.0, 0.0], dtype)
+    return SceneMap(lanes, LineTensors.from_list([lines[1]], [1.75], dtype), edges)
 
 
-def scene(starts, speeds, dtype=torch.float64, smap: SceneMap | None = None) -> Scene:
+def scene(starts, speeds, dtype=torch.float64, smap: SceneMap | None = None) -> GuidanceScene:
     """Agents at starts [(x, y)] heading along +x with speeds; row 0 is the ego."""
     A = len(starts)
     cur = torch.zeros(A, 4, dtype=dtype)
@@ -26,11 +26,11 @@ def scene(starts, speeds, dtype=torch.float64, smap: SceneMap | None = None) -> 
     cur[:, 2] = 1.0
     vel = torch.zeros(A, 2, dtype=dtype)
     vel[:, 0] = torch.tensor(speeds, dtype=dtype)
-    return Scene(cur, vel, torch.ones(A, dtype=torch.bool), torch.full((A,), 4.5, dtype=dtype),
+    return GuidanceScene(cur, vel, torch.ones(A, dtype=torch.bool), torch.full((A,), 4.5, dtype=dtype),
                  torch.full((A,), 1.8, dtype=dtype), straight_map(dtype) if smap is None else smap, DT)
 
 
-def constant_velocity(sc: Scene, T: int = 80, lateral=None) -> torch.Tensor:
+def constant_velocity(sc: GuidanceScene, T: int = 80, lateral=None) -> torch.Tensor:
     """[1, A, T, 4] straight-line futures of the scene's agents; `lateral` [A] offsets y linearly over T."""
     k = torch.arange(1, T + 1, dtype=sc.current.dtype) * sc.dt
     x = sc.current[:, None, 0] + sc.velocity[:, None, 0] * k

@@ -10,11 +10,11 @@ from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
 
 def make_run(out: Path, duration: float = 6.0) -> Path:
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.closed_loop import RunSetup, run
     from scenarios.scene import SceneWorld
 
-    return run(RunSetup(SceneWorld.of(NominalScenario(duration=duration)), "idm", progress=False), out).run_dir
+    return run(RunSetup(SceneWorld.of(SceneConfig(duration=duration)), "idm", progress=False), out).run_dir
 
 
 def with_adversary(run: Path, dst: Path, k: int) -> tuple[Path, int]:

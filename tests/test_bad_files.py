@@ -380,12 +380,12 @@ def test_bad_file_is_one_line_naming_it(case, tmp_path, real_run, capsys):
 def test_corrupt_expert_cache_entry_is_recomputed(tmp_path, real_run, capsys):
     """`run` with a corrupt expert-path cache entry warns, recomputes it and still writes result.json."""
     from networks.cache import cache_root
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.rollout import ROLLOUT_VERSION
     from scenarios.scene import prepare_scene
 
     scenario = json.loads((real_run / "result.json").read_text())["config"]["scenario"]
-    entry = cache_root() / "experts" / f"{prepare_scene(NominalScenario(**scenario)).key()}-v{ROLLOUT_VERSION}.npy"
+    entry = cache_root() / "experts" / f"{prepare_scene(SceneConfig(**scenario)).key()}-v{ROLLOUT_VERSION}.npy"
     assert entry.is_file()  # the module's run cached it under $SUMO_BRIDGE_CACHE (tests/conftest.py)
     entry.write_bytes(truncated(entry))
     capsys.readouterr()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import sumolib
 
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.closed_loop import RunSetup, run
 from scenarios.scene import SceneWorld
 from sumo_bridge.runlog import ROLE_EGO, RunLog
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m
 @pytest.fixture(scope="module")
 def idm_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    return run(RunSetup(SceneWorld.of(NominalScenario(duration=30.0, seed=3)), "idm", progress=False), out)
+    return run(RunSetup(SceneWorld.of(SceneConfig(duration=30.0, seed=3)), "idm", progress=False), out)
 
 
 def test_idm_ego_30s_without_collision_and_with_progress(idm_run):
@@ -51,7 +51,7 @@ def test_run_directory_contents(idm_run):
 
 def test_background_reacts_to_the_ego(tmp_path):
     """A slow external ego makes its SUMO follower slow down (SUMO's traffic reacts to it)."""
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=12.0, seed=5, ego_speed=25.0)),
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=12.0, seed=5, ego_speed=25.0)),
                        "tests.faulty_planners:Crawl", progress=False), tmp_path)
     log = RunLog.load(res.run_dir / "runlog.npz")
     e = log.ego_index
@@ -65,7 +65,7 @@ def test_background_reacts_to_the_ego(tmp_path):
 
 @pytest.mark.parametrize("planner", ["RaisesSometimes", "ReturnsNaN", "WrongShape"])
 def test_faulty_planner_gets_fallback_and_run_goes_on(tmp_path, planner):
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=5.0, seed=1)), f"tests.faulty_planners:{planner}",
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=5.0, seed=1)), f"tests.faulty_planners:{planner}",
                        progress=False), tmp_path)
     faults = [e for e in res.result["events"] if e["kind"] == "planner_fault"]
     assert faults and res.result["planner_faults"] == len(faults)
@@ -75,16 +75,16 @@ def test_faulty_planner_gets_fallback_and_run_goes_on(tmp_path, planner):
 
 @pytest.mark.parametrize("model", ["eidm", "krauss", "acc", "w99"])
 def test_traffic_models_swap_around_the_same_planner(tmp_path, model):
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=4.0, traffic_model=model, seed=2)), progress=False), tmp_path)
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=4.0, traffic_model=model, seed=2)), progress=False), tmp_path)
     assert res.result["end_reason"] == "duration" and res.result["num_vehicles"] > 20
 
 
 def test_sublane_model_and_flow_demand(tmp_path):
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=4.0, lane_change="sl2015", flow=1200.0, seed=4)),
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=4.0, lane_change="sl2015", flow=1200.0, seed=4)),
                        progress=False), tmp_path)
     assert res.result["end_reason"] == "duration" and res.result["metrics"]["collisions"] == []
 
 
 def test_run_ends_at_the_end_of_the_route(tmp_path):
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=30.0, ego_start=1e6, density=5.0)), progress=False), tmp_path)
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=30.0, ego_start=1e6, density=5.0)), progress=False), tmp_path)
     assert res.result["end_reason"] == "route_end" and res.result["duration_s"] < 5.0

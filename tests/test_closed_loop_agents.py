@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.scene import EGO_ID, insert_ego, prepare_scene, start_session, write_demand
 from sumo_bridge.controlled import ControlledVehicle, params_for_size
 from sumo_bridge.engine import ClosedLoop, LoopConfig
@@ -69,7 +69,7 @@ class ScriptedCar:
 
 @pytest.mark.slow
 def test_closed_loop_drives_a_scripted_ego_and_a_scripted_second_vehicle():
-    scene = prepare_scene(NominalScenario(duration=2.0, density=12.0, ego_start=400.0, seed=3))
+    scene = prepare_scene(SceneConfig(duration=2.0, density=12.0, ego_start=400.0, seed=3))
     with tempfile.TemporaryDirectory() as tmp:
         session = start_session(scene, write_demand(scene, Path(tmp) / "routes.rou.xml"))
         try:

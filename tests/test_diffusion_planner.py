@@ -6,7 +6,7 @@ import pytest
 
 from planners.diffusion.planner import shipped_weights
 from planners.registry import load_planner
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.closed_loop import RunSetup, run
 from scenarios.scene import SceneWorld
 from sumo_bridge.runlog import RunLog
@@ -40,7 +40,7 @@ def test_a_diffusion_planner_on_another_checkpoint(tmp_path):
 
 @pytest.mark.parametrize("decoder", ["dit", "ssds"])
 def test_shipped_planner_drives_10s_on_highway_3lane(tmp_path, decoder):
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=10.0, seed=7)), f"diffusion-{decoder}", progress=False),
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=10.0, seed=7)), f"diffusion-{decoder}", progress=False),
               tmp_path)
     r = res.result
     assert r["planner_faults"] == 0 and r["end_reason"] == "duration"
@@ -59,7 +59,7 @@ def test_keep_lane_guidance_holds_the_ego_on_its_lane(tmp_path):
     from networks.lanemap import LaneMap
 
     preset = Path(planners.guidance.__file__).parent / "presets" / "keep-lane.toml"
-    res = run(RunSetup(SceneWorld.of(NominalScenario(duration=10.0, seed=7)), "diffusion-dit", str(preset),
+    res = run(RunSetup(SceneWorld.of(SceneConfig(duration=10.0, seed=7)), "diffusion-dit", str(preset),
                        progress=False), tmp_path)
     r = res.result
     assert r["planner_faults"] == 0 and r["metrics"]["collisions"] == []

@@ -6,7 +6,7 @@ import torch
 
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
-from planners.guidance.energies.base import Scene
+from planners.guidance.energies.base import GuidanceScene
 from planners.guidance.energies.crossing import CrossingTime, OwnLane
 from planners.guidance.geometry import project, scene_from_lanemap
 from sumo_bridge.frames import points_into
@@ -26,7 +26,7 @@ def _junction_scene(adv_back: float):
     rel = float(ah[0] - eh[0])
     cur = torch.tensor([[0.0, 0.0, 1.0, 0.0], [a[0], a[1], np.cos(rel), np.sin(rel)]], dtype=torch.float64)
     vel = torch.tensor([[10.0, 0.0], [5.0 * np.cos(rel), 5.0 * np.sin(rel)]], dtype=torch.float64)
-    sc = Scene(cur, vel, torch.ones(2, dtype=torch.bool), torch.full((2,), 4.5, dtype=torch.float64),
+    sc = GuidanceScene(cur, vel, torch.ones(2, dtype=torch.bool), torch.full((2,), 4.5, dtype=torch.float64),
                torch.full((2,), 1.8, dtype=torch.float64), smap, DT)
     k = torch.arange(1, 81, dtype=torch.float64)[:, None] * DT
     traj = torch.zeros(1, 2, 80, 4, dtype=torch.float64)

@@ -195,7 +195,7 @@ class CutIn:
 
 
 def _cut_in_run(guidance: str | None) -> np.ndarray:
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.closed_loop import RunSetup, run
     from scenarios.scene import SceneWorld
     from sumo_bridge.runlog import RunLog
@@ -212,7 +212,7 @@ def _cut_in_run(guidance: str | None) -> np.ndarray:
         return (CutIn(session, scene.lanemap, states.ids[min(ahead, key=lambda i: lon[i])]),)
 
     with tempfile.TemporaryDirectory() as tmp:
-        out = run(RunSetup(SceneWorld.of(NominalScenario(duration=3.5, density=12.0, ego_start=400.0, seed=3)),
+        out = run(RunSetup(SceneWorld.of(SceneConfig(duration=3.5, density=12.0, ego_start=400.0, seed=3)),
                            "diffusion-dit", guidance, agents, progress=False), tmp)
         log = RunLog.load(Path(out.run_dir) / "runlog.npz")
     return log.speed[:, log.ego_index]

@@ -127,7 +127,7 @@ def test_projection_on_candidate_segments_equals_measuring_every_segment(monkeyp
                 pts[3:5] = pts[3]  # a zero-length (invalid) segment
             lines.append(pts + rng.normal(0, 20, 2))
         dtype = torch.float32 if trial % 2 else torch.float64
-        pl = geometry.Polylines.from_list(lines, [1.75] * len(lines), dtype)
+        pl = geometry.LineTensors.from_list(lines, [1.75] * len(lines), dtype)
         xy0 = torch.tensor(rng.normal(0, 30, (2, 17, 2)), dtype=dtype)
         for extend in (False, True):
             got = []

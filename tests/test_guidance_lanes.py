@@ -13,7 +13,7 @@ from planners.guidance.config import load_guidance, parse_guidance
 from planners.guidance.dps import guidance_step
 from planners.guidance.dapse import PRESETS
 from planners.guidance.energies import DrivableArea, LaneChange
-from planners.guidance.energies.base import Scene
+from planners.guidance.energies.base import GuidanceScene
 from planners.guidance.geometry import scene_from_lanemap
 from sumo_bridge.frames import points_into
 
@@ -56,7 +56,7 @@ def test_lane_change_moves_adjacent_sample_into_ego_lane_on_a_curve():
     cur = torch.zeros(A, 4)
     cur[0, 2] = 1.0
     cur[1] = torch.tensor([exy[0, 0], exy[0, 1], np.cos(rel[0]), np.sin(rel[0])], dtype=torch.float32)
-    scene = Scene(cur, torch.tensor([[20.0, 0.0], [20.0, 0.0]]), torch.ones(A, dtype=torch.bool),
+    scene = GuidanceScene(cur, torch.tensor([[20.0, 0.0], [20.0, 0.0]]), torch.ones(A, dtype=torch.bool),
                   torch.full((A,), 4.5), torch.full((A,), 1.8), smap)
     e = LaneChange(1, trigger_distance=30.0)
     e.update(scene)
@@ -140,7 +140,7 @@ def test_dps_steps_bring_an_off_road_sample_back_on_a_curve():
     traj[0, 0, :, :2] = torch.as_tensor(exy[1:], dtype=torch.float32)
     traj[0, 0, :, 2] = 1.0
     cur = torch.tensor([[exy[0, 0], exy[0, 1], 1.0, 0.0]], dtype=torch.float32)
-    scene = Scene(cur, torch.tensor([[20.0, 0.0]]), torch.ones(1, dtype=torch.bool), torch.tensor([5.176]),
+    scene = GuidanceScene(cur, torch.tensor([[20.0, 0.0]]), torch.ones(1, dtype=torch.bool), torch.tensor([5.176]),
                   torch.tensor([2.297]), smap)
     e = DrivableArea(rows=(0,))
     before = float(e(traj, scene))
@@ -160,7 +160,7 @@ def test_road_edges_are_built_only_when_an_energy_reads_them():
     lm, _, _, _, origin = _curved_setup()
     smap = scene_from_lanemap(lm, origin)
     assert callable(smap.edges_source)
-    sc = Scene(torch.zeros(1, 4), torch.zeros(1, 2), torch.ones(1, dtype=torch.bool), torch.full((1,), 4.5),
+    sc = GuidanceScene(torch.zeros(1, 4), torch.zeros(1, 2), torch.ones(1, dtype=torch.bool), torch.full((1,), 4.5),
                torch.full((1,), 1.8), smap).to(torch.float64)
     assert callable(sc.map.edges_source) and callable(smap.edges_source)
     ref = road_edges(lm.drivable_area, 260.0, 2.0, origin=origin)

@@ -77,9 +77,9 @@ def test_dps_lowers_each_energy(tiny, name):
     for raw, b, scene in _scenes(tiny):
         e = ENERGIES[name](scene)
         if name == "drivable_area":  # narrow the road (strips at 60 %, no edges) so every sample violates it
-            from planners.guidance.geometry import Polylines, SceneMap
+            from planners.guidance.geometry import LineTensors, SceneMap
             lanes = scene.map.lanes
-            scene.map = SceneMap(Polylines(lanes.points, lanes.seg_valid, 0.6 * lanes.half_width), scene.map.ego_lane)
+            scene.map = SceneMap(LineTensors(lanes.points, lanes.seg_valid, 0.6 * lanes.half_width), scene.map.ego_lane)
         e0, e1, base, x = _pair(tiny[1], b, scene, e)
         before.append(e0)
         after.append(e1)

@@ -40,11 +40,11 @@ def test_fidelity_checks_pass(converted, name):
 
 @pytest.mark.parametrize("name", list(TEST_MAPS))
 def test_closed_loop_idm_without_collision(converted, name, tmp_path):
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
     from scenarios.closed_loop import RunSetup, run
     from scenarios.scene import SceneWorld
 
-    scn = NominalScenario(network=str(converted[name].net), duration=8.0, density=4.0, ego_start=30.0)
+    scn = SceneConfig(network=str(converted[name].net), duration=8.0, density=4.0, ego_start=30.0)
     res = run(RunSetup(SceneWorld.of(scn), "idm", progress=False), tmp_path).result
     assert res["metrics"]["collisions"] == []
     assert res["duration_s"] > 5.0, res["end_reason"]

@@ -17,7 +17,7 @@ from networks.presets import resolve_network
 from networks.routes import check_route, choose_route, main_route, route_lanes
 from networks.sumo_tools import run_tool
 from scenarios.metrics.drivable_area import drivable_area_compliance
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.scene import prepare_scene
 from sumo_bridge.observation import LaneSegments
 from sumo_bridge_cli.main import main
@@ -94,7 +94,7 @@ def test_route_observation_and_drivable_area_never_use_them(mixed_net):
 
 
 def test_scene_clamps_an_ego_lane_that_is_not_for_cars(mixed_net):
-    scene = prepare_scene(NominalScenario(network=str(mixed_net), ego_start=800.0, ego_lane=0))
+    scene = prepare_scene(SceneConfig(network=str(mixed_net), ego_start=800.0, ego_lane=0))
     assert scene.ego_edge == "b" and scene.ego_lane == 1
     assert any("not for passenger" in w for w in scene.warnings)
 
@@ -171,7 +171,7 @@ def test_your_own_route_file_is_the_background(tmp_path, capsys):
     """`run --routes FILE`: the file's vehicles are the traffic, nothing is generated beside the ego."""
     from sumo_bridge.runlog import RunLog
 
-    edges = prepare_scene(NominalScenario(network="highway-3lane")).route_edges
+    edges = prepare_scene(SceneConfig(network="highway-3lane")).route_edges
     routes = tmp_path / "mine.rou.xml"
     routes.write_text(f'<routes>\n  <flow id="mine" begin="0" end="60" vehsPerHour="3600" from="{edges[0]}" '
                       f'to="{edges[-1]}" departLane="random" departSpeed="max"/>\n</routes>\n')

@@ -19,7 +19,7 @@ from networks.presets import resolve_network
 from networks.routes import choose_route, merges
 from networks.sumo_tools import run_tool
 from scenarios.batch import parse_grid
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.scene import merge_anchor, prepare_scene
 from scenarios.stress.spec import library_names, load_scenario
 from scenarios.stress.runner import run_scene
@@ -69,13 +69,13 @@ def test_merge_scenes_start_before_the_networks_merge_or_say_why_not(nets):
     assert anchor == pytest.approx(100.0, abs=3.0)  # highway-onramp: ego at 700 m, the acceleration lane at 800 m
     assert merge_anchor(load_scenario("cut-in-straight").scene) is None
     for name in ("osm", "lht", "rht"):
-        scene = prepare_scene(NominalScenario(network=str(nets[name]), ego_before_merge=anchor, ego_lane=0))
+        scene = prepare_scene(SceneConfig(network=str(nets[name]), ego_before_merge=anchor, ego_lane=0))
         at = merges(scene.lanemap, scene.route_edges)
         assert at and scene.unfit is None and not scene.warnings, (name, scene.warnings)
         start = sum(float(scene.lanemap.length[scene.lanemap.lanes_of(e)].max())
                     for e in scene.route_edges[: scene.route_edges.index(scene.ego_edge)]) + scene.ego_pos
         assert start == pytest.approx(at[0] - anchor, abs=0.5) and "before the on-ramp merge" in scene.route_reason
-    grid = prepare_scene(NominalScenario(network=str(nets["grid"]), ego_before_merge=anchor))
+    grid = prepare_scene(SceneConfig(network=str(nets["grid"]), ego_before_merge=anchor))
     assert not merges(grid.lanemap, grid.route_edges) and "has no on-ramp" in grid.unfit  # junctions are not merges
     # a grid moves merge scenes to the other network's merge, and leaves every other scene's params (and hash) alone
     g = parse_grid({"grid": {"scenarios": HIGHWAY_KINDS, "planners": ["idm"], "networks": [str(nets["osm"])]}},
@@ -151,7 +151,7 @@ def test_scene_files_name_routes_and_route_files(tmp_path, capsys):
     assert scn.scene.route == edges[1:] and scn.scene.key() != load_scenario_without_route(tmp_path).scene.key()
     scene = prepare_scene(scn.scene)
     assert scene.route_edges == edges[1:] and scene.ego_edge == edges[1] and "the scene's route" in scene.route_reason
-    moved = prepare_scene(NominalScenario(network="urban-grid", route=edges[1:]))  # another network: chosen
+    moved = prepare_scene(SceneConfig(network="urban-grid", route=edges[1:]))  # another network: chosen
     assert moved.route_edges != edges[1:] and "does not fit this network" in moved.warnings[0]
     for route, words in ((f"route = {edges[::-1]!r}", ("no passenger connection", edges[2])),
                          ('route = ["main.0", "nowhere"]', ("'nowhere'", "does not exist")),

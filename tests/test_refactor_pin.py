@@ -48,8 +48,8 @@ def test_a_short_stress_scene_gives_the_pinned_numbers(tmp_path, monkeypatch):
            "noadv_ego_end": [no.x[-1, no.ego_index], no.y[-1, no.ego_index]],
            "adv_plan_sum": np.nansum(adv.extras["adv_plan"]), "ego_plan_sum": np.nansum(adv.ego_plan),
            "bg_sum": np.nansum(adv.x) + np.nansum(adv.y)}
-    # torch's CPU kernels round differently on another CPU: on session 12's host (AMD EPYC) every value moved by
-    # float rounding only (positions <= 1.0e-5 m, plan sums 3.5e-8 relative, the Adv score 4.9e-6), the same at the
-    # commit before that session's changes; a refactor that changes behaviour moves them by millimetres or more
+    # torch's CPU kernels round differently on another CPU: on an AMD EPYC host every value moved by float rounding
+    # only (positions <= 1.0e-5 m, plan sums 3.5e-8 relative, the Adv score 4.9e-6), the same at the commit before
+    # the change under test; a refactor that changes behaviour moves them by millimetres or more
     for key, value in PINNED.items():
         np.testing.assert_allclose(got[key], value, rtol=2e-7, atol=1e-4, err_msg=key)

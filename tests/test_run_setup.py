@@ -12,7 +12,7 @@ import scenarios.scene
 from networks.cache import cache_root
 from networks.presets import resolve_network
 from planners.diffusion.planner import DiffusionPlanner
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.rollout import ROLLOUT_VERSION, cached_expert_path, sumo_rollout
 from scenarios.scene import prepare_scene
 from scenarios.stress.runner import run_scene
@@ -55,7 +55,7 @@ def _copy_network(tmp_path):
 
 def test_the_scene_key_follows_the_network_content_not_its_name(tmp_path):
     path = _copy_network(tmp_path)
-    scn = NominalScenario(network=str(path), duration=1.0)
+    scn = SceneConfig(network=str(path), duration=1.0)
     key = prepare_scene(scn).key()
     text = path.read_text()
     path.write_text(text.replace("<net ", "<!-- a comment changes nothing --><net ", 1))
@@ -69,7 +69,7 @@ def test_the_scene_key_follows_the_network_content_not_its_name(tmp_path):
 @pytest.mark.slow
 def test_the_single_run_expert_is_recomputed_when_the_network_file_changes(tmp_path):
     path = _copy_network(tmp_path)
-    scn = NominalScenario(network=str(path), duration=3.0, density=0.0)
+    scn = SceneConfig(network=str(path), duration=3.0, density=0.0)
     first = prepare_scene(scn)
     fast = cached_expert_path(first)
     text = path.read_text()

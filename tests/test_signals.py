@@ -7,7 +7,7 @@ import pytest
 from networks.lanemap import LaneMap
 from networks.presets import resolve_network
 from networks.signals import GREEN, RED, UNKNOWN, YELLOW, signal_codes
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.closed_loop import RunSetup, run
 from scenarios.scene import SceneWorld
 from sumo_bridge.history import AgentHistory
@@ -90,7 +90,7 @@ class _RedEverywhere:
 
 def _red_light_run(tmp_path, planner: str):
     # ego 60 m before the signalised junction A2 of the urban grid (A1 at 49 m from 200 m, blocks of 180 m)
-    scn = NominalScenario(network="urban-grid", duration=16.0, seed=1, density=0.0, ego_start=320.0, ego_lane=0)
+    scn = SceneConfig(network="urban-grid", duration=16.0, seed=1, density=0.0, ego_start=320.0, ego_lane=0)
     box = {}
 
     def agents(session, scene, context, builder):
@@ -127,7 +127,7 @@ def test_the_red_light_metric_catches_an_ego_that_runs_the_light(tmp_path):
     assert res.result["metrics"]["score"] > 0  # the score itself (nuPlan's) does not count it
 
 
-def _ego_link_state(scn: NominalScenario, seconds: float) -> list[tuple[float, int]]:
+def _ego_link_state(scn: SceneConfig, seconds: float) -> list[tuple[float, int]]:
     """(time since the ego departed, state code of the ego's timed link) at every change over `seconds`."""
     import tempfile
     from pathlib import Path
@@ -165,14 +165,14 @@ def test_ego_green_after_turns_the_egos_light_green_that_long_after_it_departs()
     base = dict(network="nuplan-intersection", ego_start=80.0, ego_speed=8.0, ego_lane=0, density=0.0,
                 route=straight)
     # as programmed the ego's approach is red for the first 45 s of the cycle; re-timed it turns green on time
-    assert _ego_link_state(NominalScenario(**base), 8.0) == [(0.0, RED)]
+    assert _ego_link_state(SceneConfig(**base), 8.0) == [(0.0, RED)]
     for after, warmup in ((3.0, 0.0), (6.5, 20.0)):
-        changes = _ego_link_state(NominalScenario(**base, ego_green_after=after, warmup=warmup), 10.0)
+        changes = _ego_link_state(SceneConfig(**base, ego_green_after=after, warmup=warmup), 10.0)
         assert changes[0][1] == RED and (after, GREEN) in changes, changes
 
 
 def test_ego_green_after_without_a_light_on_the_route_is_a_warning():
     from scenarios.scene import prepare_scene
 
-    scene = prepare_scene(NominalScenario(network="highway-3lane", ego_green_after=4.0))
+    scene = prepare_scene(SceneConfig(network="highway-3lane", ego_green_after=4.0))
     assert scene.ego_light is None and "no traffic light on the ego's route" in scene.warnings[-1]

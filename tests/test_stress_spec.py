@@ -7,7 +7,7 @@ import json
 import pytest
 
 from networks.errors import UserError
-from scenarios.nominal import NominalScenario
+from scenarios.scene_config import SceneConfig
 from scenarios.stress.spec import (
     DEFAULT_SET, RULES, SCENE_KEYS, AdversaryRule, StressScenario, library_names, load_scenario,
     resolve_scenarios,
@@ -91,7 +91,7 @@ def test_library_networks_and_energies_per_kind():
 
 
 def test_scene_keys_cover_nominal_scenario():
-    assert set(SCENE_KEYS) == {f.name for f in dataclasses.fields(NominalScenario)}
+    assert set(SCENE_KEYS) == {f.name for f in dataclasses.fields(SceneConfig)}
 
 
 # scene keys and job / scene hashes as the code before the fields added later (routes, route,
@@ -119,7 +119,7 @@ def test_scene_keys_and_job_hashes_are_pinned(tmp_path):
     from scenarios.batch.netspec import PreparedNetwork
 
     assert {n: load_scenario(n).scene.key() for n in PINNED_SCENE_KEYS} == PINNED_SCENE_KEYS
-    assert NominalScenario().key() == "3e20f8e8cecf3026"
+    assert SceneConfig().key() == "3e20f8e8cecf3026"
     grid = parse_grid({"grid": {"scenarios": ["nominal", "cut-in-onramp", "combined-straight"], "planners": ["idm"],
                                 "seeds": 2}}, tmp_path / "g.toml")
     got = {}
@@ -127,7 +127,7 @@ def test_scene_keys_and_job_hashes_are_pinned(tmp_path):
         net = PreparedNetwork(r.network, Path("n.net.xml"), "0" * 64)
         got[(r.scenario, r.params["seed"])] = (config_hash(r.config(net))[:16], config_hash(r.scene_config(net))[:16])
     assert {k: got[k] for k in PINNED_JOBS} == PINNED_JOBS
-    assert NominalScenario(route=["a"]).key() != NominalScenario().key()  # a scene that sets one is another scene
+    assert SceneConfig(route=["a"]).key() != SceneConfig().key()  # a scene that sets one is another scene
 
 
 def test_load_from_path_and_defaults(tmp_path):

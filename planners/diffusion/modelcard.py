@@ -36,6 +36,15 @@ def _init_lines(meta: dict) -> list[str]:
     return lines
 
 
+def weights_version(decoder: str, meta: dict) -> str:
+    """The weights' version name: the decoder and how many trainings its lineage holds (dit-v4: three
+    fine-tunes on top of a first training)."""
+    depth, init = 1, meta.get("init")
+    while init:
+        depth, init = depth + 1, init.get("init")
+    return f"{decoder}-v{depth}"
+
+
 def card(model_cfg: dict, obs_cfg: dict, meta: dict, params: int) -> str:
     v = meta.get("validation", {})
     data = meta["data"]
@@ -43,7 +52,7 @@ def card(model_cfg: dict, obs_cfg: dict, meta: dict, params: int) -> str:
         f"# Model card: diffusion traffic model, {model_cfg['decoder'].upper()} decoder", "",
         "Joint ego + neighbour futures (x0 prediction of x, y, cos, sin for 8 s at 10 Hz) under a VP SDE, "
         "trained on SUMO traffic by `sumo-bridge train`.", "",
-        "## Configuration", f"- parameters: {params:,}", f"- model: `{json.dumps(model_cfg)}`",
+        "## Configuration", f"- version: {weights_version(model_cfg['decoder'], meta)}", f"- parameters: {params:,}", f"- model: `{json.dumps(model_cfg)}`",
         f"- observation: `{json.dumps(obs_cfg)}`", f"- training: `{json.dumps(meta['train'])}`", "",
         "## Data recipe", f"- data directory key: `{data['recipe_key']}` (`sumo-bridge collect`)",
         f"- train samples: {data['train_samples']:,}, validation samples (held-out simulations): "

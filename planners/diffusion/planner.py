@@ -16,6 +16,7 @@ from sumo_bridge.planner import PlannerContext
 from sumo_bridge.trajectory import Trajectory
 
 from . import checkpoint
+from .cards import WEIGHTS_DIR
 from .batch import INPUT_KEYS, model_batch
 from .evaluate import STEP_S, plan_samples
 from .stitch import stitch
@@ -23,7 +24,6 @@ from .stitch import stitch
 # the ego row's start offset fades out over this horizon (planners/diffusion/stitch.py); 0 = the raw row
 EGO_STITCH_S = 2.0
 
-WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 
 
 def shipped_weights(decoder: str) -> Path:

@@ -16,22 +16,22 @@ import torch
 from planners.diffusion.normalise import TRAJ_SCALE, TRAJ_SHIFT
 
 from .composition import Sequence, Weighted
-from .energies.base import Scene
+from .energies.base import GuidanceScene
 from .energies.braking import Braking
 from .energies.collision import CollisionAvoidance, body_reach
 from .energies.lane_change import LaneChange, ramp_weights
-from .geometry import Polylines, segment_distances
+from .geometry import LineTensors, segment_distances
 
 _SCALE, _SHIFT = TRAJ_SCALE.double().numpy(), TRAJ_SHIFT.double().numpy()
 
 
-def position_grad(energy, traj: torch.Tensor, scene: Scene, rows: list[int]) -> torch.Tensor | None:
+def position_grad(energy, traj: torch.Tensor, scene: GuidanceScene, rows: list[int]) -> torch.Tensor | None:
     """dE/dp [B, R, T, 2] of the energy at traj [B, A, T, >=2] (metres) for the positions of `rows`, or None."""
     g = _grad(energy, traj.detach().double().numpy(), scene, list(rows))
     return None if g is None else torch.from_numpy(g).to(traj.dtype)
 
 
-def position_step(x0: torch.Tensor, groups, scene: Scene, rows, lr: float, inner: int = 1,
+def position_step(x0: torch.Tensor, groups, scene: GuidanceScene, rows, lr: float, inner: int = 1,
                   max_step: float | None = 2.0, recompute_heading: bool = True) -> torch.Tensor | None:
     """dps.guidance_step, then common.recompute_headings, in one float64 numpy pass (normalised x0 in and out):
     where every part of the energy (dps.step_groups) has a closed form here and takes a plain position step
@@ -59,7 +59,7 @@ def position_step(x0: torch.Tensor, groups, scene: Scene, rows, lr: float, inner
     return torch.from_numpy((x - _SHIFT) / _SCALE).to(x0.dtype)
 
 
-def _grad(energy, x: np.ndarray, scene: Scene, rows: list[int]) -> np.ndarray | None:
+def _grad(energy, x: np.ndarray, scene: GuidanceScene, rows: list[int]) -> np.ndarray | None:
     if isinstance(energy, Weighted):
         total = np.zeros((x.shape[0], len(rows), x.shape[2], 2))
         for w, term in energy.terms:
@@ -82,7 +82,7 @@ def _own_row(agent: int, x: np.ndarray, rows: list[int], g_agent: np.ndarray | N
     return out
 
 
-def lateral(points: np.ndarray, lane: Polylines) -> tuple[np.ndarray, np.ndarray]:
+def lateral(points: np.ndarray, lane: LineTensors) -> tuple[np.ndarray, np.ndarray]:
     """Signed offsets [...] of points [..., 2] from the first polyline of `lane` (ends run on straight, as
     geometry.project(extend=True)) and their gradients, the unit left normals of the nearest segments [..., 2]."""
     tab = lane.segment_table(True)
@@ -95,7 +95,7 @@ def lateral(points: np.ndarray, lane: Polylines) -> tuple[np.ndarray, np.ndarray
     return lat.reshape(points.shape[:-1]), normal.reshape(points.shape)
 
 
-def lane_change_grad(e: LaneChange, x: np.ndarray, scene: Scene, rows: list[int]) -> np.ndarray:
+def lane_change_grad(e: LaneChange, x: np.ndarray, scene: GuidanceScene, rows: list[int]) -> np.ndarray:
     """E = mean_k w_k lat_k^2  ->  dE/dp_k = 2 w_k lat_k n_k / T."""
     if not e.active:
         return _own_row(e.agent, x, rows, None)
@@ -105,7 +105,7 @@ def lane_change_grad(e: LaneChange, x: np.ndarray, scene: Scene, rows: list[int]
     return _own_row(e.agent, x, rows, (2.0 * w * lat / T)[..., None] * n)
 
 
-def braking_grad(e: Braking, x: np.ndarray, scene: Scene, rows: list[int]) -> np.ndarray:
+def braking_grad(e: Braking, x: np.ndarray, scene: GuidanceScene, rows: list[int]) -> np.ndarray:
     """E = mean_k r_k^2 (r = s - s*, relu'd unless hold) + keep_in_lane mean_k lat_k^2, s = (p_k - p_0).h0."""
     if not e.active:
         return _own_row(e.agent, x, rows, None)
@@ -140,7 +140,7 @@ def row_headings(x: np.ndarray, current: np.ndarray, rows: list[int]) -> np.ndar
     return headings(pos, np.broadcast_to(cur[None, :, 2:4], (B, R, 2)))
 
 
-def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: Scene, rows: list[int],
+def collision_grad(e: CollisionAvoidance, x: np.ndarray, scene: GuidanceScene, rows: list[int],
                    circles: int = 3) -> np.ndarray | None:
     """E = sum_j mean_k relu(margin - clearance_jk)^2 with clearance the nearest circle pair's distance less the
     radii; the agent's circles translate with its waypoints (headings held), so dE/dp_k is the sum over j of

@@ -8,12 +8,12 @@ import torch
 
 from planners.diffusion.normalise import traj_from_model, traj_to_model
 
-from .energies.base import Energy, Scene, headings_from_positions
+from .energies.base import Energy, GuidanceScene, headings_from_positions
 
 EnergyFn = Callable[[torch.Tensor], torch.Tensor]
 
 
-def energy_on_model(energy: Energy, scene: Scene) -> EnergyFn:
+def energy_on_model(energy: Energy, scene: GuidanceScene) -> EnergyFn:
     """E(x0) for normalised ego-frame x0 [B, A, T, 4]: converted to metres inside, so autograd sees the map."""
     return lambda x0: energy(traj_from_model(x0), scene)
 
@@ -25,7 +25,7 @@ def row_mask(x: torch.Tensor, rows) -> torch.Tensor:
     return m
 
 
-def recompute_headings(x0: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+def recompute_headings(x0: torch.Tensor, scene: GuidanceScene, rows) -> torch.Tensor:
     """Replace cos/sin of the selected rows by the direction of their (guided) waypoints (normalised x0)."""
     m = traj_from_model(x0)
     rows = list(rows)

@@ -11,9 +11,9 @@ from typing import TYPE_CHECKING, Callable
 import torch
 
 if TYPE_CHECKING:  # energies import this module (combined), so only for type hints
-    from .energies.base import Energy, Scene
+    from .energies.base import Energy, GuidanceScene
 
-Condition = Callable[["Scene"], bool]
+Condition = Callable[["GuidanceScene"], bool]
 
 
 @dataclass
@@ -41,7 +41,7 @@ class Weighted:
         keys = sorted({key(e) for _, e in self.terms})
         return [(k, Weighted([(w, e) for w, e in self.terms if key(e) == k])) for k in keys]
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         for _, e in self.terms:
             e.update(scene)
 
@@ -49,7 +49,7 @@ class Weighted:
         for _, e in self.terms:
             e.reset()
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         out = traj.new_zeros(traj.shape[0])
         for w, e in self.terms:
             out = out + w * e(traj, scene)
@@ -76,7 +76,7 @@ class Sequence:
     def active(self) -> bool:
         return getattr(self.stages[self.stage], "active", True)
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         while self.stage < len(self.switches) and self.switches[self.stage](scene):
             self.stage += 1
         self.stages[self.stage].update(scene)
@@ -86,5 +86,5 @@ class Sequence:
         for e in self.stages:
             e.reset()
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         return self.stages[self.stage](traj, scene)

@@ -22,7 +22,7 @@ from planners.diffusion.normalise import traj_from_model, traj_to_model
 
 from .analytic import position_grad, position_step
 from .common import energy_step, recompute_headings
-from .energies.base import Energy, Scene, unit_headings
+from .energies.base import Energy, GuidanceScene, unit_headings
 
 
 @dataclass
@@ -62,7 +62,7 @@ def schedule(cfg: DPSConfig) -> list[float]:
     return solver.time_steps(steps, 1.0, cfg.t_end, "low-noise")
 
 
-def guidance_step(x0: torch.Tensor, energy: Energy, scene: Scene, rows, lr: float, inner: int = 1,
+def guidance_step(x0: torch.Tensor, energy: Energy, scene: GuidanceScene, rows, lr: float, inner: int = 1,
                   max_step: float = 2.0, smooth_s: float = 0.0, analytic: bool = False) -> torch.Tensor:
     """x0 (normalised) after `inner` explicit gradient steps in metres on the positions of `rows`.
 
@@ -117,7 +117,7 @@ def slide_along(path: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     return path.gather(-2, i[..., None].expand(*i.shape, 2)) + frac[..., None] * seg.gather(-2, i[..., None].expand(*i.shape, 2))
 
 
-def slide_step(m: torch.Tensor, scene: Scene, idx: torch.Tensor, g: torch.Tensor, lr: float, order: int,
+def slide_step(m: torch.Tensor, scene: GuidanceScene, idx: torch.Tensor, g: torch.Tensor, lr: float, order: int,
                max_step: float, smooth_s: float) -> torch.Tensor:
     """The explicit step of a tangential energy taken on each row's arc length: the gradient's tangential part
     (a scalar per waypoint) is stepped as energy_step does, and each waypoint slides along the polyline
@@ -131,7 +131,7 @@ def slide_step(m: torch.Tensor, scene: Scene, idx: torch.Tensor, g: torch.Tensor
     return slide_along(path, s0 + ds) - m[:, idx, :, :2]
 
 
-def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: Scene, cfg: DPSConfig = DPSConfig(),
+def dps_sample(denoise, x_T: torch.Tensor, energy: Energy, scene: GuidanceScene, cfg: DPSConfig = DPSConfig(),
                rows=None) -> torch.Tensor:
     """Guided joint sample (normalised x0) from x_T; denoise(x_t, t) -> x0 is the model."""
     rows = energy.rows if rows is None else rows

@@ -40,7 +40,7 @@ from .dapse import PRESETS, DAPSEConfig, DAPSETrace
 from .dps import PRESETS as DPS_PRESETS
 from .dps import DPSConfig
 from .energies import TTC, Braking, CollisionAvoidance, DrivableArea, LaneChange, TargetSpeed
-from .energies.base import Scene, with_current
+from .energies.base import GuidanceScene, with_current
 from .energies.collision import circle_clearance
 from .energies.base import coverage_circles
 from .energies.lane_change import lateral_deviation
@@ -86,11 +86,11 @@ def jerk(pos: np.ndarray) -> float:
     return float(np.linalg.norm(j, axis=-1).mean())
 
 
-def _pos(x: torch.Tensor, scene: Scene, rows) -> np.ndarray:
+def _pos(x: torch.Tensor, scene: GuidanceScene, rows) -> np.ndarray:
     return with_current(x, scene, rows).double().numpy()
 
 
-def _candidates(scene: Scene) -> dict[str, int | None]:
+def _candidates(scene: GuidanceScene) -> dict[str, int | None]:
     """Rows for the adversarial tasks: adjacent-lane neighbour, lead in the ego lane, nearest neighbour."""
     out = {"lane_change": None, "braking": None, "nearest": None}
     lane = scene.map.ego_lane
@@ -240,7 +240,7 @@ def summarise(rows: dict) -> dict:
     return out
 
 
-def _figure(path: Path, trace: DAPSETrace, scene: Scene, band) -> None:
+def _figure(path: Path, trace: DAPSETrace, scene: GuidanceScene, band) -> None:
     """The paper's DAPSE figure: unguided sample, after the Langevin update, final (ego in colour)."""
     import matplotlib
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .composition import Weighted
-from .energies.base import Scene
+from .energies.base import GuidanceScene
 
 
 @dataclass
@@ -29,7 +29,7 @@ class Gate:
         self.until = float("-inf")
         self.energy.reset()
 
-    def guide(self, sample: torch.Tensor, scene: Scene, time: float) -> bool:
+    def guide(self, sample: torch.Tensor, scene: GuidanceScene, time: float) -> bool:
         """Whether the plan at `time` is guided: sample [1, A, T, 4] in metres (ego frame) is its unguided one."""
         self.energy.update(scene)
         with torch.no_grad():

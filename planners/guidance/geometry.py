@@ -2,7 +2,7 @@
 
 Energies need distances to lane centrelines (lane change, keep-in-lane, drivable area). Precomputing the
 few polylines near the scene once per plan and measuring distances with torch ops keeps the queries exact
-along lanes, smooth and differentiable. Polylines are put into the ego frame (origin = ego rear axle)
+along lanes, smooth and differentiable. LineTensors are put into the ego frame (origin = ego rear axle)
 in float64 numpy first, which is the same maths as moving the samples into the world frame but keeps
 float32 precision where the samples live.
 """
@@ -23,7 +23,7 @@ EPS = 1e-9
 
 
 @dataclass
-class Polylines:
+class LineTensors:
     """L polylines of up to P points, padded by repeating the last point. Ego frame, metres."""
 
     points: torch.Tensor  # [L, P, 2]
@@ -36,7 +36,7 @@ class Polylines:
     lanes: tuple[int, ...] = field(default=(), repr=False, compare=False)
 
     @staticmethod
-    def from_list(lines: list[np.ndarray], half_widths, dtype=torch.float32) -> "Polylines":
+    def from_list(lines: list[np.ndarray], half_widths, dtype=torch.float32) -> "LineTensors":
         P = max(2, max(len(l) for l in lines))
         pts = np.zeros((len(lines), P, 2))
         valid = np.zeros((len(lines), P - 1), bool)
@@ -44,22 +44,22 @@ class Polylines:
             pts[i, : len(l)] = l
             pts[i, len(l):] = l[-1]
             valid[i, : len(l) - 1] = np.linalg.norm(np.diff(l, axis=0), axis=1) > 1e-6
-        return Polylines(torch.as_tensor(pts, dtype=dtype), torch.as_tensor(valid),
+        return LineTensors(torch.as_tensor(pts, dtype=dtype), torch.as_tensor(valid),
                          torch.as_tensor(np.asarray(half_widths, float), dtype=dtype))
 
-    def to(self, dtype) -> "Polylines":
+    def to(self, dtype) -> "LineTensors":
         if self.points.dtype == dtype and self.half_width.dtype == dtype:
             return self
-        return Polylines(self.points.to(dtype), self.seg_valid, self.half_width.to(dtype))
+        return LineTensors(self.points.to(dtype), self.seg_valid, self.half_width.to(dtype))
 
-    def segment_table(self, extend: bool) -> "SegmentTable":
+    def segment_table(self, extend: bool) -> "SegmentTensors":
         if extend not in self._tables:
-            self._tables[extend] = SegmentTable.build(self, extend)
+            self._tables[extend] = SegmentTensors.build(self, extend)
         return self._tables[extend]
 
 
 @dataclass
-class SegmentTable:
+class SegmentTensors:
     """Every segment of a polyline set: starts a and vectors u [L, S, 2], |u|^2, the clamp of the foot
     parameter (lo, hi: [0, 1], or unbounded at the ends with `extend`) and validity [L, S]; and the same in
     float64 numpy, flat, for the nearest-segment search."""
@@ -74,7 +74,7 @@ class SegmentTable:
     flat: tuple[np.ndarray, np.ndarray]  # A, U [L*S, 2] (float64)
 
     @staticmethod
-    def build(lines: Polylines, extend: bool) -> "SegmentTable":
+    def build(lines: LineTensors, extend: bool) -> "SegmentTensors":
         a = lines.points[:, :-1]
         u = lines.points[:, 1:] - a
         seg_len2 = (u ** 2).sum(-1).clamp(min=EPS)
@@ -93,13 +93,13 @@ class SegmentTable:
         search = (np.ascontiguousarray(U.T), np.ascontiguousarray(-2.0 * A.T), np.maximum((U * U).sum(-1), EPS),
                   (A * U).sum(-1), aa, lo.numpy().astype(np.float64).reshape(-1),
                   hi.numpy().astype(np.float64).reshape(-1))
-        return SegmentTable(a, u, seg_len2, lo, hi, lines.seg_valid, search, (A, U))
+        return SegmentTensors(a, u, seg_len2, lo, hi, lines.seg_valid, search, (A, U))
 
 
 CANDIDATES = 3  # segments per point and polyline measured exactly (project); the rest are ruled out first
 
 
-def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def project(lines: LineTensors, xy: torch.Tensor, extend: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Unsigned distance [..., L] and signed lateral offset (> 0 left) [..., L] of points xy [..., 2].
 
     extend=True lets the first and last segment run on straight (the Frenet frame of a lane that is
@@ -130,7 +130,7 @@ def project(lines: Polylines, xy: torch.Tensor, extend: bool = False) -> tuple[t
     return torch.sqrt(d2 + EPS), lat
 
 
-def segment_distances(tab: SegmentTable, p: np.ndarray) -> np.ndarray:
+def segment_distances(tab: SegmentTensors, p: np.ndarray) -> np.ndarray:
     """Squared distances [N, L, S] of points p [N, 2] (float64) to every segment (inf where invalid), without a
     graph and in a few whole-table ops: |p - a|^2 - 2 t (p - a).u + t^2 |u|^2, the dot products as matrix products
     (in place: at [80, 155] the allocations cost as much as the arithmetic)."""
@@ -153,7 +153,7 @@ def segment_distances(tab: SegmentTable, p: np.ndarray) -> np.ndarray:
     return d2.reshape(-1, L, S)
 
 
-def _nearest_segments(tab: SegmentTable, xy: torch.Tensor, k: int) -> torch.Tensor:
+def _nearest_segments(tab: SegmentTensors, xy: torch.Tensor, k: int) -> torch.Tensor:
     """Indices [..., L, k] (ascending) of the k segments nearest each point, per polyline."""
     d2 = segment_distances(tab, xy.detach().numpy().astype(np.float64).reshape(-1, 2))
     idx = np.sort(np.argpartition(d2, k - 1, axis=-1)[..., :k], axis=-1)
@@ -163,7 +163,7 @@ def _nearest_segments(tab: SegmentTable, xy: torch.Tensor, k: int) -> torch.Tens
 NEAR_M = 25.0  # segments farther than this from every query point cannot be the nearest road edge or strip
 
 
-def _segments(lines: Polylines) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _segments(lines: LineTensors) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The valid segments of all polylines as one flat table: starts [N, 2], vectors [N, 2], owner [N]."""
     valid = lines.seg_valid
     owner = torch.arange(len(valid))[:, None].expand_as(valid)[valid]
@@ -186,7 +186,7 @@ def _segment_distance(a: torch.Tensor, u: torch.Tensor, xy: torch.Tensor) -> tor
     return torch.sqrt(((rel - t[..., None] * u) ** 2).sum(-1) + EPS)
 
 
-def signed_distance(lines: Polylines, xy: torch.Tensor, edges: Polylines | None = None) -> torch.Tensor:
+def signed_distance(lines: LineTensors, xy: torch.Tensor, edges: LineTensors | None = None) -> torch.Tensor:
     """Signed distance to the road, > 0 on it.
 
     With `edges` (the drivable area's boundary near the scene): sign from the lane strips, magnitude the
@@ -207,7 +207,7 @@ def signed_distance(lines: Polylines, xy: torch.Tensor, edges: Polylines | None 
     return torch.where(strip >= -1e-3, d_edge, -d_edge)  # on a shared lane boundary is inside
 
 
-def road_edges(area, radius: float, spacing: float = 2.0, dtype=torch.float32, origin=None) -> Polylines | None:
+def road_edges(area, radius: float, spacing: float = 2.0, dtype=torch.float32, origin=None) -> LineTensors | None:
     """Boundary of a shapely (multi)polygon (ego frame when origin is given) inside a box of half-size radius,
     without the box's own sides (the road goes on past the window)."""
     import shapely
@@ -231,7 +231,7 @@ def road_edges(area, radius: float, spacing: float = 2.0, dtype=torch.float32, o
     lines = [l for l in lines if len(l) >= 2]
     if not lines:
         return None
-    return Polylines.from_list(lines, np.zeros(len(lines)), dtype)
+    return LineTensors.from_list(lines, np.zeros(len(lines)), dtype)
 
 
 def _resample(line: np.ndarray, spacing: float) -> np.ndarray:
@@ -258,18 +258,18 @@ def _clip_window(line: np.ndarray, radius: float) -> list[np.ndarray]:
 class SceneMap:
     """All lane strips near the scene, and the ego's lane (extended along its successors) as one polyline."""
 
-    lanes: Polylines
-    ego_lane: Polylines  # one polyline: the ego lane centreline, ahead and behind
+    lanes: LineTensors
+    ego_lane: LineTensors  # one polyline: the ego lane centreline, ahead and behind
     # road boundary near the scene (exact signed distance), or a function that makes it: only the drivable-area
     # energy reads it, so a plan that has none does not clip the network's polygon (~1.3 ms a plan)
-    edges_source: "Polylines | None | Callable[[], Polylines | None]" = None
+    edges_source: "LineTensors | None | Callable[[], LineTensors | None]" = None
     # (ego-frame xy, heading, prefer) -> the lane path through that pose, like ego_lane (None: on no lane); only
     # where the network is known (not from an observation's lane pieces). `prefer`: the lanes of the path it gave
-    # last plan (Polylines.lanes): a pose still on one of them keeps that path
-    path_of: Callable[..., Polylines | None] | None = field(default=None, repr=False)
+    # last plan (LineTensors.lanes): a pose still on one of them keeps that path
+    path_of: Callable[..., LineTensors | None] | None = field(default=None, repr=False)
 
     @property
-    def edges(self) -> Polylines | None:
+    def edges(self) -> LineTensors | None:
         if callable(self.edges_source):
             self.edges_source = self.edges_source()
         return self.edges_source
@@ -277,7 +277,7 @@ class SceneMap:
     def signed_distance(self, xy: torch.Tensor) -> torch.Tensor:
         return signed_distance(self.lanes.to(xy.dtype), xy, None if self.edges is None else self.edges.to(xy.dtype))
 
-    def lane_of(self, xy: np.ndarray, heading: float | None = None) -> Polylines:
+    def lane_of(self, xy: np.ndarray, heading: float | None = None) -> LineTensors:
         """The lane strip nearest a point (facing within 90 deg of heading when given), as one polyline."""
         with torch.no_grad():
             dist, _ = project(self.lanes, torch.as_tensor(np.asarray(xy, float), dtype=self.lanes.points.dtype))
@@ -291,7 +291,7 @@ class SceneMap:
             facing = u @ np.array([np.cos(heading), np.sin(heading)]) > 0
             d = np.where(facing, d, d + 1e6)
         i = int(np.argmin(d))
-        return Polylines(self.lanes.points[i:i + 1], self.lanes.seg_valid[i:i + 1], self.lanes.half_width[i:i + 1])
+        return LineTensors(self.lanes.points[i:i + 1], self.lanes.seg_valid[i:i + 1], self.lanes.half_width[i:i + 1])
 
 
 _RESAMPLED: "weakref.WeakKeyDictionary[LaneMap, dict]" = weakref.WeakKeyDictionary()
@@ -323,22 +323,22 @@ def scene_from_lanemap(lm: LaneMap, origin: np.ndarray, radius: float = 260.0, s
         ego = int(lanes[0]) if len(lanes) else 0
     window = max(radius, ahead)
 
-    def edges() -> Polylines | None:
+    def edges() -> LineTensors | None:
         return road_edges(lm.drivable_area, window, spacing, origin=np.asarray(origin, float))
 
-    def path_of(xy: np.ndarray, heading: float, prefer: tuple[int, ...] = ()) -> Polylines | None:
+    def path_of(xy: np.ndarray, heading: float, prefer: tuple[int, ...] = ()) -> LineTensors | None:
         """The lane path through an ego-frame pose (None: on no lane), as the ego's is made; a pose still on one
         of the lanes `prefer` keeps it (LaneMap.match_keeping)."""
         world = points_out_of(np.asarray(xy, float)[None], origin)
         lane = lm.match_keeping(world, heading + origin[2], prefer)
         return None if lane < 0 else lane_path(lm, lane, origin, window, spacing, behind, ahead)
 
-    return SceneMap(Polylines.from_list(lines, hw), lane_path(lm, ego, origin, window, spacing, behind, ahead), edges,
+    return SceneMap(LineTensors.from_list(lines, hw), lane_path(lm, ego, origin, window, spacing, behind, ahead), edges,
                     path_of)
 
 
 def lane_path(lm: LaneMap, lane: int, origin: np.ndarray, window: float, spacing: float = 2.0, behind: float = 60.0,
-              ahead: float = 250.0) -> Polylines:
+              ahead: float = 250.0) -> LineTensors:
     """One lane's centreline chained with its predecessors (`behind` m) and its straightest successors (`ahead`
     m), in the frame of origin, clipped to a disc of `window` m."""
     path = lm.route_path(lane, ahead)
@@ -348,7 +348,7 @@ def lane_path(lm: LaneMap, lane: int, origin: np.ndarray, window: float, spacing
                      lambda: _resample(np.concatenate([lm.centerline(i) for i in chain]), spacing))
     pts = points_into(line, origin)
     parts = _clip_window(pts, window)
-    out = Polylines.from_list([parts[0] if parts else pts], [0.5 * lm.width[lane]])
+    out = LineTensors.from_list([parts[0] if parts else pts], [0.5 * lm.width[lane]])
     out.lanes = tuple(int(i) for i in chain)
     return out
 
@@ -383,7 +383,7 @@ def scene_from_observation(lanes: np.ndarray, lane_mask: np.ndarray) -> SceneMap
     half = np.linalg.norm(np.asarray(lanes[lane_mask.astype(bool), :, 4:6], float), axis=-1).mean(-1)
     if len(pts) == 0:
         raise ValueError("the observation has no lanes")
-    lines = Polylines.from_list(list(pts), half)
+    lines = LineTensors.from_list(list(pts), half)
     with torch.no_grad():
         dist, _ = project(lines, torch.zeros(2))
     seg = pts[:, -1] - pts[:, 0]
@@ -396,4 +396,4 @@ def scene_from_observation(lanes: np.ndarray, lane_mask: np.ndarray) -> SceneMap
     from shapely.geometry import LineString
 
     strips = union_all([LineString(p).buffer(h, cap_style="flat") for p, h in zip(pts, half)])
-    return SceneMap(lines, Polylines.from_list([line], [half[ego]]), road_edges(strips, 1000.0))
+    return SceneMap(lines, LineTensors.from_list([line], [half[ego]]), road_edges(strips, 1000.0))

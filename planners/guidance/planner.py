@@ -19,7 +19,7 @@ from sumo_bridge.planner import PlannerContext
 from sumo_bridge.trajectory import Trajectory
 
 from .config import GuidanceSpec, load_guidance
-from .energies.base import Scene
+from .energies.base import GuidanceScene
 from .geometry import scene_from_lanemap, scene_from_observation
 from .sampling import guided_sample, scene_from_raw
 
@@ -61,7 +61,7 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
         raw = observation_tensors(obs, self.model.cfg.agents)
         return self.guided_sample(raw, self.scene(raw, obs))
 
-    def scene(self, raw: dict[str, torch.Tensor], obs: Observation) -> Scene:
+    def scene(self, raw: dict[str, torch.Tensor], obs: Observation) -> GuidanceScene:
         """The energies' view of this observation: poses, velocities, sizes and the lanes around the ego."""
         if self.lanemap is not None:
             smap = scene_from_lanemap(self.lanemap, np.asarray(obs.origin, float))
@@ -69,7 +69,7 @@ class GuidedDiffusionPlanner(DiffusionPlanner):
             smap = scene_from_observation(np.asarray(obs.lanes), np.asarray(obs.lane_mask))
         return scene_from_raw(raw, 0, smap, self.vehicle, self.dt)
 
-    def guided_sample(self, raw: dict[str, torch.Tensor], scene: Scene) -> np.ndarray:
+    def guided_sample(self, raw: dict[str, torch.Tensor], scene: GuidanceScene) -> np.ndarray:
         agents = self.model.cfg.agents
         spec = self.guidance
         if spec is None or spec.energy is None:

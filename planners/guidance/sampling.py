@@ -13,7 +13,7 @@ from .common import energy_on_model, recompute_headings, row_mask
 from .config import GuidanceSpec
 from .dapse import DAPSETrace, dapse_sample
 from .dps import dps_sample
-from .energies.base import Scene
+from .energies.base import GuidanceScene
 from .geometry import SceneMap
 
 
@@ -29,7 +29,7 @@ def denoiser(model: DiffusionModel, b: dict, B: int = 1, exact: bool = False):
 
 
 def scene_from_raw(raw: dict, i: int = 0, scene_map: SceneMap | None = None, ego: VehicleParams = VehicleParams(),
-                   dt: float = 0.1) -> Scene:
+                   dt: float = 0.1) -> GuidanceScene:
     """The energies' view of sample i of a raw (un-normalised) batch: current poses, velocities, sizes."""
     cur = raw["current"][i].double()
     A = cur.shape[0]
@@ -45,10 +45,10 @@ def scene_from_raw(raw: dict, i: int = 0, scene_map: SceneMap | None = None, ego
     width = torch.where(mask, width, torch.full_like(width, 1.8))
     off = torch.zeros(A, dtype=torch.float64)
     off[0] = ego.center_offset
-    return Scene(cur.float(), vel.float(), mask, length.float(), width.float(), scene_map, dt, off.float())
+    return GuidanceScene(cur.float(), vel.float(), mask, length.float(), width.float(), scene_map, dt, off.float())
 
 
-def guided_sample(spec: GuidanceSpec, model: DiffusionModel, b: dict, scene: Scene, generator: torch.Generator,
+def guided_sample(spec: GuidanceSpec, model: DiffusionModel, b: dict, scene: GuidanceScene, generator: torch.Generator,
                   temperature: float = 0.5, unguided_steps: int = 10, trace: DAPSETrace | None = None,
                   x_T: torch.Tensor | None = None) -> torch.Tensor:
     """[1, A, T, 4] joint sample in metres (ego frame). The energy's triggers must be updated beforehand."""

@@ -61,21 +61,21 @@ class ScenarioKind:
 
 
 def scene_of(params: dict, traffic: dict, net_path: Path):
-    """The NominalScenario of a job: its network, traffic and scene parameters (the rest default)."""
-    from scenarios.nominal import NominalScenario
+    """The SceneConfig of a job: its network, traffic and scene parameters (the rest default)."""
+    from scenarios.scene_config import SceneConfig
 
-    return NominalScenario(network=str(net_path), traffic_model=traffic["model"],
+    return SceneConfig(network=str(net_path), traffic_model=traffic["model"],
                            model_overrides=dict(traffic["overrides"]), **params)
 
 
 def scene_params(params: dict) -> dict:
     """Every scene field a rollout depends on, defaults filled in: the scene key is computed over this."""
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
 
-    from scenarios.nominal import UNSET_OMITTED
+    from scenarios.scene_config import UNSET_OMITTED
 
     skip = {"network", "traffic_model", "model_overrides", *UNSET_OMITTED}
-    d = {f.name: f.default for f in dataclasses.fields(NominalScenario) if f.name not in skip}
+    d = {f.name: f.default for f in dataclasses.fields(SceneConfig) if f.name not in skip}
     return {**d, **params}
 
 
@@ -122,9 +122,9 @@ def _lane_change(where: str, value: Any) -> None:
 
 
 def _bounded(key: str) -> Callable[[str, Any], None]:
-    """A level of scene field `key` within scenarios.nominal.SCENE_BOUNDS ("none" keeps an optional default:
+    """A level of scene field `key` within scenarios.scene_config.SCENE_BOUNDS ("none" keeps an optional default:
     TOML has no null)."""
-    from scenarios.nominal import SCENE_BOUNDS
+    from scenarios.scene_config import SCENE_BOUNDS
 
     bound = SCENE_BOUNDS[key]
 
@@ -144,7 +144,7 @@ OPTIONAL = ("flow", "ego_speed")
 def _params(scene) -> dict[str, Param]:
     """The factors a scene takes, its own values as defaults (the fields added later only where the scene sets
     them, so the jobs of scenes that do not keep their hashes)."""
-    from scenarios.nominal import UNSET_OMITTED
+    from scenarios.scene_config import UNSET_OMITTED
 
     later = {k: Param(getattr(scene, k), _unchecked) for k in UNSET_OMITTED if getattr(scene, k) is not None}
     return {**later,
@@ -167,9 +167,9 @@ STRESS_ONLY = {"warmup": _bounded("warmup"), "side_traffic": _bounded("side_traf
 
 
 def nominal_kind() -> ScenarioKind:
-    from scenarios.nominal import NominalScenario
+    from scenarios.scene_config import SceneConfig
 
-    return ScenarioKind(NOMINAL, _params(NominalScenario()), _run_plain)
+    return ScenarioKind(NOMINAL, _params(SceneConfig()), _run_plain)
 
 
 def stress_kind(scn) -> ScenarioKind:

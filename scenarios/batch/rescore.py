@@ -19,7 +19,7 @@ from networks.lanemap import LaneMap
 from sumo_bridge.runlog import RunLog
 
 from ..metrics import METRICS_VERSION, score_run
-from ..nominal import NominalScenario
+from ..scene_config import SceneConfig
 from ..rollout import Rollout, cached_expert_path
 from ..rundir import write_result
 from ..closed_loop import RunOutcome
@@ -65,7 +65,7 @@ class _Scorer:
             else:
                 from ..scene import prepare_scene
 
-                self._experts[key] = cached_expert_path(prepare_scene(NominalScenario(**result["config"]["scenario"])))
+                self._experts[key] = cached_expert_path(prepare_scene(SceneConfig(**result["config"]["scenario"])))
         return self._experts[key]
 
     def run(self, run_dir: Path, job_config: dict) -> RunOutcome:

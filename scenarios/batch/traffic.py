@@ -44,7 +44,7 @@ class TrafficSpec:
         return f"{self.model}(" + ",".join(f"{k}={v}" for k, v in self.overrides) + ")"
 
     def vtype_overrides(self) -> dict[str, str]:
-        """As NominalScenario.model_overrides wants them: attribute -> string."""
+        """As SceneConfig.model_overrides wants them: attribute -> string."""
         return {k: _text(v) for k, v in self.overrides}
 
     def factors(self) -> dict[str, Any]:

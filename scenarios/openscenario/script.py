@@ -9,6 +9,11 @@ SimulationTimeCondition and the ego's CollisionCondition. Anything else is colle
 on one line (UserError, exit 2), so a scenario is never replayed with part of it silently dropped.
 EnvironmentAction is ignored (weather does not move vehicles). `$Name` attribute values take the
 file's ParameterDeclarations.
+
+Every number is checked where it is read (networks.bounds.Bound, naming the element and attribute): finite,
+and within what the replay can do (a stop trigger within a run's duration bound, sizes of a vehicle, a
+`Seed` parameter SUMO takes). OpenSCENARIO 1.0 to 1.3 is read; another revision is refused, since its
+elements may mean what this reader does not know.
 """
 from __future__ import annotations
 
@@ -16,11 +21,26 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from networks.bounds import DURATION_S, SEED, Bound
 from networks.errors import UserError
 from networks.files import check_xml, reading
 
 WHAT, HINT = "OpenSCENARIO file", "give an OpenSCENARIO 1.x .xosc (e.g. one written by `sumo-bridge export`)"
 EGO_NAMES = ("ego", "hero")
+REV_MINOR = ("0", "1", "2", "3")  # the OpenSCENARIO 1.x revisions this reader knows
+
+FINITE = Bound()
+COORD = Bound(-1e8, 1e8)  # m: any projected frame, UTM included
+ANGLE = Bound(-1e3, 1e3)  # rad
+TIME = Bound(0.0, DURATION_S.high)  # s: a trigger's time or delay
+RELATIVE_TIME = Bound(-DURATION_S.high, DURATION_S.high)  # s: a trajectory's vertex times and offset
+SPEED = Bound(0.0, 150.0)  # m/s
+RATE = Bound(0.0, 1e4)  # a dynamics' duration (s), distance (m) or rate
+LENGTH, WIDTH = Bound(0.0, 100.0, above=True), Bound(0.0, 20.0, above=True)  # m, a vehicle's box
+CENTRE = Bound(-100.0, 100.0)  # m, the box centre from the reference point
+LANE = Bound(-1000, 1000)  # an OpenDRIVE lane id, or lanes to move by
+LANE_OFFSET = Bound(-50.0, 50.0)  # m
+SCALE = Bound(0.0, 1e6, above=True)
 
 
 @dataclass(frozen=True)
@@ -81,11 +101,17 @@ class _Reader:
             v = self.params[v[1:]]
         return v
 
-    def num(self, el: ET.Element, attr: str, default: float | None = None) -> float:
+    def num(self, el: ET.Element, attr: str, default: float | None = None, bound: Bound = FINITE) -> float:
+        """The attribute as a number within `bound` (finite, at least), else one line naming it."""
+        text = self.val(el, attr, None if default is None else str(default))
         try:
-            return float(self.val(el, attr, None if default is None else str(default)))
+            value = float(text)
         except ValueError:
             raise UserError(f"{WHAT} {self.path}: <{el.tag}> {attr} is not a number") from None
+        why = bound.problem(value)
+        if why is not None:
+            raise UserError(f"{WHAT} {self.path}: <{el.tag}> {attr} = {text} {why}")
+        return value
 
     def refuse(self, what: str) -> None:
         if what not in self.unsupported:
@@ -100,7 +126,8 @@ class _Reader:
         if world is None:
             self.refuse(f"{pos[0].tag} (only WorldPosition)")
             return None
-        return Pose(self.num(world, "x"), self.num(world, "y"), self.num(world, "h", 0.0))
+        return Pose(self.num(world, "x", bound=COORD), self.num(world, "y", bound=COORD),
+                    self.num(world, "h", 0.0, ANGLE))
 
     def start_time(self, trigger: ET.Element | None, where: str) -> float:
         """When a start trigger of SimulationTime conditions fires (0 without one): all conditions of a group
@@ -115,7 +142,7 @@ class _Reader:
                 if sim is None:
                     self.refuse(f"{where} {_condition_kind(cond)}")
                     continue
-                times.append(self.num(sim, "value") + self.num(cond, "delay", 0.0))
+                times.append(self.num(sim, "value", bound=TIME) + self.num(cond, "delay", 0.0, TIME))
             if times:
                 groups.append(max(times))
         return min(groups) if groups else 0.0
@@ -126,7 +153,7 @@ class _Reader:
         shape, dim = self.val(el, "dynamicsShape"), self.val(el, "dynamicsDimension")
         if dim not in ("time", "rate") or (dim == "rate" and shape != "linear"):
             self.refuse(f"{where} dynamics {shape}/{dim}")
-        return {"shape": shape, "dimension": dim, "value": self.num(el, "value")}
+        return {"shape": shape, "dimension": dim, "value": self.num(el, "value", bound=RATE)}
 
     def private(self, pa: ET.Element, entity: str, t: float, init: bool) -> list[Action]:
         """Actions of one <PrivateAction>."""
@@ -144,17 +171,17 @@ class _Reader:
                 self.refuse("SpeedAction RelativeTargetSpeed" if rel else inner)
                 return []
             dyn = self.dynamics(sa.find("SpeedActionDynamics"), "SpeedAction")
-            return [Action("speed", entity, t, {"target": self.num(target, "value"), **dyn})]
+            return [Action("speed", entity, t, {"target": self.num(target, "value", bound=SPEED), **dyn})]
         if tag == "LateralAction" and child.find("LaneChangeAction") is not None:
             lc = child.find("LaneChangeAction")
             dyn = self.dynamics(lc.find("LaneChangeActionDynamics"), "LaneChangeAction")
             absolute = lc.find("LaneChangeTarget/AbsoluteTargetLane")
             relative = lc.find("LaneChangeTarget/RelativeTargetLane")
-            data = {**dyn, "offset": self.num(lc, "targetLaneOffset", 0.0)}
+            data = {**dyn, "offset": self.num(lc, "targetLaneOffset", 0.0, LANE_OFFSET)}
             if absolute is not None:
-                data["lane"] = int(self.num(absolute, "value"))
+                data["lane"] = int(self.num(absolute, "value", bound=LANE))
             elif relative is not None:
-                data.update(relative=int(self.num(relative, "value")), ref=self.val(relative, "entityRef"))
+                data.update(relative=int(self.num(relative, "value", bound=LANE)), ref=self.val(relative, "entityRef"))
             else:
                 self.refuse("LaneChangeAction without a target lane")
                 return []
@@ -184,14 +211,14 @@ class _Reader:
         if timing is None:
             self.refuse("FollowTrajectoryAction without timing")
             return []
-        scale, offset = self.num(timing, "scale", 1.0), self.num(timing, "offset", 0.0)
+        scale, offset = self.num(timing, "scale", 1.0, SCALE), self.num(timing, "offset", 0.0, RELATIVE_TIME)
         base = 0.0 if self.val(timing, "domainAbsoluteRelative") == "absolute" else t
         times, poses = [], []
         for v in poly.findall("Vertex"):
             pose = self.position(v, "Vertex")
             if pose is None:
                 continue
-            times.append(base + self.num(v, "time") * scale + offset)
+            times.append(base + self.num(v, "time", bound=RELATIVE_TIME) * scale + offset)
             poses.append(pose)
         if len(poses) < 2:
             self.refuse("Polyline with fewer than two timed vertices")
@@ -213,10 +240,15 @@ def _entity(r: _Reader, obj: ET.Element) -> Entity | None:
         r.refuse(f"entity {obj[0].tag if len(obj) else '?'} (only Vehicle)")
         return None
     box = veh.find("BoundingBox")
-    dims, centre = box.find("Dimensions"), box.find("Center")
+    dims = box.find("Dimensions") if box is not None else None
+    if dims is None:  # its size is what the replay places and what collisions are computed with
+        lacks = "a BoundingBox" if box is None else "BoundingBox Dimensions"
+        raise UserError(f"{WHAT} {r.path}: vehicle {name} has no {lacks} (its length and width)")
+    centre = box.find("Center")
     role = next((r.val(p, "value") for p in veh.iter("Property") if p.get("name") == "sumo_bridge.role"), "")
-    return Entity(name, r.num(dims, "length"), r.num(dims, "width"),
-                  (r.num(centre, "x", 0.0), r.num(centre, "y", 0.0)) if centre is not None else (0.0, 0.0), role)
+    return Entity(name, r.num(dims, "length", bound=LENGTH), r.num(dims, "width", bound=WIDTH),
+                  (r.num(centre, "x", 0.0, CENTRE), r.num(centre, "y", 0.0, CENTRE)) if centre is not None
+                  else (0.0, 0.0), role)
 
 
 def _ego(entities: dict[str, Entity]) -> str:
@@ -236,7 +268,7 @@ def _stop(r: _Reader, board: ET.Element, ego: str) -> tuple[float | None, bool]:
         sim = cond.find("ByValueCondition/SimulationTimeCondition")
         hit = cond.find("ByEntityCondition/EntityCondition/CollisionCondition")
         if sim is not None:
-            value = r.num(sim, "value") + r.num(cond, "delay", 0.0)
+            value = r.num(sim, "value", bound=TIME) + r.num(cond, "delay", 0.0, TIME)
             duration = value if duration is None else min(duration, value)
         elif hit is not None:
             who = [r.val(e, "entityRef") for e in cond.findall("ByEntityCondition/TriggeringEntities/EntityRef")]
@@ -259,8 +291,16 @@ def read_script(path: str | Path) -> Script:
     header = root.find("FileHeader")
     if header is None or header.get("revMajor") != "1":
         raise UserError(f"{WHAT} {path} is not OpenSCENARIO 1.x (FileHeader revMajor)")
+    if header.get("revMinor") not in REV_MINOR:
+        raise UserError(f"{WHAT} {path} is OpenSCENARIO 1.{header.get('revMinor', '?')} (FileHeader revMinor); the "
+                        f"replay reads 1.0 to 1.{REV_MINOR[-1]}, whose elements it knows")
     params = {p.get("name", ""): p.get("value", "") for p in root.iter("ParameterDeclaration")}
     r = _Reader(path, params)
+    if "Seed" in params:  # SUMO's --seed (scenarios.openscenario.replay)
+        try:
+            SEED.check(f"{WHAT} {path}: parameter Seed", float(params["Seed"]))
+        except ValueError:
+            raise UserError(f"{WHAT} {path}: parameter Seed = {params['Seed']!r} is not a number") from None
     logic = root.find("RoadNetwork/LogicFile")
     if logic is None:
         raise UserError(f"{WHAT} {path} names no road (RoadNetwork/LogicFile)")
@@ -295,6 +335,9 @@ def read_script(path: str | Path) -> Script:
                 for action in event.findall("Action"):
                     actions += _story_action(r, action, actors, t)
     duration, collision = _stop(r, board, ego)
+    if duration is not None and DURATION_S.problem(duration) is not None:
+        raise UserError(f"{WHAT} {path}: its stop trigger at {duration:g} s {DURATION_S.problem(duration)} "
+                        "(simulated seconds of a run)")
     unknown = sorted({a.entity for a in actions} - set(entities))
     if unknown:
         raise UserError(f"{WHAT} {path}: actions name entities it does not declare: {', '.join(unknown)}")

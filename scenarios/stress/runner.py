@@ -1,7 +1,7 @@
 """One stress scene: pick the adversary, then run the ego planner without it (No-Adv) and with it (Adv).
 
 The adversary is chosen on the first frame of the scene's nominal rollout (the ego just inserted, before
-any planner has acted), by the scenario's fixed geometric rule (scenarios.stress.mining), so the choice is identical for every
+any planner has acted), by the scenario's fixed geometric rule (scenarios.stress.selection), so the choice is identical for every
 planner and for both runs; a scene without a candidate is skipped with the rule's reason.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from ..rundir import write_result
 from ..scene import EGO_ID, Scene, SceneWorld, prepare_scene
 from .adversary import Adversary
 from .background import ReplayedBackground
-from .mining import Selection, select_adversary
+from .selection import Selection, select_adversary
 from .spec import StressScenario
 
 REFERENCE_RADIUS = 100.0  # m: the realism reference is the nominal traffic that starts this close to the ego

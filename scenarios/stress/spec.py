@@ -3,7 +3,7 @@
     name = "cut-in-straight"         # optional, default: the file's stem
     description = "..."
     background = "reactive"          # reactive (SUMO traffic model) | replay (a recorded nominal run)
-    [scene]                          # scenarios.nominal.NominalScenario fields
+    [scene]                          # scenarios.scene_config.SceneConfig fields
     network = "highway-3lane"
     duration = 15.0
     [adversary]                      # AdversaryRule fields
@@ -33,7 +33,7 @@ from networks.errors import UserError
 from networks.files import load_toml
 from networks.presets import NET_SUFFIXES, PRESETS
 from planners.guidance.config import ENERGIES, GuidanceSpec, parse_guidance
-from scenarios.nominal import SCENE_BOUNDS, NominalScenario
+from scenarios.scene_config import SCENE_BOUNDS, SceneConfig
 from sumo_bridge.session import SessionConfig
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 
@@ -47,7 +47,7 @@ ADVERSARY_ROW = 1
 STEP_S = SessionConfig.step_length  # the simulation step: replan_every counts these
 LIBRARY_PACKAGE = "scenarios.stress.library"
 
-# NominalScenario field -> value kind (checked by _typed); TOML has no null, so optional fields are left out
+# SceneConfig field -> value kind (checked by _typed); TOML has no null, so optional fields are left out
 SCENE_KEYS: dict[str, str] = {
     "network": "str", "traffic_model": "str", "lane_change": "str", "duration": "float", "seed": "int",
     "density": "float", "flow": "float", "ego_start": "float", "ego_lane": "int", "ego_speed": "float",
@@ -80,7 +80,7 @@ class StressScenario:
     name: str
     kind: str                # == adversary.rule, the table groups by it
     description: str
-    scene: NominalScenario = field(hash=False)  # scenarios.nominal.NominalScenario
+    scene: SceneConfig = field(hash=False)  # scenarios.scene_config.SceneConfig
     background: str  # one of BACKGROUNDS
     adversary: AdversaryRule
     guidance: dict = field(hash=False)  # the raw [guidance] table, adversary rows filled in
@@ -106,7 +106,7 @@ class StressScenario:
     @classmethod
     def from_dict(cls, d: dict) -> StressScenario:
         """The inverse of to_dict (a task carries its scene this way to workers that lack the file)."""
-        return cls(d["name"], d["kind"], d["description"], NominalScenario(**d["scene"]), d["background"],
+        return cls(d["name"], d["kind"], d["description"], SceneConfig(**d["scene"]), d["background"],
                    AdversaryRule(**d["adversary"]), copy.deepcopy(d["guidance"]), d["source"])
 
     def identity(self) -> dict:
@@ -176,10 +176,10 @@ def check_network(text: str, base: Path, where: str) -> str:
         raise UserError(f"{where}: {err}") from None
 
 
-def parse_scene(table: dict, base: Path, where: str) -> NominalScenario:
+def parse_scene(table: dict, base: Path, where: str) -> SceneConfig:
     _known(table, SCENE_KEYS, where)
     values = {k: _typed(v, SCENE_KEYS[k], where, k) for k, v in table.items()}
-    scene = NominalScenario(**values)
+    scene = SceneConfig(**values)
     scene.network = check_network(scene.network, base, where)
     if scene.routes is not None:
         from networks.sumocfg import check_routes  # noqa: PLC0415

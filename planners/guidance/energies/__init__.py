@@ -1,5 +1,5 @@
 """One module per energy family; all work in metres in the ego frame (see base.Scene)."""
-from .base import Scene
+from .base import GuidanceScene
 from .braking import Braking
 from .collision import CollisionAvoidance
 from .combined import combined
@@ -10,4 +10,4 @@ from .lane_change import LaneChange
 from .speed import SpeedBand, TargetSpeed
 from .ttc import TTC, TTCGuard
 
-__all__ = ["Scene", "Braking", "CollisionAvoidance", "combined", "CrossingTime", "OwnLane", "DrivableArea", "HeadwayGuard", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]
+__all__ = ["GuidanceScene", "Braking", "CollisionAvoidance", "combined", "CrossingTime", "OwnLane", "DrivableArea", "HeadwayGuard", "LaneChange", "SpeedBand", "TargetSpeed", "TTC", "TTCGuard"]

@@ -19,7 +19,7 @@ EPS = 1e-6
 
 
 @dataclass
-class Scene:
+class GuidanceScene:
     """One scene, ego frame, metres. Row 0 is the ego (reference: rear axle), rows 1.. neighbours (box centre)."""
 
     current: torch.Tensor  # [A, 4] x, y, cos, sin
@@ -49,7 +49,7 @@ class Scene:
     def speed(self) -> torch.Tensor:
         return self.velocity.norm(dim=-1)
 
-    def to(self, dtype) -> "Scene":
+    def to(self, dtype) -> "GuidanceScene":
         m = None
         if self.map is not None:
             src = self.map
@@ -58,7 +58,7 @@ class Scene:
                 return None if src.edges is None else src.edges.to(dtype)
 
             m = SceneMap(src.lanes.to(dtype), src.ego_lane.to(dtype), edges, src.path_of)
-        return Scene(self.current.to(dtype), self.velocity.to(dtype), self.agent_mask, self.length.to(dtype),
+        return GuidanceScene(self.current.to(dtype), self.velocity.to(dtype), self.agent_mask, self.length.to(dtype),
                      self.width.to(dtype), m, self.dt, self.center_offset.to(dtype))
 
     def require_map(self, who: str) -> SceneMap:
@@ -70,9 +70,9 @@ class Scene:
 class Energy(Protocol):
     rows: tuple[int, ...]
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor: ...
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor: ...
 
-    def update(self, scene: Scene) -> None: ...
+    def update(self, scene: GuidanceScene) -> None: ...
 
     def reset(self) -> None: ...
 
@@ -80,7 +80,7 @@ class Energy(Protocol):
 class Stateless:
     """Mixin for energies without triggers."""
 
-    def update(self, scene: Scene) -> None:  # noqa: D401 - nothing to latch
+    def update(self, scene: GuidanceScene) -> None:  # noqa: D401 - nothing to latch
         return None
 
     def reset(self) -> None:
@@ -102,7 +102,7 @@ class OneShot:
         return self.fired
 
 
-def longitudinal_gap(scene: Scene, agent: int) -> float:
+def longitudinal_gap(scene: GuidanceScene, agent: int) -> float:
     """Adversary minus ego position along the ego heading (ego-anchor frame x; the ego sits at 0)."""
     return float(scene.current[agent, 0] - scene.current[0, 0])
 
@@ -122,14 +122,14 @@ class Triggered:
         return self.trigger.fired
 
 
-def with_current(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+def with_current(traj: torch.Tensor, scene: GuidanceScene, rows) -> torch.Tensor:
     """Positions [B, R, T+1, 2] of the selected rows with the current position prepended (k = 0)."""
     rows = list(rows)
     cur = scene.current[rows, :2].to(traj)
     return torch.cat([cur[None, :, None].expand(traj.shape[0], -1, 1, -1), traj[:, rows, :, :2]], dim=2)
 
 
-def along_path(traj: torch.Tensor, scene: Scene, rows) -> torch.Tensor:
+def along_path(traj: torch.Tensor, scene: GuidanceScene, rows) -> torch.Tensor:
     """traj with the rows' waypoints free to move only along their own path: the gradient of an energy of the
     result is the tangential part of the original's (headings from the waypoints, detached). A defender
     that answers a threat by braking or speeding up, never by swerving off its lane (the lane energy keeps
@@ -173,7 +173,7 @@ def last_valid_index(ok: torch.Tensor) -> torch.Tensor:
     return torch.where(ok, idx, torch.full_like(idx, -1)).cummax(-1).values
 
 
-def unit_headings(traj: torch.Tensor, scene: Scene, rows, from_positions: bool = True) -> torch.Tensor:
+def unit_headings(traj: torch.Tensor, scene: GuidanceScene, rows, from_positions: bool = True) -> torch.Tensor:
     """[B, R, T, 2] headings of the selected rows: by default the direction of the waypoints (what the samplers
     write back after guidance, so an energy's gradient sees how moving a point turns the body)."""
     rows = list(rows)
@@ -184,7 +184,7 @@ def unit_headings(traj: torch.Tensor, scene: Scene, rows, from_positions: bool =
     return h / h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
 
 
-def box_centres(traj: torch.Tensor, scene: Scene, rows, h: torch.Tensor | None = None) -> torch.Tensor:
+def box_centres(traj: torch.Tensor, scene: GuidanceScene, rows, h: torch.Tensor | None = None) -> torch.Tensor:
     """Box centres [B, R, T, 2] of the selected rows (the ego's reference is its rear axle)."""
     rows = list(rows)
     h = unit_headings(traj, scene, rows) if h is None else h
@@ -192,7 +192,7 @@ def box_centres(traj: torch.Tensor, scene: Scene, rows, h: torch.Tensor | None =
     return traj[:, rows, :, :2] + off * h
 
 
-def coverage_circles(traj: torch.Tensor, scene: Scene, rows, n: int = 3,
+def coverage_circles(traj: torch.Tensor, scene: GuidanceScene, rows, n: int = 3,
                      heading_grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """PLUTO coverage circles: centres [B, R, T, n, 2] spread over the body, radii [R] (PLUTO: Cheng et al., 2024).
 

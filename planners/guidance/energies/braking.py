@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import torch
 
-from ..geometry import Polylines, project
-from .base import OneShot, Scene, Triggered, longitudinal_gap, with_current
+from ..geometry import LineTensors, project
+from .base import OneShot, GuidanceScene, Triggered, longitudinal_gap, with_current
 
 
 @functools.lru_cache(maxsize=64)
@@ -37,7 +37,7 @@ def braking_energy(pos: torch.Tensor, heading: torch.Tensor, s_star: torch.Tenso
     return ((r if hold else torch.relu(r)) ** 2).mean(-1)
 
 
-def keep_in_lane_energy(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
+def keep_in_lane_energy(pos: torch.Tensor, lane: LineTensors) -> torch.Tensor:
     """Mean squared lateral offset [B] of positions [B, T, 2] from the adversary's own lane."""
     return (project(lane, pos, extend=True)[1][..., 0] ** 2).mean(-1)
 
@@ -59,9 +59,9 @@ class Braking(Triggered):
     def reset(self) -> None:
         self.trigger = OneShot(self.always)
         self.v_star: float | None = None
-        self.lane: Polylines | None = None
+        self.lane: LineTensors | None = None
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         gap = longitudinal_gap(scene, self.agent)
         was = self.trigger.fired
         if self.trigger.check(0.0 < gap <= self.trigger_distance):
@@ -76,7 +76,7 @@ class Braking(Triggered):
     def profile(self, steps: int, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
         return braking_profile(self.v_star, self.decel, self.v_min, steps, dt)
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         if not self.active:
             return traj.new_zeros(traj.shape[0])
         pos = with_current(traj, scene, [self.agent])[:, 0]

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .base import Scene, Stateless, along_path, coverage_circles
+from .base import GuidanceScene, Stateless, along_path, coverage_circles
 from .ttc import neighbours
 
 
@@ -22,7 +22,7 @@ def circle_clearance(ego_c: torch.Tensor, ego_r: torch.Tensor, oth_c: torch.Tens
     return dist - ego_r - oth_r[None, :, None]
 
 
-def within_reach(traj: torch.Tensor, scene: Scene, agent: int, others: list[int], margin: float,
+def within_reach(traj: torch.Tensor, scene: GuidanceScene, agent: int, others: list[int], margin: float,
                  circles: int = 3) -> list[int]:
     """The neighbours whose bodies come within `margin` of the agent's at some step: the others' hinge terms are
     exactly zero, with zero gradient, so leaving them out changes nothing but the work. A body's circles lie
@@ -66,7 +66,7 @@ class CollisionAvoidance(Stateless):
     def tangential(self) -> bool:
         return not self.lateral
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         others = within_reach(traj, scene, self.agent, neighbours(scene, (0, self.agent)), self.margin)
         if not others:
             return traj.new_zeros(traj.shape[0])

@@ -9,14 +9,14 @@ from __future__ import annotations
 import torch
 
 from ..composition import Sequence
-from .base import Scene, longitudinal_gap
+from .base import GuidanceScene, longitudinal_gap
 from .braking import Braking
 from .lane_change import LaneChange, lateral_deviation
 
 ORDERS = ("brake_then_cut_in", "cut_in_then_brake")
 
 
-def lateral_to_ego_lane(scene: Scene, agent: int) -> float:
+def lateral_to_ego_lane(scene: GuidanceScene, agent: int) -> float:
     lane = scene.require_map("combined").ego_lane
     with torch.no_grad():
         return float(lateral_deviation(scene.current[agent, :2].to(lane.points.dtype), lane))

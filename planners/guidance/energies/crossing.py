@@ -19,8 +19,8 @@ import shapely
 import torch
 from shapely.geometry import LineString
 
-from ..geometry import Polylines
-from .base import Scene, along_path
+from ..geometry import LineTensors
+from .base import GuidanceScene, along_path
 from .lane_change import lateral_deviation, ramp_weights
 
 ARRIVED_M = 2.5  # the agent's centre this close before the crossing: it is there
@@ -39,7 +39,7 @@ def _arc_at(line: np.ndarray, point: np.ndarray) -> float:
     return float(_cumulative(line)[j] + t[j] * np.linalg.norm(u[j]))
 
 
-def _lanes(path: Polylines | None) -> tuple[int, ...]:
+def _lanes(path: LineTensors | None) -> tuple[int, ...]:
     """The network lanes of last plan's lane path: path_of keeps them while the agent is on them."""
     return () if path is None else path.lanes
 
@@ -70,7 +70,7 @@ class CrossingTime:
     tangential = True  # ... along its own path (base.along_path)
     _target: tuple[int, torch.Tensor] | None = field(default=None, init=False, repr=False)
     _seen: bool = field(default=False, init=False, repr=False)  # a crossing ahead was found once
-    _path: Polylines | None = field(default=None, init=False, repr=False)  # the lane path of the last update
+    _path: LineTensors | None = field(default=None, init=False, repr=False)  # the lane path of the last update
     passed: bool = field(default=False, init=False)
 
     @property
@@ -84,7 +84,7 @@ class CrossingTime:
     def reset(self) -> None:
         self._target, self._seen, self.passed, self._path = None, False, False, None
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         self._target = None
         if self.passed:
             return
@@ -111,7 +111,7 @@ class CrossingTime:
         if k >= 1:
             self._target = (k, torch.as_tensor(point))
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         if self._target is None:
             return traj.new_zeros(traj.shape[0])
         k, point = self._target
@@ -126,7 +126,7 @@ class OwnLane:
 
     agent: int
     ramp_s: float = 1.0
-    _path: Polylines | None = field(default=None, init=False, repr=False)  # the lane path of the last update
+    _path: LineTensors | None = field(default=None, init=False, repr=False)  # the lane path of the last update
 
     @property
     def rows(self) -> tuple[int, ...]:
@@ -136,7 +136,7 @@ class OwnLane:
     def active(self) -> bool:
         return True
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         smap = scene.require_map("own_lane")
         if smap.path_of is None:
             raise ValueError("the own_lane energy needs the network's lanes (a LaneMap), not an observation's")
@@ -146,7 +146,7 @@ class OwnLane:
     def reset(self) -> None:
         self._path = None
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         path = self._path
         if path is None:
             return traj.new_zeros(traj.shape[0])

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import torch
 
 from ..geometry import SceneMap
-from .base import Scene, Stateless, coverage_circles
+from .base import GuidanceScene, Stateless, coverage_circles
 
 
 def drivable_energy(centres: torch.Tensor, radius: torch.Tensor, smap: SceneMap) -> torch.Tensor:
@@ -27,7 +27,7 @@ class DrivableArea(Stateless):
     heading_grad: bool = False  # differentiate through the heading too (exact gradient, zig-zags in DPS)
     range_m: float | None = None  # ignore circles farther than this from the ego (beyond the lane geometry)
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         smap = scene.require_map("drivable_area")
         c, r = coverage_circles(traj, scene, self.rows, self.circles, self.heading_grad)
         if self.range_m is None:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .base import Scene, Stateless, along_path, smooth_norm, step_velocity, unit_headings, with_current
+from .base import GuidanceScene, Stateless, along_path, smooth_norm, step_velocity, unit_headings, with_current
 from .ttc import neighbours
 
 
@@ -48,7 +48,7 @@ class HeadwayGuard(Stateless):
         if self.d0 < 0 or self.time_gap < 0 or self.cv_s < 0:
             raise ValueError("headway: d0, time_gap and cv_s must be >= 0")
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         others = neighbours(scene)
         if not others:
             return traj.new_zeros(traj.shape[0])

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import torch
 
-from ..geometry import Polylines, project
-from .base import OneShot, Scene, Triggered, longitudinal_gap
+from ..geometry import LineTensors, project
+from .base import OneShot, GuidanceScene, Triggered, longitudinal_gap
 
 
-def lateral_deviation(pos: torch.Tensor, lane: Polylines) -> torch.Tensor:
+def lateral_deviation(pos: torch.Tensor, lane: LineTensors) -> torch.Tensor:
     """Signed offsets [...] of positions [..., 2] from one lane polyline (ends run on straight)."""
     return project(lane, pos, extend=True)[1][..., 0]
 
@@ -35,7 +35,7 @@ def ramp_weights(steps: int, dt: float, ramp_s: float, dtype=torch.float32) -> t
     return u * u * (3 - 2 * u)
 
 
-def lane_change_energy(pos: torch.Tensor, lane: Polylines, weights: torch.Tensor | None = None) -> torch.Tensor:
+def lane_change_energy(pos: torch.Tensor, lane: LineTensors, weights: torch.Tensor | None = None) -> torch.Tensor:
     """(1/tau) sum_k w_k delta_lat(k)^2 for positions [B, T, 2] (w = 1: the paper's energy)."""
     sq = lateral_deviation(pos, lane) ** 2
     return (sq if weights is None else sq * weights).mean(-1)
@@ -51,13 +51,13 @@ class LaneChange(Triggered):
     def __post_init__(self) -> None:
         self.trigger = OneShot(self.always)
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         self.trigger.check(abs(longitudinal_gap(scene, self.agent)) <= self.trigger_distance)
 
     def reset(self) -> None:
         self.trigger = OneShot(self.always)
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         if not self.active:
             return traj.new_zeros(traj.shape[0])
         lane = scene.require_map("lane_change").ego_lane

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .base import Scene, Stateless, smooth_norm, step_velocity, with_current
+from .base import GuidanceScene, Stateless, smooth_norm, step_velocity, with_current
 
 
 def speed_band(pos: torch.Tensor, v_low: float, v_high: float, dt: float, start: int = 0) -> torch.Tensor:
@@ -31,7 +31,7 @@ class TargetSpeed(Stateless):
         if self.v_low > self.v_high:
             raise ValueError(f"target_speed: v_low {self.v_low} > v_high {self.v_high}")
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         start = int(round(self.settle_s / scene.dt))
         return speed_band(with_current(traj, scene, self.rows), self.v_low, self.v_high, scene.dt, start).sum(1)
 
@@ -65,14 +65,14 @@ class SpeedBand:
         v0 = 0.0 if self.v0 is None else self.v0
         return self.factor * v0 - self.half, self.factor * v0 + self.half
 
-    def update(self, scene: Scene) -> None:
+    def update(self, scene: GuidanceScene) -> None:
         if self.v0 is None:
             self.v0 = float(scene.speed[0])
 
     def reset(self) -> None:
         self.v0 = None
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         lo, hi = self.band
         m = min(self.margin, 0.5 * (hi - lo))
         start = int(round(self.settle_s / scene.dt))

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import torch
 
-from .base import Scene, Stateless, along_path, step_velocity, with_current
+from .base import GuidanceScene, Stateless, along_path, step_velocity, with_current
 
 
-def neighbours(scene: Scene, skip: tuple[int, ...] = (0,)) -> list[int]:
+def neighbours(scene: GuidanceScene, skip: tuple[int, ...] = (0,)) -> list[int]:
     """The valid rows of the scene other than `skip`: every neighbour the model predicts."""
     return [int(i) for i in torch.nonzero(scene.agent_mask).flatten() if int(i) not in skip]
 
@@ -66,7 +66,7 @@ class TTC(Stateless):
     def rows(self) -> tuple[int, ...]:
         return (self.agent,)
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         adv = with_current(traj, scene, [self.agent])[:, 0]
         ego = with_current(traj, scene, [0])[:, 0]
         return ttc_lead(adv, ego, scene.dt, self.lead, self.lt, self.ld, self.v_min, self.form)
@@ -114,7 +114,7 @@ class TTCGuard(Stateless):
         if self.lt <= 0 or self.ld <= 0 or self.v_min <= 0:
             raise ValueError("ttc_guard: lt, ld and v_min must be > 0")
 
-    def __call__(self, traj: torch.Tensor, scene: Scene) -> torch.Tensor:
+    def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         others = neighbours(scene)
         if not others:
             return traj.new_zeros(traj.shape[0])

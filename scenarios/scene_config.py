@@ -32,7 +32,7 @@ UNSET_OMITTED = ("routes", "route", "ego_before_merge", "ego_green_after")
 
 
 @dataclass
-class NominalScenario:
+class SceneConfig:
     network: str = DEFAULT_NETWORK  # preset name or .net.xml path
     traffic_model: str = DEFAULT_TRAFFIC_MODEL
     lane_change: str = "lc2013"
@@ -61,7 +61,7 @@ class NominalScenario:
                 del d[key]
         return d
 
-    def check(self, where: str = "scene") -> "NominalScenario":
+    def check(self, where: str = "scene") -> "SceneConfig":
         """Every numeric field within SCENE_BOUNDS (None allowed where the field is optional)."""
         for key, bound in SCENE_BOUNDS.items():
             value = getattr(self, key)

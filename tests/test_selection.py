@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from networks import LaneMap, UserError, main_route, resolve_network, route_lanes
-from scenarios.stress.mining import RULES, select_adversary
+from scenarios.stress.selection import RULES, select_adversary
 from sumo_bridge.session import GHOST_PREFIX
 from sumo_bridge.states import VehicleStates
 from sumo_bridge.vehicle import VehicleParams
