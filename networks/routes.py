@@ -274,3 +274,48 @@ def first_route_signal(lm: LaneMap, edges: list[str], start: str, lane_index: in
             r = min(rows, key=lambda r: abs(int(lm.lane_index[links.approach[r]]) - lane_index))
             return links.tls[r], int(links.link[r])
     return None
+
+
+VEHICLE_TAGS = ("vehicle", "trip", "flow")  # what SUMO inserts as a vehicle from a route file
+EDGE_LISTS = {"route": ("edges",), "trip": ("from", "to", "via"), "flow": ("from", "to", "via"),
+              "vehicle": ("from", "to", "via"), "walk": ("edges", "from", "to"), "ride": ("from", "to"),
+              "personTrip": ("from", "to"), "stop": ("edge",)}
+
+
+def check_route_files(routes: str, lm: LaneMap, what: str = "--routes") -> None:
+    """The user's route files (comma-joined paths, as networks.sumocfg.check_routes returns them) against the
+    network they will run on, before SUMO starts: every edge and stop lane they name is the network's, and
+    together they define at least one vehicle. SUMO itself would say 'The route can not be build.' of the
+    network instead, or run a background of nobody; here it is one line naming the file and the edge."""
+    import xml.etree.ElementTree as ET  # noqa: PLC0415
+
+    from .files import reading  # noqa: PLC0415
+
+    edges = set(lm.edge_ids) | set(lm.other_lanes.edge_ids if lm.other_lanes is not None else ())
+    lanes = set(lm.lane_ids) | set(lm.other_lanes.lane_ids if lm.other_lanes is not None else ())
+    files = [f for f in routes.split(",") if f]
+    vehicles = 0
+    for name in files:
+        with reading(name, f"{what} file"):
+            for _event, el in ET.iterparse(name):
+                tag = el.tag
+                vehicles += tag in VEHICLE_TAGS
+                for attr in EDGE_LISTS.get(tag, ()):
+                    for edge in (el.get(attr) or "").split():
+                        if edge not in edges:
+                            raise UserError(f"{what} file {name}: <{tag}{_id(el)}> {attr} names edge {edge!r}, "
+                                            f"which the network {lm.net_path} does not have")
+                lane = el.get("lane") if tag == "stop" else None
+                if lane and lane not in lanes:
+                    raise UserError(f"{what} file {name}: <stop{_id(el)}> names lane {lane!r}, which the network "
+                                    f"{lm.net_path} does not have")
+                if tag in VEHICLE_TAGS or tag in ("person", "personFlow", "container", "routeDistribution"):
+                    el.clear()  # streamed: a day of demand need not fit in memory
+    if not vehicles:
+        named = files[0] if len(files) == 1 else f"{', '.join(files)} (together)"
+        raise UserError(f"{what} file {named} defines no vehicles (no <vehicle>, <trip> or <flow>): the background "
+                        "would be empty; give a route file with demand, or leave the flag out for generated traffic")
+
+
+def _id(el) -> str:
+    return f' id="{el.get("id")}"' if el.get("id") else ""

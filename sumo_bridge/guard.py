@@ -30,6 +30,26 @@ from .trajectory import Trajectory
 FAULT, TIMEOUT, ABANDONED = "fault", "timeout", ""
 
 
+def plan_budget(timeout_s: float | None, plan_timeout_s: float | None = None, models: int = 1,
+                what: str = "--plan-timeout", timeout_what: str = "--timeout") -> float:
+    """Seconds per call into a planner; the one rule of `run`, `stress` and grids. With a run timeout, at most
+    timeout_s / (models + 1): each guarded model of the run (the ego's planner, 1; a stress job's ego in its two
+    runs and the adversary, 3) may then time out once and the run still end within its timeout instead of
+    waiting on a planner past it. Unset, the budget is DEFAULT_PLAN_TIMEOUT_S within that bound; set above it,
+    a UserError naming both values (a budget the run cannot honour is refused, not silently cut)."""
+    from networks.errors import UserError  # noqa: PLC0415
+
+    cap = None if timeout_s is None else timeout_s / (models + 1)
+    if plan_timeout_s is None:
+        return DEFAULT_PLAN_TIMEOUT_S if cap is None else min(DEFAULT_PLAN_TIMEOUT_S, cap)
+    if cap is not None and plan_timeout_s > cap:
+        share = {1: "half", 3: "a quarter"}.get(models, f"1/{models + 1}")
+        raise UserError(f"{what} {plan_timeout_s:g} s is more than {share} of {timeout_what} {timeout_s:g} s "
+                        f"({cap:g} s): each guarded planner of the run ({models}) must be able to time out once "
+                        "within its timeout; lower the plan budget or raise the timeout")
+    return float(plan_timeout_s)
+
+
 class PlannerFault(Exception):
     """A guarded call gave no answer. kind: FAULT (it raised), TIMEOUT (past its budget) or ABANDONED
     (not called: the planner failed for good earlier, already recorded)."""

@@ -6,6 +6,10 @@ stderr line naming the flag or file, refused before any simulation, and nothing 
 from __future__ import annotations
 
 import hashlib
+import json
+import re
+import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -37,6 +41,8 @@ FLAGS = [
     (["run", "--seed", "1.5"], "--seed"),
     (["run", "--seed", "99999999999"], "--seed"),
     (["run", "--plan-timeout", "0"], "--plan-timeout"),
+    (["run", "--timeout", "2", "--plan-timeout", "100"], "--plan-timeout 100 s is more than half of --timeout 2 s"),
+    (["run", "--timeout", "2", "--plan-timeout", "1.5", "--scenario", "x.xosc"], "--plan-timeout 1.5 s"),
     (["run", "--timeout", "nan"], "--timeout"),
     (["stress", "--duration", "inf"], "--duration"),
     (["stress", "--seeds", "0"], "--seeds"),
@@ -104,6 +110,9 @@ GRIDS = [  # grid files: refused while they are read
     ("[grid]\nseeds = {min = 0, max = 1e12, step = 1}\n", "seeds"),
     ("[batch]\nmax_jobs = 2\n[grid]\nseeds = 3\n", "max_jobs"),
     ("[batch]\nmax_jobs = 0\n[grid]\nseeds = 1\n", "max_jobs"),
+    ("[batch]\ntimeout_s = 4\nplan_timeout_s = 3\n[grid]\nseeds = 1\nduration = 1\n", "plan_timeout_s (stress: --plan-timeout) 3 s is more than half"),
+    ('[batch]\ntimeout_s = 4\nplan_timeout_s = 1.5\n[grid]\nscenarios = ["lead-brake-straight"]\nplanners = ["idm"]\n'
+     'duration = 1\n', "more than a quarter of the job timeout of lead-brake-straight"),
 ]
 
 SCENES = [  # stress scene files: a value its own network cannot offer, or that SUMO would hang on
@@ -228,3 +237,138 @@ def test_the_job_limit_is_raised_by_the_grid(tmp_path):
     grid = tmp_path / "big.toml"
     grid.write_text("[batch]\nmax_jobs = 200000\n[grid]\nseeds = 150000\n")
     assert len(load_grid(grid).runs) == 150_000
+
+
+# --- shared inputs of a batch, checked before any worker; OpenSCENARIO files; route files -------
+
+def _net(path: Path, length: float, lanes: int = 2, allow: str | None = None) -> Path:
+    """A one-edge network of `length` m built by netconvert (allow: the classes its lanes admit)."""
+    from networks.sumo_tools import run_tool
+
+    d = path.parent
+    (d / "n.nod.xml").write_text(f'<nodes><node id="a" x="0" y="0"/><node id="b" x="{length}" y="0"/></nodes>\n')
+    extra = f' allow="{allow}"' if allow else ""
+    (d / "e.edg.xml").write_text(f'<edges><edge id="road" from="a" to="b" numLanes="{lanes}" speed="13.9"{extra}/>'
+                                 "</edges>\n")
+    run_tool("netconvert", ["--node-files", "n.nod.xml", "--edge-files", "e.edg.xml", "-o", path.name], cwd=d)
+    return path
+
+
+ROUTES = """<routes>
+  <vType id="car" vClass="passenger"/>
+  <route id="r0" edges="{edges}"/>
+  <vehicle id="v0" type="car" route="r0" depart="0"/>
+</routes>
+"""
+
+
+def test_a_route_file_naming_a_missing_edge_or_no_vehicle_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.rou.xml"
+    bad.write_text(ROUTES.format(edges="main.0 nowhere"))
+    empty = tmp_path / "empty.rou.xml"
+    empty.write_text("<routes/>\n")
+    types = tmp_path / "types.rou.xml"
+    types.write_text('<routes><vType id="car"/></routes>\n')
+    out = tmp_path / "runs"
+    refused(["run", "--routes", str(bad), "--duration", "1", "-o", str(out), "--quiet"], capsys,
+            "bad.rou.xml", "'nowhere'", 'route id="r0"')
+    refused(["run", "--routes", str(empty), "--duration", "1", "-o", str(out), "--quiet"], capsys,
+            "empty.rou.xml", "defines no vehicles")
+    refused(["run", "--routes", f"{types},{empty}", "--duration", "1", "-o", str(out), "--quiet"], capsys,
+            "types.rou.xml", "defines no vehicles")
+    refused(["stress", "--routes", str(bad), "--planner", "idm", "--scenarios", "lead-brake-straight", "--duration",
+             "1", "-o", str(tmp_path / "s"), "--quiet"], capsys, "bad.rou.xml", "'nowhere'")
+    assert not out.exists() or not any(out.iterdir())
+    assert not (tmp_path / "s" / "runs").exists() or not any((tmp_path / "s" / "runs").iterdir())
+
+
+def test_a_network_without_a_car_road_is_refused_before_any_stress_job(tmp_path, capsys):
+    net = _net(tmp_path / "paths.net.xml", 200.0, allow="pedestrian bicycle")
+    refused(["stress", "--network", str(net), "--planner", "idm", "--scenarios", "lead-brake-straight",
+             "--duration", "1", "-o", str(tmp_path / "s"), "--quiet"], capsys, "paths.net.xml",
+            "no road a passenger may drive")
+    assert not (tmp_path / "s" / "runs").exists() or not any((tmp_path / "s" / "runs").iterdir())
+
+
+def test_a_corrupt_adversary_checkpoint_is_refused_before_any_stress_job(tmp_path, capsys, monkeypatch):
+    (tmp_path / "bad.pt").write_bytes(b"\x80\x02 not a checkpoint" * 50)
+    text = SCENE.read_text().replace('decoder = "dit"', 'decoder = "dit"\nweights = "bad.pt"', 1)
+    (tmp_path / "scene.toml").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    refused(["stress", "--scenarios", "scene.toml", "--planner", "idm", "--duration", "1", "-o", str(tmp_path / "s"),
+             "--quiet"], capsys, "bad.pt", "[adversary] weights")
+    refused(["stress", "--scenarios", "lead-brake-straight", "--planner", f"diffusion-dit@{tmp_path / 'bad.pt'}",
+             "--duration", "1", "-o", str(tmp_path / "s"), "--quiet"], capsys, "bad.pt", "planner diffusion-dit@")
+    assert not (tmp_path / "s" / "runs").exists() or not any((tmp_path / "s" / "runs").iterdir())
+
+
+def test_a_short_road_clamps_the_ego_with_warnings_on_stderr(tmp_path, capsys):
+    net = _net(tmp_path / "short.net.xml", 40.0, lanes=1)
+    out = tmp_path / "runs"
+    assert main(["run", "--network", str(net), "--duration", "1", "--quiet", "-o", str(out)]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    (result,) = out.glob("*/result.json")
+    warnings = json.loads(result.read_text())["warnings"]
+    assert len(warnings) == 2 and any("ego_start" in w for w in warnings) and any("ego_lane" in w for w in warnings)
+    assert err == [f"sumo-bridge: warning: {w}" for w in warnings]
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory) -> Path:
+    """An OpenSCENARIO file `sumo-bridge export` wrote from a real 1 s run."""
+    root = tmp_path_factory.mktemp("xosc")
+    assert main(["run", "--duration", "1", "--quiet", "-o", str(root / "runs")]) == 0
+    (run,) = (root / "runs").iterdir()
+    assert main(["export", str(run), "-o", str(root / "scenario")]) == 0
+    return root / "scenario" / "scenario.xosc"
+
+
+def _stop_at(value: str) -> Callable[[str], str]:
+    def edit(text: str) -> str:
+        head, sep, tail = text.rpartition('<SimulationTimeCondition value="')  # the storyboard's stop trigger
+        return head + sep + value + tail[tail.index('"'):]
+
+    return edit
+
+
+def _ego_x(value: str) -> Callable[[str], str]:
+    def edit(text: str) -> str:
+        head, sep, tail = text.partition('<Private entityRef="ego">')
+        tail = re.sub(r'<WorldPosition x="[^"]*"', f'<WorldPosition x="{value}"', tail, count=1)
+        return head + sep + tail
+
+    return edit
+
+
+XOSC = [  # (case, edit of the exported text, words of the one line)
+    ("no-bounding-box", lambda t: re.sub(r"<BoundingBox>.*?</BoundingBox>", "", t, count=1, flags=re.S),
+     "vehicle ego has no BoundingBox"),
+    ("stop-at-1e9", _stop_at("1e9"), "1e9"),
+    ("stop-at-nan", _stop_at("nan"), "nan"),
+    ("stop-at-minus-5", _stop_at("-5"), "-5"),
+    ("seed-nan", lambda t: re.sub(r'name="Seed" parameterType="int" value="[^"]*"',
+                                  'name="Seed" parameterType="int" value="nan"', t), "Seed"),
+    ("seed-1e30", lambda t: re.sub(r'name="Seed" parameterType="int" value="[^"]*"',
+                                   'name="Seed" parameterType="int" value="1e30"', t), "Seed"),
+    ("ego-x-nan", _ego_x("nan"), "x = nan"),
+    ("version-1.99", lambda t: t.replace('revMinor="2"', 'revMinor="99"', 1), "OpenSCENARIO 1.99"),
+]
+
+
+@pytest.mark.parametrize("case, edit, word", XOSC, ids=[c for c, _, _ in XOSC])
+def test_an_openscenario_file_that_cannot_be_replayed_is_one_line(case, edit, word, exported, tmp_path, capsys):
+    bad = tmp_path / exported.name
+    text = exported.read_text()
+    assert edit(text) != text
+    bad.write_text(edit(text))
+    shutil.copy(exported.parent / "road.xodr", tmp_path / "road.xodr")
+    line = refused(["run", "--scenario", str(bad), "-o", str(tmp_path / "runs"), "--quiet"], capsys, str(bad))
+    assert word in line, line
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+@pytest.mark.parametrize("flag", [["--network", "highway-2lane"], ["--duration", "5"], ["--seed", "3"],
+                                  ["--density", "10"]], ids=lambda f: f[0])
+def test_a_scene_flag_beside_a_scenario_file_is_refused(flag, exported, tmp_path, capsys):
+    refused(["run", "--scenario", str(exported), *flag, "-o", str(tmp_path / "runs"), "--quiet"], capsys,
+            flag[0], "does not apply to a scenario replay")

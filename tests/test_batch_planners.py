@@ -22,7 +22,7 @@ class CrashOnReset(IDMPlanner):
 
 
 class Hangs(IDMPlanner):
-    """Never answers: the per-run timeout must stop it."""
+    """Never gets ready: its constructor, which no plan budget bounds, sleeps; the per-run timeout must stop it."""
 
-    def plan(self, obs):
+    def __init__(self):
         time.sleep(3600)

@@ -86,7 +86,6 @@ FAILING = """
 name = "failing"
 [batch]
 timeout_s = 12  # generous: an idm run of 2 s plus its expert must fit on a loaded machine
-plan_timeout_s = 60  # past the job's timeout: Hangs is stopped by the job's soft timeout, not by its plan budget
 [grid]
 planners = ["idm", "tests.test_batch_planners:CrashOnInit", "tests.test_batch_planners:CrashOnReset",
             "tests.test_batch_planners:Hangs"]

@@ -109,6 +109,21 @@ def test_the_plan_budget_of_a_batch_job():
     for bad in (0, -1, float("inf"), float("nan"), True, "3"):
         with pytest.raises(UserError, match="plan_timeout_s"):
             spec({"plan_timeout_s": bad})
+    # an explicit budget the job timeout cannot hold is refused (the driver asks before any worker starts)
+    grid, r = spec({"plan_timeout_s": 6, "timeout_s": 20}, "lead-brake-straight")
+    with pytest.raises(UserError, match="more than a quarter of the job timeout of lead-brake-straight 20 s"):
+        r.plan_budget(grid.run_timeout(r))
+    grid, r = spec({"plan_timeout_s": 10, "timeout_s": 20})
+    assert r.plan_budget(grid.run_timeout(r)) == 10.0  # half of a nominal job's timeout: the bound itself
+
+
+def test_a_run_timeout_bounds_the_default_plan_budget(tmp_path):
+    """`run --timeout 2` with a planner that stops answering: each call gets half of it, not 30 s."""
+    tic = time.perf_counter()
+    r = _run(tmp_path, "SleepsForever", "--timeout", "2")
+    (event,) = _events(r, "planner_timeout")
+    assert event["budget_s"] == 1.0 and r["config"]["plan_timeout_s"] == 1.0
+    assert time.perf_counter() - tic < 20.0
 
 
 def test_a_sleeping_planner_in_a_batch_job_ends_as_a_done_job(tmp_path):

@@ -67,6 +67,23 @@ def load(path: str | Path, expect_decoder: str | None = None, use_ema: bool = Tr
     return model, blob["stats"], obs_config, meta, blob
 
 
+_CHECKED: dict[tuple[str, int, int, str | None], str] = {}
+
+
+def check(path: str | Path, expect_decoder: str | None = None) -> None:
+    """Load the checkpoint as a run would (load), keeping nothing: a bad file is its UserError now, before a
+    batch hands it to any worker. Once per file version and decoder in a process."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError:
+        raise UserError(f"checkpoint {p} does not exist") from None
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns, expect_decoder)
+    if key not in _CHECKED:
+        load(p, expect_decoder)
+        _CHECKED[key] = "ok"
+
+
 def _read_blob(path: Path) -> dict:
     """The checkpoint's dict; every torch.load failure (an empty file raises with no message) is one line."""
     expect(path.stat().st_size > 0, path, "checkpoint", "is empty", HINT)

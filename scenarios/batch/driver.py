@@ -84,6 +84,58 @@ def plan(grid: Grid, quiet: bool = True) -> list[PlannedRun]:
     return list({p.hash: p for p in out}.values())
 
 
+def check_inputs(planned: list[PlannedRun], grid: Grid, opts: BatchOptions) -> None:
+    """What every job of a kind shares, checked once here before any worker starts, so that a bad one is one
+    line and exit 2 instead of every job failing alike: each plan budget against its job timeout, each network
+    (a road the ego may drive), each route file against the network it runs on, each checkpoint the ego or
+    the adversary loads (the shipped ones included)."""
+    from networks.lanemap import LaneMap
+    from networks.routes import check_route_files
+
+    nets: dict[Path, LaneMap] = {}
+    pairs: set[tuple[str, Path]] = set()
+    weights: dict[tuple[Path, str], str] = {}
+    for p in planned:
+        timeout = opts.timeout_s if opts.timeout_s is not None else grid.run_timeout(p.spec)
+        p.spec.plan_budget(timeout)
+        if p.net.path not in nets:
+            nets[p.net.path] = LaneMap.from_net(p.net.path)
+        if p.spec.params.get("routes"):
+            pairs.add((p.spec.params["routes"], p.net.path))
+        for path, decoder, who in _checkpoints(p.spec):
+            weights.setdefault((path, decoder), who)
+    for routes, net in sorted(pairs):
+        check_route_files(routes, nets[net], "routes")
+    if weights:
+        from planners.diffusion import checkpoint
+
+        for (path, decoder), who in weights.items():
+            try:
+                checkpoint.check(path, decoder)
+            except UserError as err:
+                raise UserError(f"{who}: {err}") from None
+
+
+def _checkpoints(spec: RunSpec) -> list[tuple[Path, str, str]]:
+    """(file, decoder, who loads it) of every sumo-bridge diffusion checkpoint a job loads."""
+    from planners.registry import is_guidable, split_weights
+
+    out = []
+    if is_guidable(spec.planner):
+        from planners.diffusion.planner import shipped_weights
+
+        base, path = split_weights(spec.planner)
+        decoder = base.removeprefix("diffusion-")
+        out.append((path or shipped_weights(decoder), decoder, f"planner {spec.planner}"))
+    if spec.stress is not None:
+        from planners.diffusion.planner import shipped_weights
+
+        a = spec.stress.adversary
+        out.append((Path(a.weights) if a.weights else shipped_weights(a.decoder), a.decoder,
+                    f"stress scene {spec.scenario} [adversary]" + (" weights" if a.weights else "")))
+    return out
+
+
 def _executor(opts: BatchOptions, grid: Grid):
     workers = opts.workers or os.cpu_count() or 1
     if opts.engine == "local":
@@ -124,15 +176,16 @@ def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
     if opts.timeout_s is not None:
         TIMEOUT_S.check("--timeout", opts.timeout_s)
     out = Path(opts.out)
+    wall = time.perf_counter()
+    planned = plan(grid, opts.quiet)  # networks built or taken from the cache: nothing under OUT is touched yet
+    check_inputs(planned, grid, opts)  # a bad shared input is one line before the store, any worker or Ray
     try:
         lock = lock_batch_dir(out)
     except OSError as err:
         raise UserError(f"cannot write the batch directory {out}: {err.strerror or err}") from None
-    wall = time.perf_counter()
     try:
-        with ResultStore(out) as store:  # first: a store that is not ours fails before any network is built
+        with ResultStore(out) as store:  # a store that is not ours fails before any worker starts
             executor = _executor(opts, grid)
-            planned = plan(grid, opts.quiet)
             finished = store.finished(opts.retry_failed)
             pending = [p for p in planned if p.hash not in finished]
             store.note_grid(grid.name, grid.text)

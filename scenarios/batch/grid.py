@@ -35,7 +35,6 @@ from networks.errors import UserError
 from networks.files import read_text, reading
 from networks.bounds import TIMEOUT_S, Bound
 from networks.presets import DEFAULT_NETWORK
-from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
 
 from scenarios.rollout import ROLLOUT_VERSION
@@ -127,14 +126,16 @@ class RunSpec:
         return base + per_s * float(self.params.get("duration") or 20.0)
 
     def plan_budget(self, job_timeout: float, default: bool = False) -> float:
-        """Seconds per call into the ego planner: the grid's plan_timeout_s, else (and with default=True:
-        the adversary's budget, never the grid's) DEFAULT_PLAN_TIMEOUT_S capped at job_timeout / (models + 1),
-        so that each guarded model of the job (1; a stress job 3) can time out once and the job still
-        finish as a job, not as a timeout. The default job timeouts never cap it."""
-        if self.plan_timeout_s is not None and not default:
-            return self.plan_timeout_s
+        """Seconds per call into the ego planner (sumo_bridge.guard.plan_budget, the rule `run` follows too):
+        the grid's plan_timeout_s, at most job_timeout / (models + 1) (a UserError above it), else (and with
+        default=True: the adversary's budget, never the grid's) DEFAULT_PLAN_TIMEOUT_S within that bound, so
+        that each guarded model of the job (1; a stress job 3) can time out once and the job still finish as
+        a job, not as a timeout. The default job timeouts never cap the default budget."""
+        from sumo_bridge.guard import plan_budget
+
         models = STRESS_MODELS if self.stress is not None else 1
-        return min(DEFAULT_PLAN_TIMEOUT_S, job_timeout / (models + 1))
+        return plan_budget(job_timeout, None if default else self.plan_timeout_s, models,
+                           "[batch] plan_timeout_s (stress: --plan-timeout)", f"the job timeout of {self.scenario}")
 
 
 def scene_config(job_config: dict) -> dict:

@@ -242,7 +242,7 @@ def _entity(r: _Reader, obj: ET.Element) -> Entity | None:
     box = veh.find("BoundingBox")
     dims = box.find("Dimensions") if box is not None else None
     if dims is None:  # its size is what the replay places and what collisions are computed with
-        lacks = "a BoundingBox" if box is None else "BoundingBox Dimensions"
+        lacks = "BoundingBox" if box is None else "BoundingBox Dimensions"
         raise UserError(f"{WHAT} {r.path}: vehicle {name} has no {lacks} (its length and width)")
     centre = box.find("Center")
     role = next((r.val(p, "value") for p in veh.iter("Property") if p.get("name") == "sumo_bridge.role"), "")
