@@ -50,6 +50,8 @@ FLAGS = [
     (["stress", "--workers", "0"], "--workers"),
     (["stress", "--timeout", "nan"], "--timeout"),
     (["stress", "--timeout", "-5"], "--timeout"),
+    (["stress", "--timeout", "4", "--plan-timeout", "2", "--planner", "idm", "--scenarios", "lead-brake-straight",
+      "--duration", "1"], "--plan-timeout) 2 s is more than a quarter"),
     (["render", "{tmp}", "-o", "x.png", "--width", "nan"], "--width"),
     (["render", "{tmp}", "-o", "x.gif", "--fps", "nan"], "--fps"),
     (["render", "{tmp}", "-o", "x.gif", "--fps", "0"], "--fps"),

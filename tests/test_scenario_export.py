@@ -206,3 +206,13 @@ def test_unsupported_actions_and_bad_files_are_one_line_exit_2(tmp_path, capsys)
     assert main(["run", "--scenario", str(tmp_path / "missing.xosc")]) == 2
     assert "not found" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_a_run_exported_without_its_background_is_the_ego_alone(tmp_path):
+    """A nominal run (no adversary) with --background none leaves only the ego: still a valid file, and it replays."""
+    assert main(["run", "--duration", "1", "--quiet", "-o", str(tmp_path / "runs")]) == 0
+    (run,) = (tmp_path / "runs").iterdir()
+    assert main(["export", str(run), "-o", str(tmp_path / "x"), "--background", "none"]) == 0
+    xosc = tmp_path / "x" / "scenario.xosc"
+    assert schema_errors(xosc, OSC_XSD, engine="lxml") == []
+    assert main(["run", "--scenario", str(xosc), "-o", str(tmp_path / "again"), "--quiet"]) == 0

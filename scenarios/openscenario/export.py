@@ -171,6 +171,10 @@ def build_scenario(result: dict, log: RunLog, lanemap: LaneMap, road_file: str, 
             maneuver.add_event(gone)
         group.add_maneuver(maneuver)
         act.add_maneuver_group(group)
+    if not act.maneuvergroup:  # the ego alone (--background none, no adversary): an Act needs a ManeuverGroup
+        group = xosc.ManeuverGroup("ego_group")
+        group.add_actor(names[e])
+        act.add_maneuver_group(group)
     story.add_act(act)
 
     stop = xosc.ConditionGroup()
