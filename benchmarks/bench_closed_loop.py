@@ -14,12 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.registry import load_planner
+from scenarios.closed_loop import RunSetup, drive
+from scenarios.scene import SceneWorld, insert_ego, prepare_scene, start_session, write_demand
 from scenarios.scene_config import SceneConfig
-from scenarios.scene import insert_ego, prepare_scene, start_session, write_demand
-from sumo_bridge.engine import ClosedLoop, LoopConfig
-from sumo_bridge.observation import ObservationBuilder
-from sumo_bridge.planner import PlannerContext
 
 
 def bare(scene, route_file, steps: int, read: bool) -> tuple[float, float]:
@@ -39,23 +36,14 @@ def bare(scene, route_file, steps: int, read: bool) -> tuple[float, float]:
     return ms, n
 
 
-def closed_loop(scene, route_file, steps: int, traci: bool) -> tuple[dict, float, float]:
-    session = start_session(scene, route_file, traci=traci)
-    try:
-        ego = insert_ego(session, scene, external=True)
-        planner = load_planner("idm")
-        planner.reset(PlannerContext(scene.net_path, scene.lanemap, scene.route_edges, scene.route_lanes,
-                                     session.config.step_length, scene.params, 0))
-        loop = ClosedLoop(session, scene.lanemap, ego, planner, ObservationBuilder(scene.lanemap), scene.route_lanes,
-                          scene.route_edges,
-                          LoopConfig(duration=steps * 0.1, progress=False))
-        tic = time.perf_counter()
-        res = loop.run()
-        wall = 1e3 * (time.perf_counter() - tic) / max(res.timings.steps, 1)
-        n = float(np.isfinite(res.log.x).sum(axis=1).mean())
-    finally:
-        session.close()
-    return res.timings.per_step_ms(), wall, n
+def closed_loop(scene, steps: int, traci: bool) -> tuple[dict, float, float]:
+    """The run set-up every run uses, an IDM ego: ms per phase, ms per step (the phases' sum), mean vehicles."""
+    with tempfile.TemporaryDirectory() as tmp:
+        res = drive(RunSetup(SceneWorld(scene, traci=traci), "idm", progress=False), work_dir=Path(tmp)).loop
+    per_step = res.timings.per_step_ms()
+    wall = sum(per_step[k] for k in ("sumo_step", "read", "observation", "planner", "bridge", "agents"))
+    n = float(np.isfinite(res.log.x).sum(axis=1).mean())
+    return per_step, wall, n
 
 
 def main() -> None:
@@ -68,8 +56,8 @@ def main() -> None:
         route_file = write_demand(scene, Path(tmp) / "routes.rou.xml")
         step_only, n_bare = bare(scene, route_file, args.steps, read=False)
         step_read, _ = bare(scene, route_file, args.steps, read=True)
-        lib, lib_wall, n = closed_loop(scene, route_file, args.steps, traci=False)
-        tra, tra_wall, _ = closed_loop(scene, route_file, args.steps, traci=True)
+    lib, lib_wall, n = closed_loop(scene, args.steps, traci=False)
+    tra, tra_wall, _ = closed_loop(scene, args.steps, traci=True)
     overhead = lib["read"] + lib["bridge"]
     print(f"vehicles in the simulation: {n:.0f} (bare run: {n_bare:.0f}); {args.steps} steps of 0.1 s")
     print(f"bare SUMO step (libsumo)            {step_only:8.3f} ms/step")

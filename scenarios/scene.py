@@ -228,6 +228,7 @@ class SceneWorld:
     scene: Scene
     rollout: object | None = None  # scenarios.rollout.Rollout
     stop_on_collision: bool = False
+    traci: bool = False  # SUMO through TraCI instead of libsumo (the loop's cost over a socket)
 
     @classmethod
     def of(cls, scn: "SceneConfig | Scene", rollout: object | None = None) -> "SceneWorld":
@@ -257,7 +258,7 @@ class SceneWorld:
         if work_dir is None:
             raise ValueError("a scene's run writes its demand: give the run a work directory")
         session = start_session(scene, write_demand(scene, Path(work_dir) / "routes.rou.xml"), fcd_path=fcd_path,
-                                gui=gui)
+                                gui=gui, traci=self.traci)
         try:
             ego = insert_ego(session, scene, external=external)
         except BaseException:
