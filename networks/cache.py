@@ -23,6 +23,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .digests import content_sha256
 from .errors import UserError, warn
 
 CACHE_ENV = "SUMO_BRIDGE_CACHE"
@@ -73,17 +74,9 @@ def entry_hint(path: str | Path) -> str:
     return f"it is a cache entry: remove {cache_root() / 'networks' / rel.parts[0]} and run again to rebuild it"
 
 
-def _file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _record(entry: Path) -> dict[str, dict[str, Any]]:
     """Size and sha256 of every file of an entry (but its manifest), by path within it."""
-    return {str(p.relative_to(entry)): {"size": p.stat().st_size, "sha256": _file_digest(p)}
+    return {str(p.relative_to(entry)): {"size": p.stat().st_size, "sha256": content_sha256(p)}
             for p in sorted(entry.rglob("*")) if p.is_file() and p.name != MANIFEST}
 
 
@@ -111,7 +104,7 @@ def entry_problem(entry: Path, filename: str) -> str | None:
             if not isinstance(want, dict) or st.st_size != want.get("size"):
                 built = want.get("size") if isinstance(want, dict) else "?"
                 return f"{name} is {st.st_size} bytes, {built} when it was built (truncated or overwritten)"
-            if _file_digest(path) != want.get("sha256"):
+            if content_sha256(path) != want.get("sha256"):
                 return f"{name} changed since it was built (corrupt)"
         except FileNotFoundError:
             return f"{name} is missing"

@@ -35,10 +35,15 @@ def file_sha256(path: str | Path) -> str:
     return _sha256(str(p.resolve()), st.st_size, st.st_mtime_ns)
 
 
-@functools.lru_cache(maxsize=64)
-def _sha256(path: str, size: int, mtime_ns: int) -> str:
+def content_sha256(path: str | Path) -> str:
+    """sha256 of a file's bytes, read now (for checking a file that may have changed under the same mtime)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256(path: str, size: int, mtime_ns: int) -> str:
+    return content_sha256(path)

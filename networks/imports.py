@@ -7,9 +7,9 @@ geo projection (netconvert writes it into the net's <location>). A failure is on
 """
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
+from networks.digests import content_sha256
 from networks.cache import cached_build
 from networks.errors import UserError
 from networks.sumo_tools import SumoToolError, run_tool, sumo_home
@@ -38,14 +38,6 @@ def import_kind(text: str) -> str | None:
     if low.endswith(XODR_SUFFIXES):
         return "xodr"
     return None
-
-
-def _digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _typemap(name: str) -> list[str]:
@@ -100,5 +92,5 @@ def convert_import(src: str | Path, kind: str | None = None) -> Path:
         if not (d / NET_NAME).is_file() or not _has_edges(d / NET_NAME):
             raise UserError(f"{what} {path} has no road a passenger car may drive (netconvert kept no edge)")
 
-    params = {"kind": kind, "sha256": _digest(path), "name": path.name}
+    params = {"kind": kind, "sha256": content_sha256(path), "name": path.name}
     return cached_build(f"import-{kind}", params, IMPORT_VERSION, NET_NAME, build)
