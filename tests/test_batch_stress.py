@@ -166,7 +166,9 @@ def test_adversary_from_the_shared_rollout_equals_the_probe(name):
         assert select(scn, scene, sumo_rollout(scene)).to_dict() == _probe(scn).to_dict(), (name, seed)
 
 
-def test_an_adversary_that_cannot_load_fails_its_job_with_kind_adversary(tmp_path):
+def test_an_adversary_that_cannot_load_is_refused_before_any_job(tmp_path):
+    """Inputs every job shares are checked once, before the store or a worker: a corrupt adversary checkpoint
+    is one error naming it, not a failed job per scene."""
     (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
     scene = EMPTY_SCENE.replace('name = "empty-lead"', 'name = "broken-adversary"').replace(
         "density = 0.0", "density = 18.0\nego_start = 500.0").replace(
@@ -174,11 +176,9 @@ def test_an_adversary_that_cannot_load_fails_its_job_with_kind_adversary(tmp_pat
     (tmp_path / "broken.toml").write_text(scene)
     grid = tmp_path / "grid.toml"
     grid.write_text('[grid]\nscenarios = ["broken.toml"]\nduration = 0.5\n')
-    summary = run_batch(load_grid(grid), BatchOptions(out=tmp_path / "out", workers=1, quiet=True))
-    assert (summary.done, summary.failed) == (0, 1)
-    with ResultStore(tmp_path / "out") as store:
-        (row,) = store.rows()
-    assert row["status"] == "failed" and row["error_kind"] == "adversary", row["error"]
+    with pytest.raises(UserError, match="broken.pt"):
+        run_batch(load_grid(grid), BatchOptions(out=tmp_path / "out", workers=1, quiet=True))
+    assert not (tmp_path / "out" / "runs").exists() or not any((tmp_path / "out" / "runs").iterdir())
 
 
 def test_a_network_factor_clamps_the_scene_start_with_a_warning():
