@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from networks.errors import UserError
+from networks.errors import UserError, warn
 from networks.files import CORRUPT, expect, load_json, one_line
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.states import VehicleStates
@@ -138,8 +137,3 @@ def _cached_path(path: Path) -> np.ndarray | None:
     warn(f"expert cache entry {path} {problem}; recomputing it")
     path.unlink(missing_ok=True)
     return None
-
-
-def warn(message: str) -> None:
-    """One line on stderr: a cache problem is worth telling, not worth failing a run for."""
-    print(f"sumo-bridge: warning: {message}", file=sys.stderr)

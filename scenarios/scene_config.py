@@ -5,7 +5,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 
-from networks.bounds import SEED, Bound
+from networks.bounds import DURATION_S, SEED, Bound
 from networks.presets import DEFAULT_NETWORK
 from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
 
@@ -13,7 +13,7 @@ from sumo_bridge.traffic_models import DEFAULT_TRAFFIC_MODEL
 # What each numeric scene field may be, wherever it comes from (flags, grids, scene files): a run of
 # 1e7 s allocates without bound, nan hangs SUMO; the highs are far beyond any sensible scene.
 SCENE_BOUNDS: dict[str, Bound] = {
-    "duration": Bound(0.0, 3600.0, above=True),  # s
+    "duration": DURATION_S,
     "seed": SEED,
     "density": Bound(0.0, 150.0),  # vehicles/km/lane: 150 is bumper to bumper
     "flow": Bound(0.0, 5000.0),  # vehicles/h/lane: more than twice a lane's capacity

@@ -1,6 +1,6 @@
 """The closed-loop engine: step SUMO, let every controlled vehicle plan and track, record.
 
-One step (docs/architecture.md): read every vehicle once; every agent writes its controlled vehicle's
+One step (the architecture page, docs/): read every vehicle once; every agent writes its controlled vehicle's
 truth over SUMO's echo (the step's one state, its `controlled` mask set); the history appends it; the
 ego's collisions are checked; every agent acts (the ego's planner, the adversary, a replayed background:
 plan when due, track, push into SUMO); SUMO steps. The engine's oriented-box check records `collision`

@@ -1,4 +1,4 @@
-"""Vehicle parameters and the reference-point conventions (docs/architecture.md, Contracts).
+"""Vehicle parameters and the reference-point conventions (the architecture page in docs/, Contracts).
 
 State arrays hold box centres. SUMO speaks front bumpers; the ego frame, the bicycle model and the
 tracker speak rear axles. These helpers are the only place the offsets are applied.

@@ -75,10 +75,6 @@ def execute(args) -> int:
     from .args import demand
 
     args.plan_timeout = plan_budget(args.timeout, args.plan_timeout)  # refused where --timeout cannot hold it
-    if args.guidance is not None:
-        from planners.guidance.named import guidance_path
-
-        args.guidance = str(guidance_path(args.guidance))
     if args.scenario is not None:
         return run_scenario_file(args)
     for key, value in _scene_defaults().items():
