@@ -1,4 +1,5 @@
-"""Planner names -> planner instances. Built-in names, or any `package.module:Class`.
+"""Planner names -> planner instances. Built-in names, any `package.module:Class`, or `remote://HOST:PORT`
+(a planner served by another process: planners/remote).
 
 A diffusion planner may name another checkpoint: `diffusion-dit@PATH` (a training run's export beside the
 shipped weights, in one table).
@@ -58,8 +59,9 @@ class PlannerRef:
     """A planner spec parsed once: a built-in name, a diffusion planner on a checkpoint, or module:Class."""
 
     spec: str
-    base: str  # the built-in name, or "package.module:Class"
+    base: str  # the built-in name, "package.module:Class", or REMOTE
     weights: Path | None = None  # another checkpoint of a diffusion planner (`diffusion-dit@PATH`)
+    address: tuple[str, int] | None = None  # a planner served by another process (`remote://HOST:PORT`)
 
     @property
     def guidable(self) -> bool:
@@ -74,6 +76,8 @@ class PlannerRef:
 def parse_planner(spec: str) -> PlannerRef:
     """Check a spec without constructing the planner: a built-in, `diffusion-X@PATH` with the file there, or
     `package.module:Class` that imports and has the class. Every bad spec is a PlannerSpecError."""
+    if spec.startswith(REMOTE_SCHEME):
+        return _parse_remote(spec)
     base, sep, path = spec.partition("@")
     if sep and base in GUIDABLE:
         weights = Path(path).expanduser()
@@ -83,7 +87,8 @@ def parse_planner(spec: str) -> PlannerRef:
     if spec in BUILTIN:
         return PlannerRef(spec, spec)
     if ":" not in spec:
-        raise PlannerSpecError(f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)} or package.module:Class")
+        raise PlannerSpecError(f"unknown planner {spec!r}; use one of {', '.join(BUILTIN)}, package.module:Class "
+                               "or remote://HOST:PORT")
     module_name, _, cls_name = spec.partition(":")
     try:
         module = importlib.import_module(module_name)
@@ -92,6 +97,28 @@ def parse_planner(spec: str) -> PlannerRef:
     if getattr(module, cls_name, None) is None:
         raise PlannerSpecError(f"module {module_name!r} has no class {cls_name!r}")
     return PlannerRef(spec, spec)
+
+
+REMOTE, REMOTE_SCHEME = "remote", "remote://"
+
+
+def _parse_remote(spec: str) -> PlannerRef:
+    """`remote://HOST:PORT`, checked by a hello exchange with the server (planners/remote)."""
+    from .remote import client, protocol
+
+    try:
+        host, port = protocol.parse_address(spec[len(REMOTE_SCHEME):])
+    except ValueError as err:
+        raise PlannerSpecError(f"planner {spec!r}: {err} (remote://HOST:PORT)") from None
+    try:
+        client.probe(host, port)
+    except OSError as err:
+        raise PlannerSpecError(f"planner {spec!r}: no planner server answers at {host}:{port} "
+                               f"({err.strerror or err})") from None
+    except (protocol.ProtocolError, protocol.RemoteError) as err:
+        raise PlannerSpecError(f"planner {spec!r}: the server at {host}:{port} is no planner of this "
+                               f"bridge: {err}") from None
+    return PlannerRef(spec, REMOTE, address=(host, port))
 
 
 def split_weights(spec: str) -> tuple[str, Path | None]:
@@ -117,7 +144,7 @@ def planner_checkpoints(spec: str) -> list[Path]:
 
         base, weights = split_weights(spec)
         return [weights or shipped_weights(base.removeprefix("diffusion-"))]
-    if ":" in spec:
+    if ":" in spec and not spec.startswith(REMOTE_SCHEME):
         module_name, _, cls_name = spec.partition(":")
         cls = getattr(importlib.import_module(module_name), cls_name, None)
         return [Path(p) for p in getattr(cls, "checkpoints", ())]
@@ -136,6 +163,10 @@ def load_planner(spec: str | PlannerRef, guidance: str | None = None) -> Planner
         return BUILTIN[ref.base](guidance, ref.weights)
     if ref.builtin:
         return BUILTIN[ref.base]()
+    if ref.base == REMOTE:
+        from .remote.client import RemotePlanner
+
+        return RemotePlanner(*ref.address)
     module_name, _, cls_name = ref.base.partition(":")
     cls = getattr(importlib.import_module(module_name), cls_name)
     try:

@@ -9,7 +9,9 @@ the planner's own doing, never the user's Ctrl-C. What stops the run is what rea
 thread - a real Ctrl-C or SIGTERM (KeyboardInterrupt), the batch engine's soft timeout (RunAbort) - and a
 RunAbort raised on purpose (sumo_bridge.planner's contract). A call past its budget is a timeout: the
 planner is abandoned (its thread may stay busy; it is a daemon) and every later call gets the
-fallback without a new event. A guard whose reset() failed is abandoned the same way.
+fallback without a new event. A guard whose reset() failed is abandoned the same way, and so is one
+whose planner raised PlannerLost (a remote planner whose connection is gone): one fault event, then the
+fallback.
 
 The main thread waits on a timed queue get, which signal handlers interrupt: Ctrl-C and the batch
 worker's SIGALRM soft timeout still end a run whose planner is stuck. reset() and plan() share one
@@ -24,7 +26,7 @@ import time
 import weakref
 from typing import Any, Callable
 
-from .planner import DEFAULT_PLAN_TIMEOUT_S, Planner, PlannerContext, RunAbort
+from .planner import DEFAULT_PLAN_TIMEOUT_S, Planner, PlannerContext, PlannerLost, RunAbort
 from .trajectory import Trajectory
 
 FAULT, TIMEOUT, ABANDONED = "fault", "timeout", ""
@@ -115,6 +117,8 @@ class PlannerGuard:
             return value
         if isinstance(err, RunAbort):
             raise err
+        if isinstance(err, PlannerLost):  # it can answer no more: one fault, then the fallback
+            self.abandon(f"lost: {err}")
         raise PlannerFault(FAULT, f"{type(err).__name__}: {err}", self.budget_s) from err
 
     def abandon(self, why: str) -> None:
@@ -183,3 +187,9 @@ class GuardedPlanner:
 
     def close(self) -> None:
         self.guard.close()
+        closer = getattr(self.planner, "close", None)  # the planner's own resources (sumo_bridge.planner)
+        if callable(closer):
+            try:
+                closer()
+            except Exception:  # noqa: BLE001 - the run is over; nothing to fall back on
+                pass

@@ -42,6 +42,11 @@ class RunAbort(BaseException):
     """
 
 
+class PlannerLost(Exception):
+    """Raised by a planner that can answer no more (the process serving it is gone): the guard records one
+    fault and gives the fallback for the rest of the run without calling it again."""
+
+
 @dataclass
 class PlannerContext:
     """What a planner may know about its run, given once before the first plan."""
@@ -70,6 +75,9 @@ class Planner(Protocol):
       observation builder uses them instead of the defaults);
     - `neighbor_predictions: np.ndarray | None` - [M, H, >=2] ego-frame positions the last plan predicted
       for the observation's neighbours, recorded in the run log as `neighbor_pred`.
+
+    A guarded planner's optional `close()` is called once the run ends, from the bridge's thread (a call
+    past its budget may still be running in the planner's): it frees what the planner holds (a connection).
     """
 
     def reset(self, context: PlannerContext) -> None:
