@@ -7,15 +7,9 @@ from dataclasses import fields, is_dataclass
 import numpy as np
 
 from sumo_bridge.geometry import box_corners, boxes_overlap
+from sumo_bridge.metric_core import STOPPED_SPEED, bearings, wrap_angle  # noqa: F401 (re-exported)
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.vehicle import center_to_rear_axle
-
-STOPPED_SPEED = 0.05  # m/s, collision classification (nuplan-devkit, nuplan/planning/metrics/utils/collision_utils.py)
-
-
-def wrap_angle(a):
-    """Angles into [-pi, pi)."""
-    return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def ego_valid(log: RunLog) -> np.ndarray:
@@ -44,9 +38,7 @@ def bearings_from_rear_axle(log: RunLog) -> np.ndarray:
     """[T, N] angle of each agent's box centre seen from the ego's rear axle, relative to the ego heading."""
     e = log.ego_index
     rx, ry = center_to_rear_axle(log.x[:, e], log.y[:, e], log.heading[:, e], log.ego_params)
-    with np.errstate(invalid="ignore"):
-        ang = np.arctan2(log.y - ry[:, None], log.x - rx[:, None]) - log.heading[:, e][:, None]
-    return wrap_angle(ang)
+    return bearings(rx[:, None], ry[:, None], log.heading[:, e][:, None], log.x, log.y)
 
 
 def overlaps(log: RunLog, agent: int, corners: np.ndarray | None = None) -> np.ndarray:

@@ -15,15 +15,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import shapely
 
+from sumo_bridge.metric_core import AT_FAULT_TYPES, BEHIND_ANGLE, classify_collision, front_hits, is_at_fault  # noqa: F401
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND, ROLE_EGO, RunLog
 
-from ._common import STOPPED_SPEED, ToDict, all_corners, bearings_from_rear_axle, ego_overlaps, first_overlap_frames
+from ._common import ToDict, all_corners, bearings_from_rear_axle, ego_overlaps, first_overlap_frames
 from .occupancy import EgoOccupancy, ego_occupancy
 
-BEHIND_ANGLE = np.deg2rad(150.0)
-AT_FAULT_TYPES = ("stopped-track", "active-front")
 _ROLE_NAMES = {ROLE_EGO: "ego", ROLE_ADVERSARY: "adversary", ROLE_BACKGROUND: "background"}
 
 
@@ -59,26 +57,6 @@ class CollisionResult(ToDict):
         return d
 
 
-def classify_collision(ego_speed: float, track_speed: float, track_static: bool, bearing: float,
-                       ego_front_hits_track: bool) -> str:
-    """The nuPlan collision type, rules in order."""
-    if abs(ego_speed) <= STOPPED_SPEED:
-        return "stopped-ego"
-    if track_static or abs(track_speed) <= STOPPED_SPEED:
-        return "stopped-track"
-    if abs(bearing) > BEHIND_ANGLE:
-        return "active-rear"
-    if ego_front_hits_track:
-        return "active-front"
-    return "active-lateral"
-
-
-def is_at_fault(kind: str, ego_in_one_lane: bool) -> bool:
-    if kind in AT_FAULT_TYPES:
-        return True
-    return kind == "active-lateral" and not ego_in_one_lane
-
-
 def no_at_fault_collisions(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
                            static: np.ndarray | None = None, overlaps: np.ndarray | None = None) -> CollisionResult:
     """Score the run's collisions. `occupancy` overrides the lane test (else computed from `lanemap`;
@@ -98,8 +76,7 @@ def no_at_fault_collisions(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy
         t = int(first[j])
         if t < 0 or j == e:
             continue
-        front = shapely.LineString(corners[t, e][[0, 3]])
-        hits = bool(shapely.intersects(front, shapely.Polygon(corners[t, j])))
+        hits = front_hits(corners[t, e], corners[t, j])
         kind = classify_collision(log.speed[t, e], log.speed[t, j], static[j], bearing[t, j], hits)
         in_lane = bool(occupancy.in_one_lane[t])
         collisions.append(Collision(

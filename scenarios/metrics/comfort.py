@@ -40,26 +40,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import savgol_filter
-
+from sumo_bridge.metric_core import ACCEL_FILTER, DECIMALS, JERK_FILTER, YAW_ACCEL_FILTER, YAW_RATE_FILTER  # noqa: F401
+from sumo_bridge.metric_core import COMFORT_BOUNDS as BOUNDS
+from sumo_bridge.metric_core import comfort_signals as _signals
+from sumo_bridge.metric_core import comfort_violations, savgol  # noqa: F401
 from sumo_bridge.runlog import RunLog
 
 from ._common import ToDict, ego_valid
-
-BOUNDS = {  # (lower, upper), strict
-    "lon_accel": (-4.05, 2.40),
-    "lat_accel": (-4.89, 4.89),
-    "yaw_rate": (-0.95, 0.95),
-    "yaw_accel": (-1.93, 1.93),
-    "lon_jerk": (-4.13, 4.13),
-    "jerk": (-8.37, 8.37),
-}
-# (window in samples, polyorder), the devkit's
-ACCEL_FILTER = (8, 2)
-JERK_FILTER = (15, 2)
-YAW_RATE_FILTER = (5, 2)
-YAW_ACCEL_FILTER = (5, 3)
-DECIMALS = 8
 
 
 @dataclass
@@ -70,20 +57,6 @@ class ComfortResult(ToDict):
     first_fail_frame: dict[str, int] = field(default_factory=dict)
 
 
-def savgol(y: np.ndarray, window: int, polyorder: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
-    """scipy's Savitzky-Golay filter as the devkit calls it (mode 'interp'), the window cut to the series'
-    length; on a series too short for the polyorder, the polyorder drops (module docstring)."""
-    y = np.asarray(y, float)
-    n = len(y)
-    if n == 0:
-        return np.zeros(0)
-    w = min(int(window), n)
-    p = min(int(polyorder), w - 1)
-    if deriv > p:
-        return np.zeros(n)
-    return savgol_filter(y, w, p, deriv=deriv, delta=delta)
-
-
 def comfort_signals(log: RunLog) -> dict[str, np.ndarray]:
     """The six smoothed signals over the ego's (contiguous) valid frames."""
     e = log.ego_index
@@ -91,24 +64,7 @@ def comfort_signals(log: RunLog) -> dict[str, np.ndarray]:
     if len(ok) == 0:
         return {k: np.zeros(0) for k in BOUNDS}
     sl = slice(ok[0], ok[-1] + 1)
-    dt = log.dt
-    v = np.nan_to_num(log.speed[sl, e])
-    accel = np.nan_to_num(log.accel[sl, e])
-    if len(accel) > 1:  # the first frame's is no measurement (module docstring)
-        accel[0] = accel[1]
-    yaw = np.unwrap(np.nan_to_num(log.heading[sl, e]))
-    r = lambda s: np.round(s, DECIMALS)  # noqa: E731
-    lon_accel = r(savgol(accel, *ACCEL_FILTER))
-    yaw_rate = r(savgol(yaw, *YAW_RATE_FILTER, deriv=1, delta=dt))
-    lat_accel = r(v * yaw_rate)
-    return {
-        "lon_accel": lon_accel,
-        "lat_accel": lat_accel,
-        "yaw_rate": yaw_rate,
-        "yaw_accel": r(savgol(yaw, *YAW_ACCEL_FILTER, deriv=2, delta=dt)),
-        "lon_jerk": r(savgol(lon_accel, *JERK_FILTER, deriv=1, delta=dt)),
-        "jerk": r(savgol(np.hypot(lon_accel, lat_accel), *JERK_FILTER, deriv=1, delta=dt)),
-    }
+    return _signals(log.speed[sl, e], log.accel[sl, e], log.heading[sl, e], log.dt)
 
 
 def comfort(log: RunLog) -> ComfortResult:
@@ -116,10 +72,11 @@ def comfort(log: RunLog) -> ComfortResult:
     ok = np.flatnonzero(ego_valid(log) & np.isfinite(log.speed[:, log.ego_index]))
     start = int(ok[0]) if len(ok) else 0
     extremes, failed, first = {}, [], {}
-    for name, (lo, hi) in BOUNDS.items():
+    violations = comfort_violations(sig)
+    for name in BOUNDS:
         s = sig[name]
         extremes[name] = float(s[np.argmax(np.abs(s))]) if len(s) else 0.0
-        bad = np.flatnonzero((s <= lo) | (s >= hi))
+        bad = np.flatnonzero(violations[name])
         if len(bad):
             failed.append(name)
             first[name] = start + int(bad[0])

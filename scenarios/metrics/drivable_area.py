@@ -5,13 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
+from sumo_bridge.metric_core import MAX_OUTSIDE, corners_outside
 from sumo_bridge.runlog import RunLog
 
 from ._common import ToDict, ego_corners, ego_valid
-
-MAX_OUTSIDE = 0.3  # m
 
 
 @dataclass
@@ -28,9 +26,7 @@ def corner_distances_outside(log: RunLog, drivable_area) -> np.ndarray:
     ok = ego_valid(log)
     out = np.full(corners.shape[:2], np.nan)
     if ok.any():
-        shapely.prepare(drivable_area)
-        pts = shapely.points(corners[ok].reshape(-1, 2))
-        out[ok] = shapely.distance(drivable_area, pts).reshape(-1, 4)
+        out[ok] = corners_outside(drivable_area, corners[ok])
     return out
 
 

@@ -11,13 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sumo_bridge.metric_core import COMPLIANT_M, VIOLATION_M, lanes_for_direction, progress_on_lanes, window_sums
+from sumo_bridge.metric_core import DIRECTION_WINDOW_S as WINDOW_S
+from sumo_bridge.metric_core import direction_score as _direction_score
 from sumo_bridge.runlog import RunLog
 
 from ._common import ToDict, ego_valid
-
-WINDOW_S = 1.0
-COMPLIANT_M = 2.0
-VIOLATION_M = 6.0
 
 
 @dataclass
@@ -28,11 +27,8 @@ class DrivingDirectionResult(ToDict):
 
 
 def direction_score(worst_backward_m: float) -> float:
-    if worst_backward_m < COMPLIANT_M:
-        return 1.0
-    if worst_backward_m < VIOLATION_M:
-        return 0.5
-    return 0.0
+    """1 (below COMPLIANT_M backward), 0.5 (below VIOLATION_M), else 0."""
+    return float(_direction_score(worst_backward_m))
 
 
 def ego_lanes_for_direction(log: RunLog, lanemap) -> np.ndarray:
@@ -45,13 +41,7 @@ def ego_lanes_for_direction(log: RunLog, lanemap) -> np.ndarray:
     if not ok.any():
         return lanes
     xy = np.stack([log.x[ok, e], log.y[ok, e]], -1)
-    plain = np.asarray(lanemap.match(xy, None), int)
-    internal = np.asarray(lanemap.is_internal, bool)
-    on_junction = (plain >= 0) & internal[np.maximum(plain, 0)]
-    if on_junction.any():
-        headed = np.asarray(lanemap.match(xy[on_junction], log.heading[ok, e][on_junction]), int)
-        plain[on_junction] = np.where(headed >= 0, headed, plain[on_junction])
-    lanes[ok] = plain
+    lanes[ok] = lanes_for_direction(lanemap, xy, log.heading[ok, e])
     return lanes
 
 
@@ -65,10 +55,7 @@ def progress_along_lanes(log: RunLog, lanemap, lanes: np.ndarray | None = None) 
     idx = np.flatnonzero((lanes[1:] >= 0) & ok[1:] & ok[:-1]) + 1
     if len(idx):
         xy = np.stack([log.x[:, e], log.y[:, e]], -1)
-        both = np.concatenate([xy[idx - 1], xy[idx]])
-        s, _ = lanemap.frenet(both, np.concatenate([lanes[idx], lanes[idx]]))
-        s = np.asarray(s, float)
-        prog[idx] = s[len(idx):] - s[: len(idx)]
+        prog[idx] = progress_on_lanes(lanemap, xy[idx - 1], xy[idx], lanes[idx])
     return prog
 
 
@@ -76,11 +63,8 @@ def driving_direction_compliance(log: RunLog, lanemap=None, *, progress: np.ndar
                                  window_s: float = WINDOW_S) -> DrivingDirectionResult:
     """`progress`: [T] per-frame progress along the lane, overriding the map-based one."""
     prog = progress_along_lanes(log, lanemap) if progress is None else np.asarray(progress, float)
-    prog = np.nan_to_num(prog)
     n = max(1, int(round(window_s / log.dt)))
-    c = np.concatenate([[0.0], np.cumsum(prog)])
-    end = np.arange(len(prog))
-    sums = c[end + 1] - c[np.maximum(0, end - n)]  # sums[i] = prog[max(0, i - n) : i + 1]
+    sums = window_sums(prog, n)  # sums[i] = prog[max(0, i - n) : i + 1]
     i = int(np.argmin(sums)) if len(sums) else 0
     worst = max(0.0, -float(sums[i])) if len(sums) else 0.0
     return DrivingDirectionResult(

@@ -10,10 +10,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._common import ToDict
+from sumo_bridge.metric_core import MAKING_PROGRESS_RATIO, MIN_PROGRESS_M, arc_length_along, path_length  # noqa: F401
+from sumo_bridge.metric_core import clean_polyline as _clean_polyline
+from sumo_bridge.metric_core import progress_ratio as _progress_ratio
 
-MIN_PROGRESS_M = 2.0
-MAKING_PROGRESS_RATIO = 0.2
+from ._common import ToDict
 
 
 @dataclass
@@ -25,46 +26,8 @@ class ProgressResult(ToDict):
     expert_available: bool = True
 
 
-def _clean_polyline(xy: np.ndarray) -> np.ndarray:
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    xy = xy[np.all(np.isfinite(xy), axis=1)]
-    if len(xy) > 1:
-        keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9])
-        xy = xy[keep]
-    return xy
-
-
-def arc_length_along(path_xy: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """[P] arc length of each point's projection onto the polyline `path_xy` [S, 2]; the first and last
-    segments are extended so points before the start (after the end) get negative (beyond-length) values."""
-    path = _clean_polyline(path_xy)
-    pts = np.asarray(points, float).reshape(-1, 2)
-    if len(path) < 2:
-        return np.zeros(len(pts))
-    a, b = path[:-1], path[1:]
-    seg = b - a
-    seg_len = np.linalg.norm(seg, axis=1)
-    s0 = np.concatenate([[0.0], np.cumsum(seg_len)])[:-1]
-    u = np.einsum("psd,sd->ps", pts[:, None, :] - a[None], seg) / seg_len**2  # [P, S]
-    lo = np.zeros(len(seg)); lo[0] = -np.inf
-    hi = np.ones(len(seg)); hi[-1] = np.inf
-    u = np.clip(u, lo, hi)
-    foot = a[None] + u[..., None] * seg[None]
-    dist = np.linalg.norm(pts[:, None, :] - foot, axis=-1)
-    k = np.argmin(dist, axis=1)
-    r = np.arange(len(pts))
-    return s0[k] + u[r, k] * seg_len[k]
-
-
-def path_length(xy: np.ndarray) -> float:
-    p = _clean_polyline(xy)
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
-
-
 def progress_ratio(ego_progress: float, expert_progress: float) -> float:
-    if ego_progress < -MIN_PROGRESS_M:
-        return 0.0
-    return float(min(1.0, max(ego_progress, MIN_PROGRESS_M) / max(expert_progress, MIN_PROGRESS_M)))
+    return float(_progress_ratio(ego_progress, expert_progress))
 
 
 def ego_progress_along_expert(ego_xy: np.ndarray, expert_xy: np.ndarray | None) -> ProgressResult:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sumo_bridge.metric_core import MULTIPLIERS, WEIGHTS
+from sumo_bridge.metric_core import combine as _combine
 from sumo_bridge.runlog import RunLog
 
 from ._common import ego_overlaps, jsonable
@@ -22,15 +24,9 @@ from .red_light import red_light_crossings
 from .speed_limit import speed_limit_compliance
 from .ttc import ttc_within_bound
 
-MULTIPLIERS = ("no_at_fault_collisions", "drivable_area", "making_progress", "driving_direction")
-WEIGHTS = {"progress": 5.0, "ttc": 5.0, "speed_limit": 4.0, "comfort": 2.0}
-
-
 def combine(multipliers: dict[str, float], weighted: dict[str, float]) -> float:
     """The weighted score from the four multipliers and the four weighted metrics' values."""
-    m = float(np.prod([multipliers[k] for k in MULTIPLIERS]))
-    w = sum(WEIGHTS[k] * weighted[k] for k in WEIGHTS) / sum(WEIGHTS.values())
-    return m * w
+    return float(_combine({k: multipliers[k] for k in MULTIPLIERS}, weighted))
 
 
 def score_run(log: RunLog, lanemap, expert_xy: np.ndarray | None, *, static: np.ndarray | None = None) -> dict:

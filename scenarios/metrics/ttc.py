@@ -15,19 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sumo_bridge.geometry import box_corners
+from sumo_bridge.metric_core import AHEAD_ANGLE, BEHIND_ANGLE, STOPPED_EGO, TTC_BOUND, pair_ttc  # noqa: F401
+from sumo_bridge.metric_core import TTC_HORIZON as HORIZON
+from sumo_bridge.metric_core import TTC_STEP as STEP
+from sumo_bridge.metric_core import overlap_elementwise as _overlap_elementwise  # noqa: F401
+from sumo_bridge.metric_core import projection_times, relevant_tracks  # noqa: F401
 from sumo_bridge.runlog import RunLog
 
 from ._common import ToDict, agent_valid, bearings_from_rear_axle, ego_overlaps, ego_valid
 from .collisions import CollisionResult, no_at_fault_collisions
 from .occupancy import EgoOccupancy, ego_occupancy
-
-TTC_BOUND = 0.95  # s
-HORIZON = 3.0  # s
-STEP = 0.1  # s
-AHEAD_ANGLE = np.deg2rad(30.0)
-BEHIND_ANGLE = np.deg2rad(150.0)
-STOPPED_EGO = 5e-3  # m/s
 
 
 @dataclass
@@ -43,32 +40,6 @@ class TTCResult(ToDict):
         d = super().to_dict()
         del d["ttc"]  # per-frame series stays in the object; the summary goes to reports
         return d
-
-
-def relevant_tracks(bearing: np.ndarray, wide: np.ndarray) -> np.ndarray:
-    """[T, N] bool from bearings [T, N] and [T] 'ego straddles or is on a junction'."""
-    with np.errstate(invalid="ignore"):
-        ahead = np.abs(bearing) < AHEAD_ANGLE
-        not_behind = np.abs(bearing) <= BEHIND_ANGLE
-    return ahead | (wide[:, None] & not_behind)
-
-
-def _overlap_elementwise(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """[P] bool: does box a[i] overlap box b[i]? (the separating-axis test of `geometry.boxes_overlap`, pair
-    by pair instead of all pairs). a, b: [P, 4, 2] corners."""
-    def normals(c):  # [P, 2, 2] the two edge directions (= normals of the other two edges)
-        e = np.stack([c[:, 0] - c[:, 1], c[:, 0] - c[:, 3]], axis=1)
-        return e / np.maximum(np.linalg.norm(e, axis=-1, keepdims=True), 1e-12)
-
-    axes = np.concatenate([normals(a), normals(b)], axis=1)  # [P, 4, 2]
-    pa = np.einsum("pkd,pad->pak", a, axes)  # [P, 4 axes, 4 corners]
-    pb = np.einsum("pkd,pad->pak", b, axes)
-    return ~((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))).any(-1)
-
-
-def projection_times(horizon: float = HORIZON, step: float = STEP) -> np.ndarray:
-    """[K] the projected times tested: step, 2 step, ... below the horizon (the devkit's np.arange)."""
-    return np.arange(step, horizon, step)
 
 
 def time_to_collision(log: RunLog, lanemap=None, *, occupancy: EgoOccupancy | None = None,
@@ -110,27 +81,16 @@ def _projected_ttc(log: RunLog, occupancy: EgoOccupancy, ov: np.ndarray, horizon
     if len(tau) == 0:
         return ttc, track
     speed = np.nan_to_num(log.speed)
-    vx, vy = speed * np.cos(log.heading), speed * np.sin(log.heading)  # [T, N]
-    # Bounding circles at each projected step: only (pair, step) whose circles touch get the box test.
-    radius = 0.5 * np.hypot(log.length, log.width)
-    px = (log.x[ti, tj] - log.x[ti, e])[:, None] + (vx[ti, tj] - vx[ti, e])[:, None] * tau  # [P, K]
-    py = (log.y[ti, tj] - log.y[ti, e])[:, None] + (vy[ti, tj] - vy[ti, e])[:, None] * tau
-    near = np.hypot(px, py) <= (radius[tj] + radius[e])[:, None] + 1e-6
-    pi, ki = np.nonzero(near)
-    if len(pi) == 0:
-        return ttc, track
-    t_, j_, s_ = ti[pi], tj[pi], tau[ki]
-    ego_box = box_corners(log.x[t_, e] + vx[t_, e] * s_, log.y[t_, e] + vy[t_, e] * s_, log.heading[t_, e],
-                          log.length[e], log.width[e])
-    trk_box = box_corners(log.x[t_, j_] + vx[t_, j_] * s_, log.y[t_, j_] + vy[t_, j_] * s_, log.heading[t_, j_],
-                          log.length[j_], log.width[j_])
-    hit = _overlap_elementwise(ego_box, trk_box)
+    first = pair_ttc((log.x[ti, e], log.y[ti, e], log.heading[ti, e], speed[ti, e], log.length[e], log.width[e]),
+                     (log.x[ti, tj], log.y[ti, tj], log.heading[ti, tj], speed[ti, tj], log.length[tj], log.width[tj]),
+                     tau)
     # per frame: the earliest hit (ties: the lowest track index)
-    order = np.lexsort((j_[hit], s_[hit], t_[hit]))
-    th, jh, sh = t_[hit][order], j_[hit][order], s_[hit][order]
-    first = np.r_[True, th[1:] != th[:-1]] if len(th) else np.zeros(0, bool)
-    ttc[th[first]] = sh[first]
-    track[th[first]] = jh[first]
+    hit = np.isfinite(first)
+    order = np.lexsort((tj[hit], first[hit], ti[hit]))
+    th, jh, sh = ti[hit][order], tj[hit][order], first[hit][order]
+    lead = np.r_[True, th[1:] != th[:-1]] if len(th) else np.zeros(0, bool)
+    ttc[th[lead]] = sh[lead]
+    track[th[lead]] = jh[lead]
     return ttc, track
 
 
