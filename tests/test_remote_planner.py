@@ -75,7 +75,8 @@ def _free_port() -> int:
 
 
 def test_a_remote_idm_run_is_the_in_process_run(serve, tmp_path):
-    """The wire loses nothing: the same IDM planner behind a socket drives the same run, to the bit."""
+    """The wire loses nothing: the same IDM planner behind a socket drives the same run, to the bit; the run's
+    exported scenario replays under the same server."""
     server = serve("idm")
     remote, remote_dir = _run(tmp_path / "remote", server.spec)
     local, local_dir = _run(tmp_path / "local", "idm")
@@ -85,15 +86,25 @@ def test_a_remote_idm_run_is_the_in_process_run(serve, tmp_path):
     for key in ("x", "y", "heading", "speed", "ego_plan"):
         assert np.array_equal(a[key], b[key], equal_nan=True), key
 
+    # an exported scenario replays with the same server (its road is another network: sent on first use)
+    assert main(["export", str(remote_dir), "-o", str(tmp_path / "exported"), "--background", "near"]) == 0
+    assert main(["run", "--scenario", str(tmp_path / "exported" / "scenario.xosc"), "--planner", server.spec,
+                 "-o", str(tmp_path / "replay"), "--quiet"]) == 0
+    (replay,) = (tmp_path / "replay").glob("*/result.json")
+    replay = json.loads(replay.read_text())
+    assert replay["planner_faults"] == 0 and replay["end_reason"] == "duration" and replay["duration_s"] > 2.5
+
 
 @pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler here")
-def test_the_c_lane_follow_server_drives_a_run(tmp_path):
+def test_the_c_lane_follow_server_drives_a_run_and_a_stress_job(tmp_path):
     compiler = shutil.which("cc") or shutil.which("gcc")
     binary = tmp_path / "lane_follow"
     subprocess.run([compiler, "-O2", "-o", str(binary), str(EXAMPLES / "lane_follow.c"), "-lm"], check=True)
     server = Server([str(binary), "--port", "0"])
     try:
         r, run_dir = _run(tmp_path / "out", server.spec)
+        assert main(["stress", "--planner", server.spec, "--scenarios", "lead-brake-straight", "--seeds", "1",
+                     "--workers", "1", "-o", str(tmp_path / "stress"), "--quiet"]) == 0
     finally:
         server.stop()
     assert r["planner_faults"] == 0 and r["end_reason"] == "duration"
@@ -101,6 +112,14 @@ def test_the_c_lane_follow_server_drives_a_run(tmp_path):
     log = np.load(run_dir / "runlog.npz")
     plans = log["ego_plan"]
     assert np.isfinite(plans[:, :, 0]).all() and np.ptp(plans[-1, :, 0]) > 50.0  # 8 s plans, not a fallback
+    from scenarios.batch import ResultStore
+
+    with ResultStore(tmp_path / "stress") as store:
+        rows = store.rows()
+    (row,) = rows
+    assert row["status"] == "done" and row["summary"]["no_adv.score"] > 90.0, row["error"]
+    results = [json.loads(p.read_text()) for p in (tmp_path / "stress").rglob("result.json")]
+    assert len(results) == 2 and all(r["planner_faults"] == 0 for r in results)  # No-Adv and Adv, planned in C
 
 
 def test_server_faults_go_through_the_planner_guard(serve, tmp_path):
