@@ -35,7 +35,8 @@ def add_parser(sub) -> None:
                         f"route-files too, where --routes is not given), or a nuPlan map as MAP.gpkg@X,Y,R "
                         f"(default {DEFAULT_NETWORK})")
     p.add_argument("--planner", default="idm",
-                   help="idm, keep-lane, diffusion-dit, diffusion-ssds or package.module:Class (default idm)")
+                   help="idm, keep-lane, diffusion-dit, diffusion-ssds, package.module:Class or remote://HOST:PORT (a "
+                        "planner server in another process: docs/remote_planner.md; default idm)")
     p.add_argument("--traffic-model", default=None,
                    help=f"background car-following model: {', '.join(PROFILES)} (default {DEFAULT_TRAFFIC_MODEL})")
     p.add_argument("--lane-change", default=None, help=f"{' or '.join(LANE_CHANGE_MODELS)} (default lc2013)")

@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
                                    "diffusion-dit.")
     p.add_argument("--planner", action="append", default=None,
                    help="planner(s), repeatable or comma-separated: idm, keep-lane, diffusion-dit, diffusion-ssds, "
-                        "package.module:Class (default idm,diffusion-dit)")
+                        "package.module:Class, remote://HOST:PORT (default idm,diffusion-dit)")
     p.add_argument("--scenarios", action="append", default=None,
                    help="library names, kinds (cut_in, lead_brake, combined, intersection), globs (cut-in-*) or "
                         "TOML paths, comma-separated (default: cut-in-straight, lead-brake-straight, "

@@ -8,7 +8,6 @@ connection (one per run, one per batch worker) gets its own planner instance, in
 """
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 from pathlib import Path
@@ -17,7 +16,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository's
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="serve.py", description="Serve a planner spec to sumo-bridge "
+    from sumo_bridge_cli.args import Parser  # one line on stderr and exit 2 for a bad flag
+
+    p = Parser(prog="serve.py", description="Serve a planner spec to sumo-bridge "
                                 "(--planner remote://HOST:PORT).")
     p.add_argument("--planner", default="idm", help="any planner spec sumo-bridge takes (default idm)")
     p.add_argument("--port", type=int, default=5000, help="TCP port (0: a free one; default 5000)")
