@@ -43,6 +43,35 @@ def idm_accel(v: float, v0: float, gap: float, dv: float, p: IDMParams) -> float
     return p.accel * (free - (s_star / max(gap, 0.1)) ** 2)
 
 
+def idm_accels(v: np.ndarray, v0: np.ndarray, gap: np.ndarray, dv: np.ndarray, p: IDMParams) -> np.ndarray:
+    """`idm_accel` on arrays (broadcasting): for planners that roll out many IDM proposals at once."""
+    s_star = p.min_gap + np.maximum(0.0, v * p.headway + v * dv / (2.0 * math.sqrt(p.accel * p.decel)))
+    free = 1.0 - (v / np.maximum(v0, 0.1)) ** p.delta
+    return p.accel * (free - (s_star / np.maximum(gap, 0.1)) ** 2)
+
+
+def stop_line_gap(lm, signal_row: np.ndarray, signals: np.ndarray, path: Polyline, s0: float, front: float,
+                  lanes: list[int], v: float, amber_decel: float) -> float:
+    """Gap from the ego front (`front` m ahead of arc length `s0` of `path`) to the first stop line on `lanes`
+    (the path's lanes, the ego's first) whose light says stop: red, or amber while `amber_decel` still stops the
+    ego before it. inf: none. `signal_row`: lm.signals.lane_row(lm.n_lanes)."""
+    if not len(signals) or len(signals) != len(lm.signals):
+        return np.inf
+    for lane in lanes[1:]:
+        k = signal_row[lane]
+        if k < 0:
+            continue
+        s_line = float(path.project(lm.centerline(lane)[:1])[0][0])
+        gap = s_line - s0 - front
+        if gap < 0.0:
+            continue  # already over this line: clear the junction
+        state = signals[k]
+        if state == RED or (state == YELLOW and gap >= v * v / (2.0 * amber_decel)):
+            return gap
+        return np.inf  # the next light lets the ego go; later lights are looked at when nearer
+    return np.inf
+
+
 class IDMPlanner:
     def __init__(self, params: IDMParams = IDMParams(), horizon: float = PLAN_HORIZON_S):
         self.p, self.horizon = params, horizon
@@ -101,23 +130,8 @@ class IDMPlanner:
 
     def _stop_line(self, obs: Observation, path: Polyline, s0: float, lanes: list[int], v: float) -> float:
         """Gap from the ego front to the first stop line ahead whose light says stop (inf: none)."""
-        if not len(obs.signals) or len(obs.signals) != len(self.lm.signals):
-            return np.inf
-        row = self.signal_row
-        front = self.ctx.vehicle.front_length
-        for lane in lanes[1:]:
-            k = row[lane]
-            if k < 0:
-                continue
-            s_line = float(path.project(self.lm.centerline(lane)[:1])[0][0])
-            gap = s_line - s0 - front
-            if gap < 0.0:
-                continue  # already over this line: clear the junction
-            state = obs.signals[k]
-            if state == RED or (state == YELLOW and gap >= v * v / (2.0 * self.p.amber_decel)):
-                return gap
-            return np.inf  # the next light lets the ego go; later lights are looked at when nearer
-        return np.inf
+        return stop_line_gap(self.lm, self.signal_row, obs.signals, path, s0, self.ctx.vehicle.front_length,
+                             lanes, v, self.p.amber_decel)
 
     def _leader(self, obs: Observation, path: Polyline, s0: float, lane_half: float) -> tuple[float, float]:
         """(bumper gap from the ego front, leader speed along the path) of the nearest vehicle ahead in lane."""

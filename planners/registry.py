@@ -27,6 +27,18 @@ def _example() -> Planner:
     return KeepLanePlanner()
 
 
+def _cruise() -> Planner:
+    from .cruise import CruisePlanner
+
+    return CruisePlanner()
+
+
+def _pdm_closed() -> Planner:
+    from .pdm_closed import PDMClosedPlanner
+
+    return PDMClosedPlanner()
+
+
 def _diffusion(decoder: str) -> Callable[..., Planner]:
     def make(guidance: str | None = None, weights: Path | None = None) -> Planner:
         from .diffusion.planner import DiffusionPlanner, shipped_weights
@@ -43,7 +55,8 @@ def _diffusion(decoder: str) -> Callable[..., Planner]:
     return make
 
 
-BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example, "diffusion-dit": _diffusion("dit"),
+BUILTIN: dict[str, Callable[[], Planner]] = {"idm": _idm, "keep-lane": _example, "cruise": _cruise,
+                                             "pdm-closed": _pdm_closed, "diffusion-dit": _diffusion("dit"),
                                              "diffusion-ssds": _diffusion("ssds")}
 
 

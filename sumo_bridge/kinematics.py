@@ -71,3 +71,25 @@ def bicycle_step(
         speed=v1,
         steer=steer1,
     )
+
+
+def bicycle_step_many(x, y, heading, speed, steer, accel, steer_rate, dt: float, params: VehicleParams):
+    """`bicycle_step` for many vehicles at once (arrays [P]; one vehicle type): the same integration, the same
+    clipping. Returns (x, y, heading, speed, steer) arrays."""
+    import numpy as np
+
+    accel = np.clip(accel, -params.max_decel, params.max_accel)
+    steer_rate = np.clip(steer_rate, -params.max_steer_rate, params.max_steer_rate)
+    steer1 = np.clip(steer + steer_rate * dt, -params.max_steer, params.max_steer)
+    v1 = speed + accel * dt
+    stops = v1 < 0.0  # brakes to a standstill inside the step and stays there
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dist = np.where(stops, speed * speed / np.where(stops, -2.0 * accel, 1.0), (speed + 0.5 * accel * dt) * dt)
+    v1 = np.where(stops, 0.0, v1)
+    kappa = np.tan(0.5 * (steer + steer1)) / params.wheelbase
+    dh = kappa * dist
+    half = 0.5 * dh
+    small = np.abs(half) < 1e-9
+    chord = np.where(small, dist, dist * np.sin(half) / np.where(small, 1.0, half))
+    direction = heading + half
+    return x + chord * np.cos(direction), y + chord * np.sin(direction), heading + dh, v1, steer1

@@ -308,23 +308,35 @@ def connected_lanes(lanemap, lane: int, hops: int = 2) -> set[int]:
 
 def in_one_lane(lanemap, lanes: np.ndarray, corners: np.ndarray, cache: dict | None = None) -> np.ndarray:
     """[P] bool: every corner of footprint p ([P, 4, 2]) inside lane p (`lanes` [P], -1 none: False) or a lane
-    connected to it along the road. `cache`: a dict kept between calls for the connected lanes."""
+    connected to it along the road (LaneMap.contains). `cache`: a dict kept between calls for the connected
+    lanes and their bounding boxes. A corner outside a lane's box (grown by its half width and 1 m) is not on
+    it: only the pairs inside are asked (the exact test is the costly part, far from a lane most of all)."""
     cache = {} if cache is None else cache
     lanes = np.asarray(lanes, int)
+    corners = np.asarray(corners, float)
     rows, corner_idx, cand = [], [], []
-    for p in np.flatnonzero(lanes >= 0):
-        L = int(lanes[p])
+    for L in np.unique(lanes[lanes >= 0]):
+        L = int(L)
         if L not in cache:
-            cache[L] = np.fromiter(connected_lanes(lanemap, L), int)
-        c = cache[L]
-        rows.append(np.repeat(np.full(len(c), p), 4))
-        corner_idx.append(np.tile(np.arange(4), len(c)))
-        cand.append(np.repeat(c, 4))
+            c = np.fromiter(connected_lanes(lanemap, L), int)
+            boxes = np.array([np.concatenate([lanemap.centerline(i).min(0), lanemap.centerline(i).max(0)]) for i in c])
+            grow = (0.5 * np.asarray(lanemap.width, float)[c] + 1.0)[:, None]
+            cache[L] = (c, boxes + np.hstack([-grow, -grow, grow, grow]))
+        c, boxes = cache[L]
+        ps = np.flatnonzero(lanes == L)
+        pts = corners[ps]  # [p, 4, 2]
+        inside = ((pts[:, :, None, 0] >= boxes[:, 0]) & (pts[:, :, None, 1] >= boxes[:, 1])
+                  & (pts[:, :, None, 0] <= boxes[:, 2]) & (pts[:, :, None, 1] <= boxes[:, 3]))  # [p, 4, c]
+        pi, ki, li = np.nonzero(inside)
+        rows.append(ps[pi])
+        corner_idx.append(ki)
+        cand.append(c[li])
     out = np.zeros(len(lanes), bool)
     if rows:
         rows, corner_idx, cand = map(np.concatenate, (rows, corner_idx, cand))
-        inside = np.asarray(lanemap.contains(np.asarray(corners)[rows, corner_idx], cand), bool)
         corner_in = np.zeros((len(lanes), 4), bool)
-        np.logical_or.at(corner_in, (rows, corner_idx), inside)
+        if len(rows):
+            inside = np.asarray(lanemap.contains(corners[rows, corner_idx], cand), bool)
+            np.logical_or.at(corner_in, (rows, corner_idx), inside)
         out = corner_in.all(1)
     return out

@@ -327,3 +327,97 @@ class LQRTracker:
         # Keep the command what the plant executes: the steering angle saturates at +-max_steer.
         lo, hi = (-p.max_steer - state.steer) / self.dt, (p.max_steer - state.steer) / self.dt
         return accel, min(max(steer_rate, lo), hi)
+
+
+def _interp_rows(q: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """np.interp row by row: q [P, Q] on increasing xp [P, M] with values fp [P, M] (clamped at the ends).
+    One searchsorted over the rows laid end to end (each shifted past the one before)."""
+    P, m = xp.shape
+    lo, hi = xp[:, :1], xp[:, -1:]
+    qc = np.clip(q, lo, hi)
+    shift = np.arange(P)[:, None] * (float(np.max(hi - xp.min())) + 1.0)
+    j = np.searchsorted((xp + shift).ravel(), (qc + shift).ravel(), side="right").reshape(q.shape) - 1
+    j = np.clip(j - np.arange(P)[:, None] * m, 0, m - 2)
+    x0, x1 = np.take_along_axis(xp, j, 1), np.take_along_axis(xp, j + 1, 1)
+    f0, f1 = np.take_along_axis(fp, j, 1), np.take_along_axis(fp, j + 1, 1)
+    out = (f1 - f0) / (x1 - x0) * (qc - x0) + f0
+    return np.where(q <= lo, fp[:, :1], np.where(q >= hi, fp[:, -1:], out))
+
+
+class BatchTracking:
+    """`LQRTracker.control` for P vehicles of one type on P references of one time grid at once: the same law,
+    step for step (tests/test_tracker.py holds the two together), in arrays. A planner that simulates many
+    proposals with the ego's own controller (pdm-closed) calls this instead of P scalar calls.
+    References carry their speed profile (`Trajectory.speed`)."""
+
+    def __init__(self, tracker: LQRTracker):
+        self.tr = tracker
+
+    def _curvatures(self, s: np.ndarray, heading: np.ndarray, s0: np.ndarray, v: np.ndarray) -> np.ndarray:
+        tr = self.tr
+        half = 0.5 * np.maximum(tr.curvature_window, tr.curvature_window_time * v)[:, None]
+        lo, hi = np.maximum(s0 - half, 0.0), np.minimum(s0 + half, s[:, -1:])
+        h_lo, h_hi = _interp_rows(lo, s, heading), _interp_rows(hi, s, heading)
+        base = hi - lo
+        kappa = np.where(base > 1e-3, (h_hi - h_lo) / np.maximum(base, 1e-3), 0.0)
+        return np.clip(kappa, -tr._max_kappa, tr._max_kappa)
+
+    def control(self, x, y, heading, speed, steer, t: np.ndarray, rx: np.ndarray, ry: np.ndarray,
+                rheading: np.ndarray, rspeed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(accel [P], steer_rate [P]) for states [P] and world-frame rear-axle references [P, M] at times t [M]."""
+        tr, p = self.tr, self.tr.params
+        P = len(x)
+        rows = np.arange(P)
+        # the reference (LQRTracker._prepare, given speed)
+        rh = np.unwrap(rheading, axis=1)
+        dx, dy = np.diff(rx, axis=1), np.diff(ry, axis=1)
+        s = np.concatenate([np.zeros((P, 1)), np.cumsum(np.maximum(np.hypot(dx, dy), 1e-6), axis=1)], axis=1)
+        n = _window(t, tr.speed_fit_horizon)
+        tau, val = t[:n], rspeed[:, :n]
+        tm, vm = float(tau.mean()), val.mean(1)
+        slope = ((val - vm[:, None]) @ (tau - tm)) / float(np.dot(tau - tm, tau - tm))
+        ref_speed, ref_accel, mean_speed = np.maximum(vm - slope * tm, 0.0), slope, vm
+        # the nearest point (LQRTracker._project)
+        x0, y0 = rx[:, :-1], ry[:, :-1]
+        sx, sy = rx[:, 1:] - x0, ry[:, 1:] - y0
+        l2 = sx * sx + sy * sy
+        u = np.clip(((x[:, None] - x0) * sx + (y[:, None] - y0) * sy) / np.maximum(l2, 1e-12), 0.0, 1.0)
+        cx, cy = x0 + u * sx, y0 + u * sy
+        i = np.argmin((cx - x[:, None]) ** 2 + (cy - y[:, None]) ** 2, axis=1)
+        ti = u[rows, i]
+        s_near = s[rows, i] + ti * (s[rows, i + 1] - s[rows, i])
+        h_ref = rh[rows, i] + ti * (rh[rows, i + 1] - rh[rows, i])
+        cx, cy = cx[rows, i], cy[rows, i]
+        # the bend ahead caps the speed (LQRTracker.curve_speed)
+        reach = np.maximum(np.maximum(speed, ref_speed), 1.0) * tr.curve_lookahead_s
+        d = reach[:, None] * np.linspace(0.0, 1.0, 16)[None]
+        kappa = np.abs(self._curvatures(s, rh, s_near[:, None] + d, speed))
+        cap = np.min(np.sqrt(tr.max_lat_accel / np.maximum(kappa, 1e-9) + 2.0 * tr.curve_decel * d), axis=1)
+        capped = cap < ref_speed
+        ref_speed, ref_accel = np.where(capped, cap, ref_speed), np.where(capped, np.minimum(ref_accel, 0.0), ref_accel)
+        # longitudinal (LQRTracker._longitudinal)
+        v = speed
+        stopping = (mean_speed <= 0.5 * tr.stop_speed) & (ref_speed <= 2.0 * tr.stop_speed)
+        accel = np.where(stopping, -np.minimum(tr.k_speed * v + tr.stop_decel, v / tr.dt),
+                         np.maximum(ref_accel + tr.k_speed * (ref_speed - v), -v / tr.dt))
+        # lateral (LQRTracker._lateral)
+        ch, sh = np.cos(h_ref), np.sin(h_ref)
+        along, e_y = rotate_into(x - cx, y - cy, ch, sh)
+        k2 = self._curvatures(s, rh, np.stack([s_near, s_near + v * tr.dt], 1), v)
+        kappa_now, kappa_next = k2[:, 0], k2[:, 1]
+        beyond = ((s_near <= 0.0) & (along < 0.0)) | ((s_near >= s[:, -1]) & (along > 0.0))
+        h_ref = np.where(beyond, h_ref + kappa_now * along, h_ref)
+        e_y = np.where(beyond, e_y - 0.5 * kappa_now * along * along, e_y)
+        e_h = (heading - h_ref + math.pi) % (2.0 * math.pi) - math.pi
+        delta_ff, delta_ff_next = np.arctan(p.wheelbase * kappa_now), np.arctan(p.wheelbase * kappa_next)
+        c = 1.0 / np.cos(delta_ff) ** 2
+        vg = np.maximum(v, tr.min_gain_speed)
+        g = vg * vg / p.wheelbase
+        k0, k1, k2 = (np.interp(vg, tr._gain_speeds, k) for k in tr._k_phys)
+        fade = np.minimum(1.0, v / tr.min_gain_speed)
+        jerk = -(fade * (k0 * e_y + k1 * vg * e_h) + k2 * g * c * (steer - delta_ff))
+        rate = (delta_ff_next - delta_ff) / tr.dt + jerk / (g * c)
+        accel = np.clip(accel, -p.max_decel, p.max_accel)
+        rate = np.clip(rate, -p.max_steer_rate, p.max_steer_rate)
+        lo, hi = (-p.max_steer - steer) / tr.dt, (p.max_steer - steer) / tr.dt
+        return accel, np.minimum(np.maximum(rate, lo), hi)

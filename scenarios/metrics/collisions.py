@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sumo_bridge.metric_core import AT_FAULT_TYPES, BEHIND_ANGLE, classify_collision, front_hits, is_at_fault  # noqa: F401
+from sumo_bridge.metric_core import AT_FAULT_TYPES, BEHIND_ANGLE, front_hits  # noqa: F401 (re-exported)
+from sumo_bridge.metric_core import classify_collision, is_at_fault
 from sumo_bridge.runlog import ROLE_ADVERSARY, ROLE_BACKGROUND, ROLE_EGO, RunLog
 
 from ._common import ToDict, all_corners, bearings_from_rear_axle, ego_overlaps, first_overlap_frames

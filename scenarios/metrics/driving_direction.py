@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sumo_bridge.metric_core import COMPLIANT_M, VIOLATION_M, lanes_for_direction, progress_on_lanes, window_sums
+from sumo_bridge.metric_core import COMPLIANT_M, VIOLATION_M  # noqa: F401 (re-exported)
+from sumo_bridge.metric_core import lanes_for_direction, progress_on_lanes, window_sums
 from sumo_bridge.metric_core import DIRECTION_WINDOW_S as WINDOW_S
 from sumo_bridge.metric_core import direction_score as _direction_score
 from sumo_bridge.runlog import RunLog
