@@ -227,6 +227,9 @@ class PDMClosedPlanner:
         if N:
             sa, da = path.project(np.stack([ax.ravel(), ay.ravel()], -1))
             sa, da = sa.reshape(N, n + 1), da.reshape(N, n + 1)
+            near = (np.abs(da) < 10.0).any(1)  # only agents that come near the path can lead a proposal
+            agents = {k: v[near] for k, v in agents.items()}
+            sa, da, N = sa[near], da[near], int(near.sum())
         stop = stop_line_gap(self.lm, self.signal_row, obs.signals, path, s0, veh.front_length, lanes, v0,
                              p.idm.amber_decel) + s0 + veh.front_length
         half = 0.5 * veh.width + 0.5 * agents["width"] + p.lateral_clearance  # [N]

@@ -357,9 +357,10 @@ class BatchTracking:
         tr = self.tr
         half = 0.5 * np.maximum(tr.curvature_window, tr.curvature_window_time * v)[:, None]
         lo, hi = np.maximum(s0 - half, 0.0), np.minimum(s0 + half, s[:, -1:])
-        h_lo, h_hi = _interp_rows(lo, s, heading), _interp_rows(hi, s, heading)
+        h = _interp_rows(np.concatenate([lo, hi], axis=1), s, heading)
+        q = s0.shape[1]
         base = hi - lo
-        kappa = np.where(base > 1e-3, (h_hi - h_lo) / np.maximum(base, 1e-3), 0.0)
+        kappa = np.where(base > 1e-3, (h[:, q:] - h[:, :q]) / np.maximum(base, 1e-3), 0.0)
         return np.clip(kappa, -tr._max_kappa, tr._max_kappa)
 
     def control(self, x, y, heading, speed, steer, t: np.ndarray, rx: np.ndarray, ry: np.ndarray,
@@ -389,9 +390,12 @@ class BatchTracking:
         h_ref = rh[rows, i] + ti * (rh[rows, i + 1] - rh[rows, i])
         cx, cy = cx[rows, i], cy[rows, i]
         # the bend ahead caps the speed (LQRTracker.curve_speed)
+        # (the curvatures ahead and those the lateral loop reads, now and a step on, in one lookup)
         reach = np.maximum(np.maximum(speed, ref_speed), 1.0) * tr.curve_lookahead_s
         d = reach[:, None] * np.linspace(0.0, 1.0, 16)[None]
-        kappa = np.abs(self._curvatures(s, rh, s_near[:, None] + d, speed))
+        kappas = self._curvatures(s, rh, np.concatenate([s_near[:, None] + d, s_near[:, None],
+                                                         (s_near + speed * tr.dt)[:, None]], axis=1), speed)
+        kappa = np.abs(kappas[:, :16])
         cap = np.min(np.sqrt(tr.max_lat_accel / np.maximum(kappa, 1e-9) + 2.0 * tr.curve_decel * d), axis=1)
         capped = cap < ref_speed
         ref_speed, ref_accel = np.where(capped, cap, ref_speed), np.where(capped, np.minimum(ref_accel, 0.0), ref_accel)
@@ -403,8 +407,7 @@ class BatchTracking:
         # lateral (LQRTracker._lateral)
         ch, sh = np.cos(h_ref), np.sin(h_ref)
         along, e_y = rotate_into(x - cx, y - cy, ch, sh)
-        k2 = self._curvatures(s, rh, np.stack([s_near, s_near + v * tr.dt], 1), v)
-        kappa_now, kappa_next = k2[:, 0], k2[:, 1]
+        kappa_now, kappa_next = kappas[:, 16], kappas[:, 17]
         beyond = ((s_near <= 0.0) & (along < 0.0)) | ((s_near >= s[:, -1]) & (along > 0.0))
         h_ref = np.where(beyond, h_ref + kappa_now * along, h_ref)
         e_y = np.where(beyond, e_y - 0.5 * kappa_now * along * along, e_y)
