@@ -77,12 +77,14 @@ def test_batch_tracking_is_the_scalar_tracker_step_for_step():
         np.testing.assert_allclose(arr, [[s.x, s.y, s.heading, s.speed, s.steer] for s in states], atol=1e-9)
 
 
+@pytest.mark.slow  # a SUMO scene
 def test_cruise_leaves_the_road_on_a_curve(tmp_path):
     result, _ = _run(tmp_path, "cruise", network="highway-curved", duration=10.0, density=5.0)
     assert result["metrics"]["multipliers"]["drivable_area"] == 0.0
     assert result["metrics"]["score"] == 0.0
 
 
+@pytest.mark.slow  # a SUMO scene
 def test_cruise_rear_ends_a_stopped_lead_that_pdm_closed_stops_behind(tmp_path, stopped_lead):
     scene = dict(duration=13.0, routes=stopped_lead, ego_start=300.0, ego_lane=1, ego_speed=15.0)
     cruise, _ = _run(tmp_path, "cruise", **scene)
@@ -105,6 +107,7 @@ def _lane_at_end(log: RunLog, network: str) -> str:
     return lm.lane_ids[int(lm.match(np.array([[log.x[-1, e], log.y[-1, e]]]), np.array([log.heading[-1, e]]))[0])]
 
 
+@pytest.mark.slow  # a SUMO scene
 def test_pdm_closed_changes_lanes_to_its_exit_where_idm_keeps_its_lane(tmp_path):
     """A route onto the off-ramp from the left lane of three, 400 m before it: the centreline changes lanes
     along the route (three changes), on the road, without a collision, scoring at least what IDM does."""
@@ -133,6 +136,7 @@ class CapturingPDM(PDMClosedPlanner):
         return traj
 
 
+@pytest.mark.slow  # a SUMO scene
 def test_proposals_and_the_chosen_score_are_what_the_metrics_say(tmp_path, stopped_lead):
     """15 proposals (5 speeds x 3 offsets); the planner's metric values of the chosen one are those the bench's
     metric functions give a run log of its simulated states beside the forecast agents (approaching a stopped car)."""
