@@ -177,7 +177,7 @@ class PDMClosedPlanner:
 
     # ------------------------------------------------------------------ plan
     def plan(self, obs: Observation) -> Trajectory:
-        p, veh, dt = self.p, self.veh, self.ctx.dt
+        p, dt = self.p, self.ctx.dt
         ox, oy, oh = (float(v) for v in obs.origin)
         v0 = max(float(obs.ego_state[0]), 0.0)
         path, limit, lanes = self._centreline(ox, oy, oh, v0)
