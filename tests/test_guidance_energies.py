@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -85,6 +86,37 @@ def test_braking_profile_value_and_gradient():
     assert float(held(slow, sc)) == pytest.approx(float(((0.5 * k) ** 2).mean()), rel=1e-6)  # 5 m/s too slow
     assert float(held(fast, sc)) == pytest.approx(float(e(fast, sc)), rel=1e-9)  # ahead: as without hold
     fd_check(lambda t: held(t, sc), slow)
+
+
+def test_a_braking_ramp_builds_up_at_its_jerk_and_replans_continue_it():
+    v, _ = braking_profile(20.0, 4.0, 0.0, 30, 0.1, jerk=2.0)
+    t = 0.1 * torch.arange(1, 31, dtype=torch.float64)
+    lost = torch.where(t <= 2.0, t * t, 4.0 * t - 4.0)  # jerk t^2 / 2 up to decel / jerk = 2 s, then decel t
+    assert torch.allclose(20.0 - v, lost, atol=1e-9)
+    a = -torch.diff(torch.cat([torch.tensor([20.0], dtype=torch.float64), v])) / 0.1
+    assert float(a.max()) <= 4.0 + 1e-9 and float(torch.diff(a).abs().max()) <= 2.0 * 0.1 + 1e-9  # no step
+    sc = scene([(0, 0), (30, 0)], [20.0, 20.0])
+    e = Braking(1, decel=4.0, v_min=0.0, jerk=2.0, drop=3.0, plan_dt=0.5, always=True)
+    speeds = []
+    for _ in range(5):  # a replan every 0.5 s continues the one ramp, and stops at the trigger speed less `drop`
+        e.update(sc)
+        speeds.append(e.v_star)
+    assert speeds == pytest.approx([20.0, 20.0 - 0.25, 20.0 - 1.0, 20.0 - 2.25, 17.0])  # 2 t^2, floored
+    assert float(e.profile(80, 0.1)[0].min()) == pytest.approx(17.0)
+
+
+def test_a_new_adversary_plan_starts_along_the_one_in_force():
+    from planners.diffusion.stitch import hand_over
+    from sumo_bridge.trajectory import Trajectory
+
+    t = 0.1 * np.arange(81)
+    old = Trajectory(t, 20.0 * t, np.zeros_like(t), np.zeros_like(t), "world")
+    new = Trajectory(t, 4.0 + 15.0 * t, np.full_like(t, 1.0), np.full_like(t, 0.1), "world")
+    out = hand_over(new, old, 0.2, 1.0)
+    assert out.x[0] == pytest.approx(4.0) and out.y[0] == pytest.approx(0.0)  # where the old plan is now
+    assert np.allclose(out.x[10:], new.x[10:]) and np.allclose(out.heading[10:], 0.1)  # the new one from 1 s on
+    assert np.allclose(out.y[:11], np.linspace(0.0, 1.0, 11))
+    assert hand_over(new, old, 0.2, 0.0) is new
 
 
 def test_drivable_area_value_and_gradient():

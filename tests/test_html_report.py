@@ -225,3 +225,18 @@ def _records_with_hash(batch: Path) -> list[dict]:
         recs = load_records(batch, {row["config_hash"]})
         out += [{**r, "hash": row["config_hash"]} for r in recs]
     return out
+
+
+def test_a_job_page_shows_the_adversarys_histograms_against_its_reference(batch, site):
+    from scenarios.report_html.histograms import realism_panels
+
+    shown = 0
+    for h, r in {r["hash"][:16]: r for r in _records_with_hash(batch)}.items():
+        page = (site / "jobs" / f"{h}.html").read_text()
+        panels = realism_panels(r["adv"])
+        assert len(panels) == (4 if r["adv"].get("realism_hist") else 0)
+        for p in panels:  # each term drawn, with the run's own deviation for it
+            assert f'data-term="{p["name"]}"' in page and f"deviation {r['adv']['realism'][p['name']]:.2f}" in page
+            assert p["adversary"] in page and p["reference"] in page
+        shown += bool(panels)
+    assert shown, "every job of this batch has an adversary that was taken over"

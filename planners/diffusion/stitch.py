@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sumo_bridge.trajectory import Trajectory
+
 STITCH_S = 3.0  # the start offset of a sampled row fades out over this horizon
 
 
@@ -50,3 +52,24 @@ def forward_headings(steps: np.ndarray, sampled: np.ndarray, start: float, min_s
             out[k] = before
         before = out[k]
     return out
+
+
+def hand_over(new: Trajectory, old: Trajectory, age: float, fade_s: float) -> Trajectory:
+    """The new world-frame plan, starting along the plan in force (made `age` s ago) and fading into the new one
+    over `fade_s` (weight on the old plan 1 - t / fade_s).
+
+    A vehicle replanned every 0.2 s from fresh samples is told a slightly different speed each time; tracked,
+    those steps are jerk that no driver shows (measured: an unguided model-driven adversary's jerk term was
+    2-3x its SUMO noise floor at 0.2 s replanning, less at 0.5 s). Handing over keeps the motion continuous
+    across plans and leaves where the new plan goes beyond `fade_s` untouched."""
+    if fade_s <= 0 or old is None:
+        return new
+    t = np.asarray(new.t, float)
+    told = np.asarray(old.t, float) - age
+    w = np.clip(1.0 - t / fade_s, 0.0, 1.0)
+    ox, oy = np.interp(t, told, old.x), np.interp(t, told, old.y)
+    nh = np.asarray(new.heading, float)
+    oh = np.interp(t, told, np.unwrap(np.asarray(old.heading, float)))
+    dh = np.angle(np.exp(1j * (oh - nh)))  # the old heading taken within pi of the new one
+    return Trajectory(t, w * ox + (1 - w) * np.asarray(new.x), w * oy + (1 - w) * np.asarray(new.y), nh + w * dh,
+                      new.frame, None)

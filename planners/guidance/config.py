@@ -68,6 +68,13 @@ def _real(v) -> float:
     return float(v)
 
 
+def _nonneg(v) -> float:
+    v = _real(v)
+    if v < 0:
+        raise ValueError("must be >= 0")
+    return v
+
+
 def _flag(v) -> bool:
     if not isinstance(v, bool):
         raise TypeError("not true or false")
@@ -86,10 +93,12 @@ ENERGIES: dict[str, tuple[Any, dict[str, Any]]] = {
     "ttc": (TTC, {"agent": _row, "lead": _row, "lt": _real, "ld": _real, "v_min": _real, "form": str}),
     "lane_change": (LaneChange, {"agent": _row, "trigger_distance": _real, "always": _flag, "ramp_s": _real}),
     "braking": (Braking, {"agent": _row, "decel": _real, "v_min": _real, "trigger_distance": _real,
-                          "keep_in_lane": _real, "plan_dt": _real, "always": _flag, "hold": _flag}),
+                          "keep_in_lane": _real, "plan_dt": _real, "always": _flag, "hold": _flag,
+                          "jerk": _nonneg, "drop": _nonneg}),
     "drivable_area": (DrivableArea, {"rows": _rows, "circles": _count}),
     "combined": (combined, {"agent": _row, "order": str, "d_comb": _real, "decel": _real, "v_min": _real,
-                            "keep_in_lane": _real, "ramp_s": _real, "plan_dt": _real, "hold": _flag}),
+                            "keep_in_lane": _real, "ramp_s": _real, "plan_dt": _real, "hold": _flag,
+                            "jerk": _nonneg, "drop": _nonneg}),
     "collision": (CollisionAvoidance, {"margin": _real, "agent": _row, "lateral": _flag}),
     "ttc_guard": (TTCGuard, {"lead": _row, "lt": _real, "ld": _real, "v_min": _real, "lateral": _flag}),
     "headway": (HeadwayGuard, {"d0": _real, "time_gap": _real, "lat_margin": _real, "cv_s": _real}),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from networks.files import load_json, write_text_atomic
 
+from .histograms import realism_panels
 from .jobs import MODE_LABELS, Fault, Job, faults, load_jobs
 from .media import MediaTask, media_name, render_all
 from .tables import sections, slug, visible_columns
@@ -84,6 +85,7 @@ def _figures(result: dict, run: dict) -> list[tuple[str, str]]:
            ("ego at fault", str(run.get("ego_at_fault", "-"))), ("comfortable", str(run.get("comfortable", "-")))]
     if "controlled_s" in run:
         out += [("adversary at fault", str(run.get("adversary_at_fault"))), ("realism", _realism(run)),
+                ("realism with speed", _num((run.get("realism") or {}).get("mean_with_speed"))),
                 ("realism (network)", _num((run.get("realism_network") or {}).get("mean"))),
                 ("controlled s", _num(run.get("controlled_s"), 1))]
     out += [(f"x {k}", _num(v)) for k, v in (m.get("multipliers") or {}).items()]
@@ -208,7 +210,8 @@ def build_html_report(results: str | Path, out: str | Path | None = None, max_gi
             modes.append({"mode": mode, "label": MODE_LABELS[mode], "dir": str(job.mode_dir(mode) or "-"),
                           "media": media_of.get(job.key) if mode == "adv" else None,
                           "figures": _figures(result, job.record[mode]), "events": _events(result),
-                          "collisions": _collisions(result)})
+                          "collisions": _collisions(result),
+                          "histograms": realism_panels(job.record[mode]) if mode == "adv" else []})
         factors = sorted((k, json.dumps(v) if isinstance(v, (dict, list)) else str(v))
                          for k, v in job.record.get("factors", {}).items())
         files.append(_write(env, "job.html", out / job.page, root="../", title=f"{job.record['scenario']} seed "

@@ -21,7 +21,7 @@ import numpy as np
 
 from networks.lanemap import LaneMap
 from planners.diffusion.planner import row_trajectory
-from planners.diffusion.stitch import stitch
+from planners.diffusion.stitch import hand_over, stitch
 from planners.guidance.planner import GuidedDiffusionPlanner
 from sumo_bridge.controlled import ControlledVehicle, centers_to_rear_axle, params_for_size
 from sumo_bridge.external import ExternalVehicle
@@ -45,11 +45,13 @@ class Adversary:
     def __init__(self, session, lanemap: LaneMap, vehicle_id: str, ego_id: str, model: GuidedDiffusionPlanner,
                  context: PlannerContext, builder: ObservationBuilder, replan_every: int = 2,
                  plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S, lane_bound: bool = False,
-                 crossing: tuple[float, float] | None = None):
+                 crossing: tuple[float, float] | None = None, hand_over_s: float = 0.0):
         self.session, self.lanemap, self.ego_id, self.model = session, lanemap, ego_id, model
         self.lane_bound = lane_bound  # its plans driven along its lane path (lane_bound.py)
         self.crossing = crossing  # an intersection adversary's conflict point with the ego's path (selection)
         self._lanes: tuple[int, ...] = ()  # that path, kept while the vehicle is on it
+        self.hand_over_s = hand_over_s  # each new plan starts along the one in force and fades into it (stitch.hand_over)
+        self._centres: tuple[int, Trajectory] | None = None  # (step, world box-centre plan) in force
         self.target = vehicle_id
         self.vehicle_id: str | None = None  # set once it drives
         self.route_lanes = np.asarray(context.route_lanes)
@@ -196,6 +198,9 @@ class Adversary:
             centres = row_trajectory(stitch(row, cur, self.dt), start).to_world(*obs.origin)
             if self.lane_bound:
                 centres = self._on_lanes(centres)
+            if self._centres is not None:
+                centres = hand_over(centres, self._centres[1], (k - self._centres[0]) * self.dt, self.hand_over_s)
+            self._centres = (k, centres)
             self.plans[k] = np.stack([centres.x, centres.y, centres.heading], -1)  # RunLog plan layout
             plan = centers_to_rear_axle(centres, tracked.params)
         except Exception as err:  # never stop the run: brake in lane and record why (once, if abandoned)

@@ -57,7 +57,7 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
             agents.append(Adversary(session, stage.lanemap, vehicle, EGO_ID, model, context.for_role(ADVERSARY_ROLE),
-                                    builder, a.replan_every, plan_timeout, a.lane_bound, crossing))
+                                    builder, a.replan_every, plan_timeout, a.lane_bound, crossing, a.hand_over_s))
         if recording is not None:
             adversary = agents[0] if agents else None
             agents.append(ReplayedBackground(session, recording,

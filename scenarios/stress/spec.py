@@ -71,6 +71,7 @@ class AdversaryRule:
     decoder: str = "dit"     # dit | ssds (the shipped weights of that decoder)
     weights: str = ""        # optional checkpoint path overriding the shipped weights
     lane_bound: bool = False  # its plans driven along its own lane path (lane_bound.py: the intersection kind)
+    hand_over_s: float = 0.0  # s over which each new plan fades in from the one in force (planners/diffusion/stitch.py)
 
 
 @dataclass(frozen=True)
@@ -216,6 +217,7 @@ def parse_adversary(table: dict, base: Path, where: str) -> AdversaryRule:
     _require(a.min_gap <= a.max_gap, where, f"min_gap = {a.min_gap} is larger than max_gap = {a.max_gap}")
     _require(a.horizon > 0, where, f"horizon = {a.horizon} must be > 0 s")
     _require(a.replan_every >= 1, where, f"replan_every = {a.replan_every} must be >= 1 step")
+    _require(0.0 <= a.hand_over_s <= 8.0, where, f"hand_over_s = {a.hand_over_s} must be within 0..8 s (the plan's horizon)")
     _require(a.decoder in DECODERS, where, f"unknown decoder {a.decoder!r}; choose one of {', '.join(DECODERS)}")
     return a
 

@@ -8,7 +8,8 @@ Only progress *beyond* the profile is penalised (relu), so the energy never push
 `hold = true` penalises falling behind it too: the vehicle follows the profile and then holds v_min. The
 model's own prior, after a hard brake, is to brake on to a stop (SUMO vehicles that brake hard mostly stop in
 a jam), which keeps a stress adversary decelerating for most of a scene; holding v_min bounds the braking to
-(v* - v_min) / decel seconds.
+(v* - v_min) / decel seconds; `drop` bounds it to a speed change instead of a speed. `jerk` > 0 ramps the deceleration up at that rate (m/s^3) from the trigger, as a
+driver's brake builds up, instead of a step to `decel` (a step is a jerk spike that the realism measure counts).
 """
 from __future__ import annotations
 
@@ -21,11 +22,23 @@ from ..geometry import LineTensors, project
 from .base import OneShot, GuidanceScene, Triggered, longitudinal_gap, with_current
 
 
+def speed_lost(t, decel: float, jerk: float = 0.0):
+    """Speed shed t seconds after the brake starts: decel t, or with the deceleration ramped up at `jerk` until
+    it reaches decel, jerk t^2 / 2 and then decel t - decel^2 / (2 jerk). Works on floats and tensors."""
+    if jerk <= 0.0:
+        return decel * t
+    ramp = decel / jerk
+    return torch.where(t <= ramp, 0.5 * jerk * t * t, decel * t - 0.5 * decel * ramp) if torch.is_tensor(t) else (
+        0.5 * jerk * t * t if t <= ramp else decel * t - 0.5 * decel * ramp)
+
+
 @functools.lru_cache(maxsize=64)
-def braking_profile(v0: float, decel: float, v_min: float, steps: int, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(v*(k), s*(k)) for k = 1..steps. Cached: one profile serves every guided step of a plan (read only)."""
-    k = torch.arange(1, steps + 1, dtype=torch.float64)
-    v = torch.clamp(v0 - decel * k * dt, min=min(v_min, v0))
+def braking_profile(v0: float, decel: float, v_min: float, steps: int, dt: float, jerk: float = 0.0,
+                    onset: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(v*(k), s*(k)) for k = 1..steps from v0, `onset` s into the brake (the ramp state of `speed_lost`).
+    Cached: one profile serves every guided step of a plan (read only)."""
+    t = torch.arange(1, steps + 1, dtype=torch.float64) * dt
+    v = torch.clamp(v0 - (speed_lost(onset + t, decel, jerk) - speed_lost(onset, decel, jerk)), min=min(v_min, v0))
     return v, torch.cumsum(v * dt, 0)
 
 
@@ -52,6 +65,8 @@ class Braking(Triggered):
     plan_dt: float = 0.1
     always: bool = False
     hold: bool = False
+    jerk: float = 0.0  # m/s^3: the deceleration builds up at this rate (0: at once)
+    drop: float = 0.0  # m/s: brake by at most this much from the speed at the trigger (0: down to v_min)
 
     def __post_init__(self) -> None:
         self.reset()
@@ -59,6 +74,8 @@ class Braking(Triggered):
     def reset(self) -> None:
         self.trigger = OneShot(self.always)
         self.v_star: float | None = None
+        self.onset = 0.0  # s since the brake started (the ramp's state)
+        self.floor = self.v_min  # the speed it brakes down to (v_min, or the trigger speed less `drop`)
         self.lane: LineTensors | None = None
 
     def update(self, scene: GuidanceScene) -> None:
@@ -66,15 +83,17 @@ class Braking(Triggered):
         was = self.trigger.fired
         if self.trigger.check(0.0 < gap <= self.trigger_distance):
             if not was or self.v_star is None:
-                self.v_star = float(scene.speed[self.agent])
+                self.v_star, self.onset = float(scene.speed[self.agent]), 0.0
+                self.floor = max(self.v_min, self.v_star - self.drop) if self.drop > 0 else self.v_min
             else:
-                self.v_star = max(self.v_min, self.v_star - self.decel * self.plan_dt)
+                lost = speed_lost(self.onset + self.plan_dt, self.decel, self.jerk) - speed_lost(self.onset, self.decel, self.jerk)
+                self.v_star, self.onset = max(self.floor, self.v_star - lost), self.onset + self.plan_dt
             if scene.map is not None and self.keep_in_lane > 0:
                 c = scene.current[self.agent].double().numpy()
                 self.lane = scene.map.lane_of(c[:2], float(torch.atan2(torch.tensor(c[3]), torch.tensor(c[2]))))
 
     def profile(self, steps: int, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
-        return braking_profile(self.v_star, self.decel, self.v_min, steps, dt)
+        return braking_profile(self.v_star, self.decel, self.floor, steps, dt, self.jerk, round(self.onset, 6))
 
     def __call__(self, traj: torch.Tensor, scene: GuidanceScene) -> torch.Tensor:
         if not self.active:

@@ -24,10 +24,10 @@ def lateral_to_ego_lane(scene: GuidanceScene, agent: int) -> float:
 
 def combined(agent: int, order: str = "brake_then_cut_in", d_comb: float | None = None, decel: float = 3.0,
              v_min: float = 2.0, keep_in_lane: float = 1.0, ramp_s: float = 0.0, plan_dt: float = 0.1,
-             hold: bool = False) -> Sequence:
+             hold: bool = False, jerk: float = 0.0, drop: float = 0.0) -> Sequence:
     cut = LaneChange(agent, always=True, ramp_s=ramp_s)
     brake = Braking(agent, decel=decel, v_min=v_min, keep_in_lane=keep_in_lane, always=True, plan_dt=plan_dt,
-                    hold=hold)
+                    hold=hold, jerk=jerk, drop=drop)
     if order == "brake_then_cut_in":
         d_comb = 15.0 if d_comb is None else d_comb
         return Sequence([brake, cut], [lambda s: abs(longitudinal_gap(s, agent)) <= d_comb])
