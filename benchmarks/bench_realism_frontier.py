@@ -10,8 +10,8 @@ same seeds, planners and weights as every other variant of this invocation. The 
 are a sweep of guidance strength and the unguided prior; `--variant` adds more.
 
 Printed per kind and variant: Adv runs, the share with an ego-at-fault failure (adversary not at fault), the
-adversary at fault, the adversary's realism in the failing runs (median, quartiles, share within 0.38) and in
-all Adv runs (median), the realistic failures (within 0.38) and what they cost: realistic failures per
+adversary at fault, the adversary's realism in the failing runs (median, quartiles, share within 0.38; the median
+with speed, the paper's set, beside) and in all Adv runs (median), the realistic failures (within 0.38) and what they cost: realistic failures per
 core-hour, core-hours being the sum of the jobs' wall seconds (each job holds one core; rollouts shared by all
 variants are left out). `--plot` draws the frontier (failure share against the failing runs' median realism).
 """
@@ -146,6 +146,8 @@ def summary(rows: list[dict]) -> dict:
     real = real[np.isfinite(real)]
     every = np.array([r["realism"] for r in adv], float)
     every = every[np.isfinite(every)]
+    speed = np.array([r["realism_speed"] for r in fail], float)
+    speed = speed[np.isfinite(speed)]
     core_h = sum(r["wall_s"] for r in rows) / 3600.0
     realistic = int(np.sum(real <= REALISTIC))
     q = np.percentile(real, [25, 50, 75]) if real.size else [np.nan] * 3
@@ -153,20 +155,21 @@ def summary(rows: list[dict]) -> dict:
             "failure_pct": 100.0 * len(fail) / len(adv) if adv else np.nan,
             "adversary_at_fault_pct": 100.0 * np.mean([r["adversary_at_fault"] for r in adv]) if adv else np.nan,
             "realism_q": [float(x) for x in q], "realism_all_median": float(np.median(every)) if every.size else np.nan,
+            "with_speed_median": float(np.median(speed)) if speed.size else np.nan,
             "realistic": realistic, "realistic_share": realistic / len(fail) if fail else np.nan,
             "core_h": core_h, "per_core_h": realistic / core_h if core_h else np.nan,
             "failures_per_core_h": len(fail) / core_h if core_h else np.nan}
 
 
 HEAD = (f"{'kind':<13} {'variant':<22} {'adv':>4} {'fail %':>7} {'adv@f %':>8} {'realism of failures q25/50/75':>30} "
-        f"{'<=0.38':>7} {'all med':>8} {'real/core-h':>12} {'fail/core-h':>12}")
+        f"{'<=0.38':>7} {'+speed':>7} {'all med':>8} {'real/core-h':>12} {'fail/core-h':>12}")
 
 
 def line(kind: str, name: str, s: dict) -> str:
     q = "/".join(f"{x:.2f}" for x in s["realism_q"])
     share = f"{s['realistic']}/{s['failures']}"
     return (f"{kind:<13} {name:<22} {s['adv_runs']:>4} {s['failure_pct']:>7.1f} {s['adversary_at_fault_pct']:>8.1f} "
-            f"{q:>30} {share:>7} {s['realism_all_median']:>8.2f} {s['per_core_h']:>12.1f} "
+            f"{q:>30} {share:>7} {s['with_speed_median']:>7.2f} {s['realism_all_median']:>8.2f} {s['per_core_h']:>12.1f} "
             f"{s['failures_per_core_h']:>12.1f}")
 
 
