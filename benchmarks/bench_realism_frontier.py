@@ -217,7 +217,7 @@ def main() -> None:
             raise SystemExit(f"unknown variant {name!r}; built in: {', '.join(VARIANTS)}")
         chosen[name] = VARIANTS[name]
     chosen.update(parse_variant(v) for v in args.variant)
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # scene files are named by absolute path (the grid reads them from its own folder)
     results = {}
     tic = time.perf_counter()
     for name, overrides in chosen.items():
