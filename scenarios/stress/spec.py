@@ -56,6 +56,11 @@ SCENE_KEYS: dict[str, str] = {
 }
 
 
+# fields added after jobs were first stored: left out of a job's identity at their default, so stored jobs keep
+# their hashes (a resumed batch finds them)
+NEW_DEFAULTS = {"hand_over_s": 0.0}
+
+
 @dataclass(frozen=True)
 class AdversaryRule:
     """Which vehicle becomes the adversary, when, and which model drives it."""
@@ -114,7 +119,8 @@ class StressScenario:
         """What defines the stress part of a job (the scene's fields are the job's own factors): not the
         file's bytes, place or description; custom adversary weights count by their content elsewhere."""
         return {"name": self.name, "kind": self.kind, "background": self.background,
-                "adversary": {**dataclasses.asdict(self.adversary), "weights": ""},
+                "adversary": {k: v for k, v in {**dataclasses.asdict(self.adversary), "weights": ""}.items()
+                              if k not in NEW_DEFAULTS or v != NEW_DEFAULTS[k]},
                 "guidance": copy.deepcopy(self.guidance)}
 
     def guidance_spec(self) -> GuidanceSpec:
