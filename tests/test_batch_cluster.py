@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -212,7 +213,11 @@ duration = 1
 
 
 def _stored(out: Path) -> list[tuple]:
-    return [(h, r["status"]) for h, r in _rows(out).items()]
+    conn = sqlite3.connect(out / "results.sqlite")
+    try:
+        return conn.execute("SELECT config_hash, status FROM runs").fetchall()
+    finally:
+        conn.close()
 
 
 def test_kill_9_of_a_driver_on_a_local_ray_instance_leaves_no_process_and_a_resume_runs_each_job_once(tmp_path):
