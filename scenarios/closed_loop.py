@@ -17,7 +17,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from networks.lanemap import LaneMap
-from planners.registry import load_planner
+from planners.registry import PlannerRef, load_planner
 from sumo_bridge.engine import ClosedLoop, LoopConfig, LoopResult
 from sumo_bridge.external import ExternalVehicle
 from sumo_bridge.guard import GuardedPlanner
@@ -80,7 +80,7 @@ class RunSetup:
     """Everything one run needs, built before SUMO starts. planner=None: SUMO drives the ego (the rollout)."""
 
     world: World
-    planner: str | None = "idm"
+    planner: str | PlannerRef | None = "idm"  # a spec, or one parsed already (its file placed by the batch)
     guidance: str | None = None  # a [guidance] TOML file for a diffusion ego (planners.guidance.named resolves it)
     agents: AgentFactory | None = None
     plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S  # s per reset() / plan() of the ego planner (sumo_bridge.guard)
@@ -94,6 +94,11 @@ class RunSetup:
             from planners.guidance.named import guidance_path
 
             self.guidance = str(guidance_path(self.guidance))
+
+    @property
+    def planner_spec(self) -> str | None:
+        """The planner as the user named it (run names, result.json, tables)."""
+        return self.planner.spec if isinstance(self.planner, PlannerRef) else self.planner
 
     def loop_config(self) -> LoopConfig:
         w = self.world
@@ -171,7 +176,7 @@ def run(setup: RunSetup, out: str | Path = "runs", name: str | None = None, stam
     world = setup.world
     agent = load(setup)
     try:
-        rundir = make_run_dir(out, name or f"{slug(setup.planner)}-{slug(world.label())}-s{world.seed}",
+        rundir = make_run_dir(out, name or f"{slug(setup.planner_spec)}-{slug(world.label())}-s{world.seed}",
                               stamp=stamp)
     except BaseException:
         agent.close()
@@ -182,7 +187,7 @@ def run(setup: RunSetup, out: str | Path = "runs", name: str | None = None, stam
     metrics = score_run(outcome.log, world.lanemap, world.expert(setup.progress))
     result = {
         "run_id": rundir.name,
-        "config": {**world.describe(), "planner": setup.planner,
+        "config": {**world.describe(), "planner": setup.planner_spec,
                    "guidance": Path(setup.guidance).read_text() if setup.guidance else None,
                    "step_length": driven.step_length, "plan_timeout_s": driven.plan_timeout_s,
                    "timeout_s": setup.timeout},

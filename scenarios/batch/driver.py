@@ -24,6 +24,7 @@ from scenarios.rollout import Rollout
 
 from .grid import Grid, RunSpec
 from .identity import config_hash
+from .inputs import INPUT, JobInputs, Shipper
 from .netspec import PreparedNetwork, prepare
 from .registry import scene_params
 from .store import ResultStore, lock_batch_dir
@@ -68,6 +69,8 @@ class PlannedRun:
     hash: str
     scene_config: dict
     scene_key: str
+    inputs: JobInputs | None = None  # its files by content (ship_inputs)
+    scene_inputs: JobInputs | None = None  # ... those of its scene's rollout
 
 
 def plan(grid: Grid, quiet: bool = True) -> list[PlannedRun]:
@@ -114,6 +117,22 @@ def check_inputs(planned: list[PlannedRun], grid: Grid, opts: BatchOptions) -> N
                 checkpoint.check(path, decoder)
             except UserError as err:
                 raise UserError(f"{who}: {err}") from None
+
+
+def ship_inputs(planned: list[PlannedRun]) -> None:
+    """Every file the jobs read, copied into the driver's cache by content and named in each job by its
+    sha256 (inputs.py): from here on no task reads a path the user gave, on this machine or another."""
+    from planners.registry import split_weights
+
+    shipper = Shipper()
+    for p in planned:
+        network, routes = shipper.network(p.net.path), shipper.routes(p.spec.params.get("routes"))
+        weights = split_weights(p.spec.planner)[1]
+        stress = p.spec.stress.adversary.weights if p.spec.stress is not None else ""
+        p.scene_inputs = JobInputs(network, routes)
+        p.inputs = JobInputs(network, routes, shipper.ship(weights) if weights else None,
+                             shipper.ship(stress) if stress else None,
+                             shipper.ship(p.spec.guidance) if p.spec.guidance else None)
 
 
 def _checkpoints(spec: RunSpec) -> list[tuple[Path, str, str]]:
@@ -179,6 +198,7 @@ def run_batch(grid: Grid, opts: BatchOptions) -> BatchSummary:
     wall = time.perf_counter()
     planned = plan(grid, opts.quiet)  # networks built or taken from the cache: nothing under OUT is touched yet
     check_inputs(planned, grid, opts)  # a bad shared input is one line before the store, any worker or Ray
+    ship_inputs(planned)  # no task reads the user's paths after this line
     try:
         lock = lock_batch_dir(out)
     except OSError as err:
@@ -254,7 +274,10 @@ class _Stages:
                                           finished_at=time.time(), worker=s["worker"] or ""))
 
     def on_record(self, rec: RunRecord) -> list[RunTask]:
-        """Store a finished task; a scene's rollout releases the jobs that wait for it."""
+        """Store a finished task; a scene's rollout releases the jobs that wait for it. A shipped file that
+        does not match its digest stops the batch (one line, the task stays pending)."""
+        if rec.error_kind == INPUT:
+            raise UserError((rec.error or "").partition(": ")[2] or "a shipped input file does not match")
         if rec.config_hash in self.jobs:
             self._job_record(self.jobs[rec.config_hash], rec)
             return []
@@ -290,17 +313,14 @@ class _Stages:
 
     def _scene_task(self, p: PlannedRun) -> RunTask:
         return RunTask(config_hash=p.scene_key, scenario=p.spec.scenario, planner="", stage=SCENE,
-                       params=scene_params(p.spec.params), traffic=p.config["traffic"], net_digest=p.net.digest,
-                       net_name=p.net.path.name, timeout_s=self._timeout(p), net_path=str(p.net.path),
-                       run_dir=str(self.scene_dir(p.scene_key)))
+                       params=scene_params(p.spec.params), traffic=p.config["traffic"], inputs=p.scene_inputs,
+                       timeout_s=self._timeout(p), run_dir=str(self.scene_dir(p.scene_key)))
 
     def _task(self, p: PlannedRun) -> RunTask:
-        g = p.spec.guidance
         return RunTask(config_hash=p.hash, scenario=p.spec.scenario, planner=p.spec.planner, params=dict(p.spec.params),
-                       traffic=p.config["traffic"], net_digest=p.net.digest, net_name=p.net.path.name,
-                       timeout_s=self._timeout(p), net_path=str(p.net.path), run_dir=str(self.runs_dir / p.hash[:16]),
+                       traffic=p.config["traffic"], inputs=p.inputs, timeout_s=self._timeout(p),
+                       run_dir=str(self.runs_dir / p.hash[:16]),
                        scene_key=p.scene_key, scene_dir=str(self.scene_dir(p.scene_key)),
                        stress=p.spec.stress.to_dict() if p.spec.stress is not None else None,
-                       guidance=(Path(g).name, Path(g).read_text()) if g else None,
                        plan_timeout_s=p.spec.plan_budget(self._timeout(p)),
                        adversary_timeout_s=p.spec.plan_budget(self._timeout(p), default=True))

@@ -65,7 +65,7 @@ def _worker_main(conn, lifeline) -> None:
             return
         if task is None:
             return
-        rec = execute(task, Path(task.net_path), Path(task.run_dir), Path(task.scene_dir) if task.scene_dir else None)
+        rec = execute(task, Path(task.run_dir), Path(task.scene_dir) if task.scene_dir else None)
         try:
             conn.send(rec)
         except (BrokenPipeError, OSError):

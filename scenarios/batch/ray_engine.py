@@ -1,51 +1,45 @@
 """The Ray engine: the same tasks as the local pool, as Ray tasks on a local instance or a cluster.
 
-A worker on another machine cannot read the driver's disk, so each task gets its network as bytes
-through Ray's object store (one `ray.put` per distinct network, and per scene rollout a job needs),
-its configuration in the task, and the planner as a module name (installed there, or shipped with the grid's `[ray] py_modules`).
-The run directory comes back as bytes in the record and the driver writes it next to its store.
-A local instance starts with the dashboard off, no usage reporting, and as many CPUs as asked.
+A worker on another machine cannot read the driver's disk, so each task names its files by content
+(inputs.py) and gets their bytes through Ray's object store (one `ray.put` per distinct file, and per scene
+rollout a job needs); the worker checks each against its sha256 and keeps it in its own node's cache. Its
+configuration travels in the task, and the planner as a module name (installed there, or shipped with
+the grid's `[ray] py_modules`). The run directory comes back as bytes in the record and the driver writes
+it next to its store. A local instance starts with the dashboard off, no usage reporting, as many CPUs as
+asked, and a guard (ray_guard.py) that removes whatever it left once the driver is gone.
 """
 from __future__ import annotations
 
 import importlib.util
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
+import uuid
 from pathlib import Path
 from typing import Callable
 
 from networks.errors import UserError
 
+from . import ray_guard
 from .task import RunRecord, RunTask
 from .worker import HARD_TIMEOUT_GRACE_S, execute
 
 
-def materialise_network(digest: str, name: str, data: bytes) -> Path:
-    """The shipped network as a file in this machine's cache (written once, atomically)."""
-    from networks.cache import cache_root
-
-    path = cache_root() / "batch-networks" / f"{digest[:16]}-{name}"
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    return path
-
-
-def run_remote(task: RunTask, net_bytes: bytes, scene_files: dict[str, bytes] | None = None) -> RunRecord:
-    """The Ray task body: run in a private temp dir (a job's scene rollout unpacked beside it), return the
-    record with the files attached."""
-    net_path = materialise_network(task.net_digest, task.net_name, net_bytes)
+def run_remote(task: RunTask, scene_files: dict[str, bytes] | None, *files: bytes) -> RunRecord:
+    """The Ray task body: the task's input files (`files`, in the order of `task.inputs.files()`) put in
+    this node's cache, the run in a private temp dir (a job's scene rollout unpacked beside it); the
+    record comes back with the run's files attached."""
+    content = {f.sha256: data for f, data in zip(task.inputs.files(), files)}
     tmp = Path(tempfile.mkdtemp(prefix="sumo-bridge-run-"))
     try:
         run_dir, scene_dir = tmp / "run", None
         if scene_files is not None:
             scene_dir = tmp / "scene"
             write_run_files(scene_dir, scene_files)
-        rec = execute(task, net_path, run_dir, scene_dir)
+        rec = execute(task, run_dir, scene_dir, content)
         if rec.ok:
             rec.files = _read_dir(run_dir)
         rec.run_dir = None
@@ -89,6 +83,18 @@ def worker_ready() -> None:
 READY_TIMEOUT_S = 180.0
 
 
+def _start_guard() -> subprocess.Popen | None:
+    """The lifeline of a local instance (ray_guard.py): marks what Ray starts from here on, and kills it all
+    once this process closes the guard's stdin or dies. None where there is no /proc to find them by."""
+    if not Path("/proc/self/environ").is_file():
+        return None
+    mark = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    os.environ[ray_guard.ENV] = mark
+    return subprocess.Popen([sys.executable, ray_guard.__file__, mark], stdin=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            close_fds=True)
+
+
 class RayEngine:
     # run in every Ray worker before its first task, as the pool's forkserver preloads
     setup_hook = "scenarios.batch.worker.preload"
@@ -98,6 +104,7 @@ class RayEngine:
         self.workers = workers
         self.py_modules = py_modules or []
         self._started = False
+        self._guard: subprocess.Popen | None = None
 
     def _init(self):
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -115,13 +122,30 @@ class RayEngine:
             if self.address:
                 ray.init(address=self.address, **kwargs)
             else:
+                self._guard = _start_guard()
                 ray.init(num_cpus=self.workers or os.cpu_count(), include_dashboard=False,
                          dashboard_host="127.0.0.1", **kwargs)
         except (ConnectionError, RuntimeError, ValueError) as err:
+            self._stop_guard()
             where = self.address or "a local instance"
             raise UserError(f"cannot start Ray on {where}: {' '.join(str(err).split())[:300]}") from None
+        except BaseException:
+            self._stop_guard()
+            raise
         self._started = True
         return ray
+
+    def _stop_guard(self) -> None:
+        """Close the guard's lifeline and wait for it to sweep what the local instance left."""
+        guard, self._guard = self._guard, None
+        os.environ.pop(ray_guard.ENV, None)
+        if guard is not None:
+            guard.stdin.close()
+            try:
+                guard.wait(timeout=ray_guard.SWEEP_S + 5)
+            except subprocess.TimeoutExpired:
+                guard.kill()
+                guard.wait()
 
     def run(self, tasks: list[RunTask], on_record: Callable[[RunRecord], list[RunTask] | None]) -> None:
         """Run every task; `on_record` may hand back follow-up tasks (jobs a finished scene releases)."""
@@ -132,12 +156,15 @@ class RayEngine:
             self._run(ray, tasks, on_record)
         finally:
             if self._started:
-                ray.shutdown()
-                self._started = False
+                try:
+                    ray.shutdown()
+                finally:
+                    self._started = False
+                    self._stop_guard()
 
     def _run(self, ray, tasks: list[RunTask], on_record: Callable[[RunRecord], list[RunTask] | None]) -> None:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_remote)
-        refs: dict[str, object] = {}  # one object per distinct network and scene rollout, shared by its tasks
+        refs: dict[str, object] = {}  # one object per distinct input file and scene rollout, shared by its tasks
 
         def ref(key: str, read: Callable[[], object]):
             if key not in refs:
@@ -152,10 +179,10 @@ class RayEngine:
         while queue or flight:
             while queue and len(flight) < window:
                 task = queue.pop()
-                ship = RunTask(**{**task.__dict__, "net_path": None, "run_dir": None, "scene_dir": None})
-                net = ref(task.net_digest, lambda: Path(task.net_path).read_bytes())
+                ship = RunTask(**{**task.__dict__, "run_dir": None, "scene_dir": None})
+                files = [ref(f.sha256, f.path().read_bytes) for f in task.inputs.files()]  # the driver's copies
                 scene = ref(f"scene:{task.scene_key}", lambda: _read_dir(Path(task.scene_dir))) if task.scene_dir else None
-                handle = remote.remote(ship, net, scene)
+                handle = remote.remote(ship, scene, *files)
                 flight[handle] = (task, time.time(), time.monotonic() + task.timeout_s + HARD_TIMEOUT_GRACE_S)
             wait_s = max(0.1, min(d for _, _, d in flight.values()) - time.monotonic())
             ready, _ = ray.wait(list(flight), num_returns=1, timeout=wait_s)

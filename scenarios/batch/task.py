@@ -4,13 +4,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from .inputs import JobInputs
 
 SCENE, JOB = "scene", "job"
 
 
 @dataclass
 class RunTask:
-    """Everything a worker needs for one task; no driver paths except on the local pool.
+    """Everything a worker needs for one task: every file it reads by content (`inputs`), never by the
+    driver's path; run_dir and scene_dir are the driver's, for the local pool only.
 
     Two stages: a SCENE task computes a scene's nominal rollout (config_hash is the scene key, its
     directory the rollout); a JOB runs a planner in a scene, given that rollout (scene_key).
@@ -21,16 +23,13 @@ class RunTask:
     planner: str
     params: dict
     traffic: dict  # {"model": ..., "overrides": {...}}
-    net_digest: str
-    net_name: str  # file name of the network (.net.xml or .net.xml.gz)
+    inputs: JobInputs  # the network, route files, checkpoints and guidance file, by sha256
     timeout_s: float
-    net_path: str | None = None  # the driver's path; set for the local pool only
     run_dir: str | None = None  # where the task's files go; the local pool writes there directly
     stage: str = JOB
     scene_key: str | None = None  # a job's scene rollout
     scene_dir: str | None = None  # ... its directory on the driver (the local pool reads it there)
     stress: dict | None = None  # StressScenario.to_dict() of a stress job
-    guidance: tuple[str, str] | None = None  # the ego's [guidance] TOML: file name and text
     plan_timeout_s: float | None = None  # budget per call into the ego planner (None: sumo_bridge's default)
     adversary_timeout_s: float | None = None  # ... into a stress job's adversary model
 

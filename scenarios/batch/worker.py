@@ -19,6 +19,7 @@ from pathlib import Path
 
 from sumo_bridge.planner import RunAbort
 
+from .inputs import INPUT, Placed, ShippedFileError, place
 from .registry import JobOutcome, kind_of, scene_of
 from .task import SCENE, RunRecord, RunTask
 
@@ -82,12 +83,14 @@ def _frames(exc: BaseException):
 
 
 def classify(exc: BaseException, planner: str) -> str:
-    """sumo, planner, adversary, timeout or error: who failed, by the exception's type and where it came from."""
+    """sumo, planner, adversary, timeout, input or error: who failed, by the exception's type and where it came from."""
     from planners.registry import PlannerSpecError
     from sumo_bridge.session import SumoError
 
     if isinstance(exc, RunTimeout):
         return "timeout"
+    if isinstance(exc, ShippedFileError):
+        return INPUT
     if isinstance(exc, PlannerSpecError):
         return "planner"
     if isinstance(exc, SumoError) or type(exc).__module__.startswith(("libsumo", "traci")):
@@ -128,17 +131,20 @@ def _planner_paths(spec: str) -> list[str]:
     return [os.path.realpath(os.path.dirname(planners.__file__))]
 
 
-def execute(task: RunTask, net_path: Path, run_dir: Path, scene_dir: Path | None = None) -> RunRecord:
-    """Run `task` on the network at `net_path`, its files ending up in `run_dir` (replaced); a job reads
-    its scene's rollout from `scene_dir`."""
+def execute(task: RunTask, run_dir: Path, scene_dir: Path | None = None,
+            content: dict[str, bytes] | None = None) -> RunRecord:
+    """Run `task`, its files ending up in `run_dir` (replaced); a job reads its scene's rollout from
+    `scene_dir`. Its input files are put in this machine's cache first, each checked against its sha256
+    (`content`: the bytes of those not there yet, by sha256)."""
     started = time.time()
     t0 = time.perf_counter()
     partial = run_dir.with_name(f"{run_dir.name}.partial-{os.getpid()}")
     shutil.rmtree(partial, ignore_errors=True)
     try:
         with soft_timeout(task.timeout_s):
-            outcome = _rollout(task, net_path, partial) if task.stage == SCENE else \
-                _job(task, net_path, partial, scene_dir)
+            placed = place(task.inputs, content)
+            outcome = _rollout(task, placed, partial) if task.stage == SCENE else \
+                _job(task, placed, partial, scene_dir)
         shutil.rmtree(run_dir, ignore_errors=True)
         os.replace(outcome.run_dir, run_dir)  # the directory appears complete or not at all
         shutil.rmtree(partial, ignore_errors=True)
@@ -158,37 +164,42 @@ def execute(task: RunTask, net_path: Path, run_dir: Path, scene_dir: Path | None
                      time.perf_counter() - t0, worker_name(), detail=detail, versions=versions)
 
 
-def _rollout(task: RunTask, net_path: Path, out: Path) -> JobOutcome:
+def _params(task: RunTask, placed: Placed) -> dict:
+    """The task's scene parameters with its route files where they lie on this machine."""
+    return {**task.params, "routes": placed.routes} if task.params.get("routes") else dict(task.params)
+
+
+def _rollout(task: RunTask, placed: Placed, out: Path) -> JobOutcome:
     from scenarios.rollout import sumo_rollout
     from scenarios.rundir import versions
     from scenarios.scene import prepare_scene
 
-    scene = prepare_scene(scene_of(task.params, task.traffic, net_path))
+    scene = prepare_scene(scene_of(_params(task, placed), task.traffic, placed.network))
     rollout = sumo_rollout(scene)
     rollout.save(out)
     steps = rollout.log.num_steps if rollout.log is not None else 0
     return JobOutcome(out, {"steps": steps, "reason": rollout.reason, "warnings": scene.warnings}, versions())
 
 
-def _job(task: RunTask, net_path: Path, out: Path, scene_dir: Path | None) -> JobOutcome:
-    import tempfile
-
+def _job(task: RunTask, placed: Placed, out: Path, scene_dir: Path | None) -> JobOutcome:
+    from planners.registry import PlannerRef
     from scenarios.rollout import Rollout
 
     if scene_dir is None or not Rollout.exists(scene_dir):
         raise RuntimeError(f"the scene rollout {task.scene_key} is missing at {scene_dir}")
     rollout = Rollout.load(scene_dir)
-    kind = kind_of(task.stress)
-    with tempfile.TemporaryDirectory(prefix="sumo-bridge-guidance-") as tmp:
-        guidance = None
-        if task.guidance is not None:  # shipped as text: a Ray node need not have the driver's file
-            name, text = task.guidance
-            guidance = str(Path(tmp) / name)
-            Path(guidance).write_text(text)
-        extra = {} if task.plan_timeout_s is None else {"plan_timeout": task.plan_timeout_s}
-        if task.stress is not None and task.adversary_timeout_s is not None:
-            extra["adversary_timeout"] = task.adversary_timeout_s
-        return kind.run(dict(task.params), task.traffic, net_path, task.planner, out, rollout, guidance, **extra)
+    stress = task.stress
+    if placed.adversary is not None:
+        stress = {**stress, "adversary": {**stress["adversary"], "weights": str(placed.adversary)}}
+    planner = task.planner  # a checkpoint's label stays the driver's spec; it loads the placed file
+    if placed.planner is not None:
+        planner = PlannerRef(task.planner, task.planner.partition("@")[0], placed.planner)
+    guidance = None if placed.guidance is None else str(placed.guidance)
+    extra = {} if task.plan_timeout_s is None else {"plan_timeout": task.plan_timeout_s}
+    if stress is not None and task.adversary_timeout_s is not None:
+        extra["adversary_timeout"] = task.adversary_timeout_s
+    return kind_of(stress).run(_params(task, placed), task.traffic, placed.network, planner, out, rollout,
+                               guidance, **extra)
 
 
 def _close_sumo() -> None:

@@ -12,6 +12,7 @@ import numpy as np
 
 from planners.diffusion.planner import shipped_weights
 from planners.guidance.planner import GuidedDiffusionPlanner
+from planners.registry import PlannerRef
 from sumo_bridge.planner import DEFAULT_PLAN_TIMEOUT_S, ROLE_ADVERSARY as ADVERSARY_ROLE, PlannerContext
 from sumo_bridge.runlog import ROLE_ADVERSARY, RunLog
 
@@ -123,7 +124,7 @@ def planner_label(planner: str, guidance: str | None) -> str:
     return planner if not guidance else f"{planner}+{Path(guidance).stem}"
 
 
-def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollout | None = None,
+def run_scene(scn: StressScenario, planner: str | PlannerRef, out: str | Path, rollout: Rollout | None = None,
               progress: bool = False, guidance: str | None = None, plan_timeout: float = DEFAULT_PLAN_TIMEOUT_S,
               adversary_timeout: float = DEFAULT_PLAN_TIMEOUT_S) -> dict:
     """No-Adv and Adv runs of one planner in one scene, into OUT/no-adv and OUT/adv; returns the job's record.
@@ -136,7 +137,7 @@ def run_scene(scn: StressScenario, planner: str, out: str | Path, rollout: Rollo
     scene = prepare_scene(scn.scene)  # once per job: both runs and the selection share it
     rollout = rollout if rollout is not None else sumo_rollout(scene)
     sel = select(scn, scene, rollout)
-    label = planner_label(planner, guidance)
+    label = planner_label(planner.spec if isinstance(planner, PlannerRef) else planner, guidance)
     record = {"scenario": scn.name, "kind": scn.kind, "seed": scn.scene.seed, "planner": label,
               "selection": sel.to_dict()}
     if sel.vehicle is None:
