@@ -171,9 +171,8 @@ class RayEngine:
                 refs[key] = ray.put(read())
             return refs[key]
 
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        window = max(1, min(cpus, self.workers or cpus))  # in flight ~ running, so deadlines mean something
-        self._check_workers(ray, window)
+        self._check_workers(ray, self._window(ray))  # waits for a node with a CPU where there is none yet
+        window = self._window(ray)  # in flight ~ running, so deadlines mean something
         queue = list(reversed(tasks))
         flight: dict[object, tuple[RunTask, float, float]] = {}
         while queue or flight:
@@ -197,6 +196,10 @@ class RayEngine:
                                     f"RunTimeout: cancelled after {task.timeout_s + HARD_TIMEOUT_GRACE_S:g} s "
                                     "(hard timeout)", started_at=started, finished_at=time.time(),
                                     wall_s=time.time() - started, worker="ray")) or [])
+
+    def _window(self, ray) -> int:
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        return max(1, min(cpus, self.workers or cpus))
 
     @staticmethod
     def _check_workers(ray, n: int) -> None:
