@@ -4,7 +4,8 @@ A worker node that cannot read the driver's files: every input of the grid (a ne
 its net and route files, a `diffusion-dit@FILE` ego, a [guidance] file, a stress scene file with its own
 adversary `weights`) lies in a directory that is removed once the batch is planned and before the cluster
 has a node that can run anything; the node has its own cache and temporary directory. The batch completes
-with the local engine's results, each file put in the node's cache under its sha256.
+with the local engine's results, each file put in the node's cache under its sha256. kill -9 of a driver: on
+the cluster Ray ends its job's workers; on a local instance the engine's guard removes every process Ray started.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from planners.guidance.named import guidance_path
 from scenarios.batch import BatchOptions, ResultStore, load_grid, run_batch
 from scenarios.batch.inputs import INPUT, Shipped, ShippedFileError, inputs_root, materialise
 from scenarios.batch.store import done_count
-from tests.processes import assert_all_gone, default_signals, marked, marked_env
+from tests.processes import alive, assert_all_gone, default_signals, descendants, marked, marked_env
 
 pytestmark = pytest.mark.slow  # SUMO scenes, diffusion sampling or training: -m 'not slow' skips them
 ray = pytest.importorskip("ray")
@@ -129,6 +130,9 @@ def test_a_batch_runs_on_a_worker_node_that_has_none_of_its_files(tmp_path):
         cluster.add_node(num_cpus=2, env_vars={"SUMO_BRIDGE_CACHE": str(node_cache), "TMPDIR": str(node_tmp)})
         proc.wait(timeout=120)
         assert proc.returncode == 0, (tmp_path / "logs" / "stderr").read_text()
+        shipped = {p.name: p for p in (node_cache / "batch-inputs").rglob("*") if p.is_file()}
+        assert not list(node_tmp.glob("sumo-bridge-*"))  # each run's directory in the node's temporary one, removed
+        _kill_a_driver_on_the_cluster(cluster.address, tmp_path)
     finally:
         cluster.shutdown()
     got = _rows(out)
@@ -137,7 +141,6 @@ def test_a_batch_runs_on_a_worker_node_that_has_none_of_its_files(tmp_path):
         assert got[h]["status"] == row["status"]
         assert _comparable(got[h]["summary"]) == _comparable(row["summary"])
     # what the node ran on: each shipped file in its own cache, under its sha256, the same bytes
-    shipped = {p.name: p for p in (node_cache / "batch-inputs").rglob("*") if p.is_file()}
     assert set(shipped) == {"road.net.xml", "demand.rou.xml", "ego.pt", "adversary.pt", "lane.toml"}
     driver = {p.name: p for p in (tmp_path / "driver-cache" / "batch-inputs").rglob("*") if p.is_file()}
     for name, p in shipped.items():
@@ -145,7 +148,38 @@ def test_a_batch_runs_on_a_worker_node_that_has_none_of_its_files(tmp_path):
     result = json.loads(next((out / "runs").rglob("adv/result.json")).read_text())
     assert result["config"]["planner"] == f"diffusion-dit@{tmp_path / 'inputs' / 'ego.pt'}"  # the user's name
     assert result["stress"]["scenario"]["adversary"]["weights"].startswith(str(node_cache))
-    assert not list(node_tmp.glob("sumo-bridge-*"))  # the runs' directories in the node's temporary directory, removed
+
+
+def _ray_workers(prefix: bytes = b"ray::") -> set[int]:
+    """The Ray worker processes below this one (the cluster's nodes are its children), not the node agents."""
+    out = set()
+    for pid in descendants(os.getpid()):
+        try:
+            name = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
+        except OSError:
+            continue
+        if name.startswith(prefix) and not name.endswith(b"Agent") and alive(pid):
+            out.add(pid)
+    return out
+
+
+def _kill_a_driver_on_the_cluster(address: str, tmp: Path) -> None:
+    """kill -9 of a driver running a batch on a cluster: Ray ends its job, and with it the job's workers."""
+    grid = tmp / "kill.toml"
+    grid.write_text(GRID)
+    out = tmp / "killed"
+    proc = _start(["batch", str(grid), "-o", str(out), "--engine", "ray", "--address", address, "--workers", "2",
+                   "--quiet"], tmp / "kill-logs", marked_env(tmp.name))
+    deadline = time.monotonic() + 60
+    while not _ray_workers(b"ray::run_remote"):  # a task of its job is running
+        assert proc.poll() is None and time.monotonic() < deadline, (tmp / "kill-logs" / "stderr").read_text()
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while _ray_workers() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _ray_workers()
 
 
 def test_a_shipped_file_whose_bytes_do_not_match_is_one_line(tmp_path, monkeypatch):
