@@ -13,7 +13,6 @@ import json
 import os
 import shutil
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -213,11 +212,7 @@ duration = 1
 
 
 def _stored(out: Path) -> list[tuple]:
-    conn = sqlite3.connect(out / "results.sqlite")
-    try:
-        return conn.execute("SELECT config_hash, status FROM runs").fetchall()
-    finally:
-        conn.close()
+    return [(h, r["status"]) for h, r in _rows(out).items()]
 
 
 def test_kill_9_of_a_driver_on_a_local_ray_instance_leaves_no_process_and_a_resume_runs_each_job_once(tmp_path):
