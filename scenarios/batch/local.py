@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from networks.cache import CACHE_ENV, cache_root
+
 from .task import RunRecord, RunTask
 from .worker import HARD_TIMEOUT_GRACE_S, PRELOAD, worker_name
 
@@ -48,8 +50,11 @@ def _watch_lifeline(lifeline) -> None:
     os._exit(0)
 
 
-def _worker_main(conn, lifeline) -> None:
-    """Run tasks from the pipe until it closes; exit after a failure (fresh libsumo next time)."""
+def _worker_main(conn, lifeline, cache: str) -> None:
+    """Run tasks from the pipe until it closes; exit after a failure (fresh libsumo next time). `cache`: the
+    driver's cache root, where it put the batch's input files: a forkserver keeps the environment it started
+    with, so a worker would otherwise look in the cache of whatever driver started the forkserver first."""
+    os.environ[CACHE_ENV] = cache
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     threading.Thread(target=_watch_lifeline, args=(lifeline,), daemon=True, name="lifeline").start()
@@ -93,7 +98,7 @@ class LocalPool:
     def _spawn(self) -> _Slot:
         parent, child = self.ctx.Pipe(duplex=True)
         watch, hold = self.ctx.Pipe(duplex=False)
-        proc = self.ctx.Process(target=_worker_main, args=(child, watch), daemon=True, name="sumo-bridge-worker")
+        proc = self.ctx.Process(target=_worker_main, args=(child, watch, str(cache_root())), daemon=True, name="sumo-bridge-worker")
         proc.start()
         child.close()
         watch.close()
