@@ -105,8 +105,9 @@ def check_inputs(planned: list[PlannedRun], grid: Grid, opts: BatchOptions) -> N
             nets[p.net.path] = LaneMap.from_net(p.net.path)
         if p.spec.params.get("routes"):
             pairs.add((p.spec.params["routes"], p.net.path))
-        for path, decoder, who in _checkpoints(p.spec):
-            weights.setdefault((path, decoder), who)
+        for _, path, decoder, who in p.spec.weight_files():
+            if decoder is not None:  # a sumo-bridge diffusion checkpoint (a module:Class checks its own)
+                weights.setdefault((path, decoder), who)
     for routes, net in sorted(pairs):
         check_route_files(routes, nets[net], "routes")
     if weights:
@@ -133,26 +134,6 @@ def ship_inputs(planned: list[PlannedRun]) -> None:
         p.inputs = JobInputs(network, routes, shipper.ship(weights) if weights else None,
                              shipper.ship(stress) if stress else None,
                              shipper.ship(p.spec.guidance) if p.spec.guidance else None)
-
-
-def _checkpoints(spec: RunSpec) -> list[tuple[Path, str, str]]:
-    """(file, decoder, who loads it) of every sumo-bridge diffusion checkpoint a job loads."""
-    from planners.registry import is_guidable, split_weights
-
-    out = []
-    if is_guidable(spec.planner):
-        from planners.diffusion.planner import shipped_weights
-
-        base, path = split_weights(spec.planner)
-        decoder = base.removeprefix("diffusion-")
-        out.append((path or shipped_weights(decoder), decoder, f"planner {spec.planner}"))
-    if spec.stress is not None:
-        from planners.diffusion.planner import shipped_weights
-
-        a = spec.stress.adversary
-        out.append((Path(a.weights) if a.weights else shipped_weights(a.decoder), a.decoder,
-                    f"stress scene {spec.scenario} [adversary]" + (" weights" if a.weights else "")))
-    return out
 
 
 def _executor(opts: BatchOptions, grid: Grid):

@@ -105,17 +105,24 @@ class RunSpec:
     def traffic_config(self) -> dict:
         return {"model": self.traffic.model, "overrides": self.traffic.vtype_overrides()}
 
-    def checkpoints(self) -> dict[str, str]:
-        """sha256 of every weight file the ego and the adversary load, by role."""
-        from planners.registry import planner_checkpoints
+    def weight_files(self) -> list[tuple[str, Path, str | None, str]]:
+        """(role, file, decoder or None, who loads it) of every weight file the ego and the adversary load:
+        what the job's identity hashes and what the batch checks before any worker."""
+        from planners.registry import is_guidable, planner_checkpoints
 
-        out = {f"ego:{p.name}": file_sha256(p) for p in planner_checkpoints(self.planner)}
+        decoder = self.planner.partition("@")[0].removeprefix("diffusion-") if is_guidable(self.planner) else None
+        out = [(f"ego:{p.name}", p, decoder, f"planner {self.planner}") for p in planner_checkpoints(self.planner)]
         if self.stress is not None:
             from planners.diffusion.planner import shipped_weights
 
             a = self.stress.adversary
-            out["adversary"] = file_sha256(a.weights or shipped_weights(a.decoder))
+            out.append(("adversary", Path(a.weights) if a.weights else shipped_weights(a.decoder), a.decoder,
+                        f"stress scene {self.scenario} [adversary]" + (" weights" if a.weights else "")))
         return out
+
+    def checkpoints(self) -> dict[str, str]:
+        """sha256 of every weight file the ego and the adversary load, by role."""
+        return {role: file_sha256(path) for role, path, _, _ in self.weight_files()}
 
     def scene_config(self, net: PreparedNetwork) -> dict:
         """What the scene's nominal rollout depends on (not the planner, not the adversary): its key."""
