@@ -20,7 +20,7 @@ from networks.files import CORRUPT, expect, load_json, one_line
 from sumo_bridge.runlog import RunLog
 from sumo_bridge.states import VehicleStates
 
-from .scene import EGO_ID, EgoNotInserted, Scene, SceneWorld
+from .scene import EgoNotInserted, Scene, SceneWorld
 
 ROLLOUT_VERSION = 2  # 2: runs end on the route's last edge, whatever its id (was the expert cache's version)
 LOG_FILE, NO_EGO_FILE = "rollout.npz", "no-ego.json"
@@ -44,7 +44,7 @@ class Rollout:
 
     def expert_path(self) -> np.ndarray:
         """[T, 2] box-centre positions of the SUMO-driven ego."""
-        i = list(self.log.agent_ids).index(EGO_ID)
+        i = self.log.ego_index
         xy = np.stack([self.log.x[:, i], self.log.y[:, i]], axis=1)
         return xy[np.isfinite(xy).all(axis=1)]
 

@@ -21,7 +21,7 @@ from sumo_bridge.signal_timing import green_in
 from sumo_bridge.traffic_models import check_lane_change_model, vtype_attributes
 from sumo_bridge.vehicle import VehicleParams
 
-from .scene_config import SceneConfig
+from .scene_config import AUTO_EGO, SceneConfig
 
 EGO_ID = "ego"
 
@@ -46,15 +46,24 @@ class Scene:
     route_reason: str = ""  # why this main route (result.json records it)
     unfit: str | None = None  # why the network cannot host the scene (no on-ramp for ego_before_merge), or None
     ego_light: tuple[str, int] | None = None  # (light, link) that ego_green_after times, or None
+    begin: float = 0.0  # s: SUMO's clock at the start
+    ego_id: str = EGO_ID  # the ego's SUMO id: a demand vehicle's where the ego is taken from the demand
+    ego_depart: float = 0.0  # s of SUMO's clock when the ego departs (after the warm-up)
+    from_demand: bool = False  # the ego is a vehicle of the demand (its route, its type's size), taken over
+
+    @property
+    def warmup_s(self) -> float:
+        return self.ego_depart - self.begin
 
     def key(self) -> str:
-        """The scene's identity by content: its configuration with the network and route files as their
-        sha256 (an edited .net.xml or a regenerated preset is another scene), for every cache of its runs."""
+        """The scene's identity by content: its configuration with the network, route and additional files as
+        their sha256 (an edited .net.xml or a regenerated preset is another scene), for every cache of its runs."""
         from networks.digests import file_sha256, net_digest
 
         doc = {**self.scenario.to_dict(), "network": net_digest(self.net_path)}
-        if self.scenario.routes is not None:
-            doc["routes"] = [file_sha256(f) for f in self.scenario.routes.split(",")]
+        for files in ("routes", "additional"):
+            if getattr(self.scenario, files) is not None:
+                doc[files] = [file_sha256(f) for f in getattr(self.scenario, files).split(",")]
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -70,11 +79,16 @@ def prepare_scene(scn: SceneConfig, params: VehicleParams = VehicleParams()) -> 
     check_lane_change_model(scn.lane_change)
     net = resolve_network(scn.network)
     lm = LaneMap.from_net(net)
-    choice, warnings = _ego_route(lm, scn)
+    timing = _timing(scn, lm)
+    if scn.ego is not None:
+        return _demand_ego(scn, params, net, lm, timing)
+    choice, warnings = _ego_route(lm, scn, timing)
     edges, reason = choice.edges, choice.reason
     lanes = route_lanes(lm, edges)
     lengths, counts = edge_sizes(lm, edges)
     start, what, unfit = scn.ego_start, f"ego_start {scn.ego_start:g} m", None
+    if scn.ego_route:  # a new ego from the start of its first edge
+        start = 10.0
     if scn.ego_before_merge is not None:
         start, where, unfit = _before_merge(lm, edges, scn.ego_before_merge, Path(scn.network).name)
         what = f"the start {where}"
@@ -103,11 +117,109 @@ def prepare_scene(scn: SceneConfig, params: VehicleParams = VehicleParams()) -> 
         if light is None:
             warnings.append(f"ego_green_after {scn.ego_green_after:g} s: no traffic light on the ego's route "
                             f"ahead of it on {Path(scn.network).name}; the lights run as programmed")
-    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, reason, unfit, light)
+    begin, warmup = timing.begin, timing.warmup()
+    return Scene(scn, net, lm, edges, lanes, edges[k], lane, clamped, speed, params, warnings, reason, unfit, light,
+                 begin=begin, ego_depart=begin + warmup)
 
 
-def _ego_route(lm: LaneMap, scn: SceneConfig) -> tuple[RouteChoice, list[str]]:
-    """The scene's named route where the network has it, else choose_route's (with a warning for a named one)."""
+@dataclass
+class _Timing:
+    """The scene's clock: SUMO's begin, the warm-up (None: until the demand's vehicle count settles) and the
+    demand as read before the run (None: generated demand)."""
+
+    scn: SceneConfig
+    begin: float
+    router: object | None = None  # networks.user_demand.Router
+    departures: list | None = None  # [networks.user_demand.Departure]
+
+    def warmup(self) -> float:
+        if self.scn.warmup is not None:
+            return float(self.scn.warmup)
+        if not self.departures:
+            return 0.0
+        from networks.user_demand import settle_time
+
+        return settle_time(self.departures, self.router, self.begin)
+
+
+def _timing(scn: SceneConfig, lm: LaneMap) -> _Timing:
+    """Read the user's demand where the scene needs it (its own clock, an ego from it, an automatic warm-up or
+    a route FROM,TO): a run that would start on an empty network is one line saying why."""
+    timing = _Timing(scn, float(scn.begin or 0.0))
+    if scn.ego is None and scn.begin is None and scn.warmup is not None and not scn.ego_route:
+        return timing  # as before: nothing read
+    from networks.user_demand import Router, read_departures
+
+    timing.router = Router(lm)
+    if scn.routes is None:
+        if scn.ego is not None:
+            raise UserError(f"ego {scn.ego}: an ego taken from the demand needs your own demand (route files or a "
+                            ".sumocfg with route-files)")
+        return timing
+    deps = timing.departures = read_departures(scn.routes, timing.router, "route")
+    begin = timing.begin
+    end = begin + (timing.warmup() if scn.ego is None or scn.ego == AUTO_EGO else 0.0) + scn.duration
+    if scn.ego is None or scn.ego == AUTO_EGO:
+        if not any(begin <= d.depart < end for d in deps):  # SUMO drops what departs before its begin
+            span = (f"the demand departs between {deps[0].depart:g} s and {deps[-1].depart:g} s" if deps
+                    else "the demand has no vehicle with a departure time")
+            raise UserError(f"no vehicle departs between {begin:g} s and {end:g} s: {span}"
+                            + (f" (SUMO's clock begins at {begin:g} s; --begin moves it)" if deps else ""))
+    return timing
+
+
+def _demand_ego(scn: SceneConfig, params: VehicleParams, net: Path, lm: LaneMap, timing: _Timing) -> Scene:
+    """The ego as a vehicle of the demand: `scn.ego` by id, or AUTO_EGO the one with a long and busy route that
+    departs after the warm-up; SUMO inserts it at its departure, the run takes it over there."""
+    from networks.user_demand import choose_ego
+
+    deps, begin = timing.departures, timing.begin
+    if scn.ego == AUTO_EGO:
+        after = begin + timing.warmup()
+        choice = choose_ego(deps, timing.router, after)
+        if choice is None:
+            raise UserError(f"no vehicle of the demand departs after the warm-up, at {after:g} s, on a route over "
+                            f"{lm.vclass} lanes: give --warmup, --begin or --ego VEH_ID")
+        dep, reason = choice.departure, choice.reason
+    else:
+        found = [d for d in deps if d.vid == scn.ego]
+        if not found:
+            some = ", ".join(d.vid for d in deps[:3])
+            raise UserError(f"ego {scn.ego}: the demand has no vehicle {scn.ego!r} ({len(deps)} vehicles"
+                            + (f", e.g. {some}" if some else "") + "; a flow's k-th vehicle is FLOW.k)")
+        dep = found[0]
+        if dep.depart < begin:
+            raise UserError(f"ego {scn.ego}: it departs at {dep.depart:g} s, before the run begins at {begin:g} s")
+        if not dep.edges:
+            raise UserError(f"ego {scn.ego}: its route is not over {lm.vclass} lanes of the network, or not known "
+                            "before the run (a route distribution)")
+        reason = f"vehicle {dep.vid} of the demand, as named"
+    try:
+        edges = check_route(lm, list(dep.edges))
+    except UserError as err:
+        raise UserError(f"ego {dep.vid}: its route does not fit the network: {err}") from None
+    lanes = route_lanes(lm, edges)
+    lane = int(lm.lane_index[lm.lanes_of(edges[0])][0])
+    return Scene(scn, net, lm, edges, lanes, edges[0], lane, 0.0, 0.0, params, [], reason, None, None,
+                 begin=begin, ego_id=dep.vid, ego_depart=dep.depart, from_demand=True)
+
+
+def _ego_route(lm: LaneMap, scn: SceneConfig, timing: _Timing | None = None) -> tuple[RouteChoice, list[str]]:
+    """The scene's named route where the network has it, else choose_route's (with a warning for a named one);
+    `ego_route` FROM, TO: the fastest path between them, as SUMO routes a trip."""
+    if scn.ego_route:
+        a, b = scn.ego_route
+        for e in (a, b):
+            if e not in lm.edge_index:
+                raise UserError(f"ego route {a},{b}: the network has no edge {e!r} for {lm.vclass} vehicles")
+        from networks.user_demand import Router
+
+        router = timing.router if timing is not None and timing.router is not None else Router(lm)
+        edges = router.path(a, b)
+        if edges is None:
+            raise UserError(f"ego route {a},{b}: no road of the network leads from edge {a!r} to edge {b!r}")
+        return RouteChoice(edges, sum(edge_sizes(lm, edges)[0]),
+                           f"a new ego on the fastest path from {a} to {b}: {len(edges)} edges"), []
     if not scn.route:
         return choose_route(lm), []
     try:
@@ -179,42 +291,73 @@ def write_demand(scene: Scene, path: Path) -> Path:
     density = scn.density if scn.flow is None else scn.flow / (3.6 * speed)
     if scn.routes is not None:  # the user's route file is the background: nothing generated beside the ego
         density = 0.0  # (side flows scale with it)
+    ego = None if scene.from_demand else EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane,
+                                                  scene.ego_pos, scene.ego_speed, depart=scene.ego_depart)
     demand = dataclasses.replace(
         route_demand(lm, scene.route_edges, density, _side_sources(scene, scn.side_traffic * density * speed * 3.6)),
-        keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane,
-        ego=EgoStart(EGO_ID, scene.route_edges.index(scene.ego_edge), scene.ego_lane, scene.ego_pos,
-                     scene.ego_speed, depart=scn.warmup))
+        keep_clear=(start - 30.0, start + 30.0), keep_clear_lane=scene.ego_lane, ego=ego)
     return write_route_file(path, demand, scn.traffic_model, scn.seed, scene.params, scn.model_overrides)
 
 
 def start_session(scene: Scene, route_file: Path, fcd_path: Path | None = None, gui: bool = False,
                   traci: bool = False) -> SumoSession:
+    from networks.sumocfg import kept_additional
+
     scn = scene.scenario
     extra = [Path(f) for f in scn.routes.split(",")] if scn.routes is not None else []
-    session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file, *extra], seed=scn.seed,
+    additional = kept_additional(scn.additional, route_file.parent) if scn.additional else []
+    session = SumoSession(SessionConfig(net_path=scene.net_path, route_files=[route_file, *extra],
+                                        additional_files=additional, begin=scene.begin, seed=scn.seed,
                                         lane_change=scn.lane_change, fcd_path=fcd_path, gui=gui, traci=traci))
     session.start()
     return session
 
 
+DEMAND_EGO_TRIES = 600  # steps (60 s) SUMO may hold back a demand vehicle for want of room where it departs
+
+
 def insert_ego(session: SumoSession, scene: Scene, external: bool) -> ExternalVehicle:
-    """Step until the ego (first in the route file) is in; external=False leaves it to SUMO (the expert)."""
-    route_id = f"r{scene.route_edges.index(scene.ego_edge)}"
-    ego = ExternalVehicle(session.api, EGO_ID, route_id, EGO_TYPE, scene.params, scene.lanemap)
+    """Step until the ego (first in the route file, or the demand's vehicle) is in; external=False leaves it to
+    SUMO (the expert). A demand ego is taken over with the route SUMO gave it and its vType's size."""
+    vid = scene.ego_id
     v = session.api.vehicle
-    steps = int(round(scene.scenario.warmup / session.config.step_length))
+    steps = int(round(scene.warmup_s / session.config.step_length))
     for _ in range(steps):
         session.step()
-    tries = 20 if steps == 0 else 200  # a warmed-up road may need a while to open a gap at the start
+    # a warmed-up road may need a while to open a gap at the start; a demand vehicle waits as SUMO makes it
+    tries = DEMAND_EGO_TRIES if scene.from_demand else 20 if steps == 0 else 200
     for _ in range(tries):  # insertion can wait a step or two for a gap
         session.step()
-        if EGO_ID in v.getIDList():
+        if vid in v.getIDList():
             if scene.ego_light is not None:  # timed from the ego's departure, whenever a gap let it in
                 green_in(session.api, *scene.ego_light, scene.scenario.ego_green_after)
+            ego = _demand_ego_vehicle(session, scene) if scene.from_demand else ExternalVehicle(
+                session.api, vid, f"r{scene.route_edges.index(scene.ego_edge)}", EGO_TYPE, scene.params, scene.lanemap)
             if external:
-                ego.detach(EGO_ID)
+                ego.detach(vid)
             return ego
+    if scene.from_demand:
+        raise EgoNotInserted(f"SUMO did not insert vehicle {vid} of the demand within {tries * 0.1:g} s of its "
+                             f"departure at {scene.ego_depart:g} s")
     raise EgoNotInserted(f"SUMO could not insert the ego on {scene.ego_edge} lane {scene.ego_lane}")
+
+
+def _demand_ego_vehicle(session: SumoSession, scene: Scene) -> ExternalVehicle:
+    """The demand's vehicle as the ego: the route SUMO gave it (a trip is routed at insertion) becomes the
+    scene's route, its vType's length and width the ego's size (the axle positions scaled with the length)."""
+    api, vid = session.api, scene.ego_id
+    route = [e for e in api.vehicle.getRoute(vid)]
+    if route != scene.route_edges and all(e in scene.lanemap.edge_index for e in route):
+        scene.route_edges, scene.route_lanes = route, route_lanes(scene.lanemap, route)
+        scene.ego_edge = route[0]
+    f = api.vehicle.getLength(vid) / scene.params.length
+    scene.params = dataclasses.replace(scene.params, width=api.vehicle.getWidth(vid),
+                                       front_length=scene.params.front_length * f,
+                                       rear_length=scene.params.rear_length * f,
+                                       wheelbase=scene.params.wheelbase * f)
+    route_id = f"ego.route.{vid}"  # its own may be a flow's internal one that vehicle.add refuses (its ghost)
+    api.route.add(route_id, route)
+    return ExternalVehicle(api, vid, route_id, api.vehicle.getTypeID(vid), scene.params, scene.lanemap)
 
 
 @dataclass
@@ -264,7 +407,7 @@ class SceneWorld:
         except BaseException:
             session.close()
             raise
-        return Stage(session, ego, scene.lanemap, scene.net_path, scene.route_edges, scene.route_lanes, scene.params)
+        return Stage(session, ego, scene.lanemap, scene.net_path, scene.route_edges, scene.route_lanes, ego.params)
 
     def expert(self, progress: bool) -> np.ndarray:
         from .rollout import cached_expert_path
@@ -275,10 +418,14 @@ class SceneWorld:
 
     def describe(self) -> dict:
         scene = self.scene
-        return {"scenario": scene.scenario.to_dict(), "net_path": str(scene.net_path),
-                "route_edges": scene.route_edges, "route_reason": scene.route_reason,
-                "ego": {"edge": scene.ego_edge, "lane": scene.ego_lane, "pos": scene.ego_pos,
-                        "speed": scene.ego_speed}}
+        ego = {"edge": scene.ego_edge, "lane": scene.ego_lane, "pos": scene.ego_pos, "speed": scene.ego_speed}
+        out = {"scenario": scene.scenario.to_dict(), "net_path": str(scene.net_path),
+               "route_edges": scene.route_edges, "route_reason": scene.route_reason, "ego": ego}
+        if scene.from_demand or scene.begin or scene.scenario.warmup is None:
+            ego.update({"vehicle": scene.ego_id, "from_demand": scene.from_demand, "depart_s": scene.ego_depart,
+                        "length": round(scene.params.length, 3), "width": round(scene.params.width, 3)})
+            out.update({"begin_s": scene.begin, "warmup_s": round(scene.warmup_s, 3)})
+        return out
 
     def label(self) -> str:
         return self.scene.scenario.network

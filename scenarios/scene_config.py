@@ -24,11 +24,13 @@ SCENE_BOUNDS: dict[str, Bound] = {
     "side_traffic": Bound(0.0, 10.0),  # share of the main flow
     "ego_before_merge": Bound(0.0, 1e4),  # m
     "ego_green_after": Bound(0.0, 3600.0),  # s
+    "begin": Bound(0.0, 1e7),  # s of SUMO's clock (a configuration's <time><begin>)
 }
 
 
 # fields added after scene keys were first stored: left out of a scene's identity while they are None
-UNSET_OMITTED = ("routes", "route", "ego_before_merge", "ego_green_after")
+UNSET_OMITTED = ("routes", "route", "ego_before_merge", "ego_green_after", "begin", "additional", "ego", "ego_route")
+AUTO_EGO = "auto"  # `ego`: the vehicle of the demand with a long and busy route (networks.user_demand.choose_ego)
 
 
 @dataclass
@@ -44,7 +46,9 @@ class SceneConfig:
     ego_lane: int = 1  # SUMO lane index (0 = the kerb lane: rightmost, leftmost on a lefthand net), clipped
     ego_speed: float | None = None  # m/s at insertion; None: 80 % of the lane speed limit
     model_overrides: dict[str, str] = field(default_factory=dict)
-    warmup: float = 0.0  # s of background traffic before the ego departs (lets side traffic arrive)
+    # s of background traffic before the ego departs (lets side traffic arrive); None: until the number of the
+    # demand's vehicles in the network settles (networks.user_demand.settle_time)
+    warmup: float | None = 0.0
     side_traffic: float = 0.0  # flow from every other source (ramps, side streets), as a share of the main flow
     routes: str | None = None  # the user's SUMO route file(s), comma-separated: the background demand instead
     route: list[str] | None = None  # the ego's route edges (None, or not on the network: networks.routes.choose_route)
@@ -52,6 +56,10 @@ class SceneConfig:
     # s after the ego departs when the first traffic light on its route turns green for it (that light's program
     # is shifted at the start, sumo_bridge.signal_timing); None: the programs run as the network has them
     ego_green_after: float | None = None
+    begin: float | None = None  # s: SUMO's clock at the start (a configuration's begin; None: 0)
+    additional: str | None = None  # SUMO additional files, comma-separated (outputs and detectors left out)
+    ego: str | None = None  # a vehicle of the demand taken over at its departure, or AUTO_EGO
+    ego_route: list[str] | None = None  # [FROM, TO]: a new ego on the fastest path between these edges
 
     def to_dict(self) -> dict:
         """The fields; those added later are left out while unset, so earlier scene keys stay valid."""

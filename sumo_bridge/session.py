@@ -33,6 +33,8 @@ class SumoStartError(SumoError, UserError):
 class SessionConfig:
     net_path: Path
     route_files: list[Path] = field(default_factory=list)
+    additional_files: list[Path] = field(default_factory=list)  # vTypes, routes, signal programs, rerouters, ...
+    begin: float = 0.0  # s: SUMO's clock at the start (a configuration's <time><begin>)
     seed: int = 0
     step_length: float = 0.1
     lane_change: str = "lc2013"  # "lc2013" (lane-change duration) or "sl2015" (sublane model)
@@ -54,6 +56,10 @@ class SessionConfig:
                 "--default.speeddev", "0.1"]
         if self.route_files:
             args += ["-r", ",".join(str(p) for p in self.route_files)]
+        if self.additional_files:
+            args += ["-a", ",".join(str(p) for p in self.additional_files)]
+        if self.begin:
+            args += ["-b", f"{self.begin:g}"]
         if check_lane_change_model(self.lane_change) == "sl2015":
             args += ["--lateral-resolution", str(self.lateral_resolution)]
         else:

@@ -48,6 +48,69 @@ def demand(routes: str | None, networks: list[str]) -> str | None:
     return None
 
 
+CLOCK_FLAGS = ("begin", "warmup", "ego", "ego_route")
+
+
+def add_clock_flags(p, ego_default: str) -> None:
+    """--begin, --warmup, --ego and --ego-route: a SUMO scenario's clock and an ego taken from its demand."""
+    from scenarios.scene_config import SCENE_BOUNDS as B
+
+    p.add_argument("--begin", type=number(B["begin"]), default=None, metavar="S",
+                   help="SUMO's clock at the start, inside your demand's time window (default: the .sumocfg's "
+                        "<time><begin>, else 0)")
+    p.add_argument("--warmup", type=number(B["warmup"]), default=None, metavar="S",
+                   help="seconds of your demand before the ego enters (default, with your own demand: until the "
+                        "number of vehicles in the network settles, at most 300 s; else 0)")
+    p.add_argument("--ego", default=None, metavar="VEH_ID",
+                   help="take over this vehicle of your demand at its departure (its route, its vType's size); "
+                        f"`auto`: one with a long and busy route, named in result.json ({ego_default})")
+    p.add_argument("--ego-route", default=None, metavar="FROM,TO",
+                   help="a new ego on the fastest path from edge FROM to edge TO, as SUMO routes a trip")
+
+
+def scenario_clock(args, networks: list[str], routes: str | None, auto_ego: bool) -> dict:
+    """The scene fields of a SUMO scenario: the one --network .sumocfg's begin (or --begin), its additional
+    files and step length (another than the bridge's is refused), the warm-up (None: automatic, with your own
+    demand) and the ego (`auto_ego`: taken from the demand where the configuration brings it)."""
+    from networks.sumocfg import check_step_length, is_sumocfg, read_sumocfg
+    from scenarios.scene_config import AUTO_EGO
+
+    fields: dict = {}
+    cfg = read_sumocfg(networks[0], "--network") if len(networks) == 1 and is_sumocfg(networks[0]) else None
+    if cfg is not None:
+        check_step_length(cfg)
+        if cfg.additional:
+            fields["additional"] = ",".join(str(f) for f in cfg.additional)
+    if args.begin is not None:
+        if routes is None:
+            raise UserError("--begin: moves the clock of your own demand (a .sumocfg or --routes); the generated "
+                            "traffic starts at 0")
+        if cfg is not None and cfg.end is not None and args.begin >= cfg.end:
+            raise UserError(f"--begin {args.begin:g}: the configuration {cfg.path.name} ends at {cfg.end:g} s")
+        fields["begin"] = float(args.begin)
+    elif cfg is not None and cfg.begin is not None and routes is not None:
+        fields["begin"] = cfg.begin
+    if args.warmup is not None:
+        fields["warmup"] = float(args.warmup)
+    elif routes is not None and cfg is not None:
+        fields["warmup"] = None  # until the vehicle count settles
+    if args.ego is not None and args.ego_route is not None:
+        raise UserError("--ego and --ego-route: give one (a vehicle of the demand, or a new ego routed FROM,TO)")
+    if args.ego is not None:
+        if routes is None:
+            raise UserError(f"--ego {args.ego}: takes over a vehicle of your own demand; give --routes or a "
+                            ".sumocfg with route-files")
+        fields["ego"] = args.ego
+    elif args.ego_route is not None:
+        ends = [e.strip() for e in args.ego_route.split(",")]
+        if len(ends) != 2 or not all(ends):
+            raise UserError(f"--ego-route {args.ego_route!r}: expected FROM,TO (two edge ids)")
+        fields["ego_route"] = ends
+    elif auto_ego and cfg is not None and args.routes is None and routes is not None:
+        fields["ego"] = AUTO_EGO
+    return fields
+
+
 def writable_dir(path: str | Path, flag: str = "-o") -> Path:
     """`path` as a directory we can write into (made if missing), checked before any work starts."""
     p = Path(path)

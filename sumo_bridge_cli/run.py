@@ -6,10 +6,11 @@ from pathlib import Path
 
 from networks.errors import UserError
 
-from .args import ROUTES_HELP, number, writable_dir
+from .args import CLOCK_FLAGS, ROUTES_HELP, add_clock_flags, number, writable_dir
 
 # flags that describe the nominal scene (None: not given, the default below); an OpenSCENARIO file brings its own
-SCENE_FLAGS = ("network", "traffic_model", "lane_change", "seed", "duration", "density", "flow", "routes")
+SCENE_FLAGS = ("network", "traffic_model", "lane_change", "seed", "duration", "density", "flow", "routes",
+               *CLOCK_FLAGS)
 
 
 def _scene_defaults() -> dict:
@@ -47,6 +48,7 @@ def add_parser(sub) -> None:
                    help="background vehicles per hour per lane; overrides --density (k = q / v)")
     p.add_argument("--routes", default=None, metavar="FILE.rou.xml|RUN.sumocfg",
                    help=ROUTES_HELP)
+    add_clock_flags(p, "default with a .sumocfg that brings its demand: auto")
     p.add_argument("--guidance", default=None, metavar="NAME|FILE",
                    help="ego guidance for the diffusion planners: a preset (defend, speed-band, keep-lane) or a TOML "
                         "file with a [guidance] table (sampler, energies)")
@@ -73,7 +75,7 @@ def execute(args) -> int:
     from scenarios.scene_config import SceneConfig
     from sumo_bridge.guard import plan_budget
 
-    from .args import demand
+    from .args import demand, scenario_clock
 
     args.plan_timeout = plan_budget(args.timeout, args.plan_timeout)  # refused where --timeout cannot hold it
     if args.scenario is not None:
@@ -82,9 +84,10 @@ def execute(args) -> int:
         if getattr(args, key) is None:
             setattr(args, key, value)
     routes = demand(args.routes, [args.network])
+    clock = scenario_clock(args, [args.network], routes, auto_ego=True)
     scn = SceneConfig(network=args.network, traffic_model=args.traffic_model, lane_change=args.lane_change,
                       duration=args.duration, seed=args.seed, density=args.density, flow=args.flow,
-                      routes=routes)
+                      routes=routes, **clock)
     if args.gui:
         from scenarios.replay import have_display
 

@@ -21,7 +21,7 @@ from ..metrics import (adversary_collisions, adversary_histograms, controlled_wi
                        realism_floor, reference_histograms)
 from ..rollout import Rollout, sumo_rollout
 from ..rundir import write_result
-from ..scene import EGO_ID, Scene, SceneWorld, prepare_scene
+from ..scene import Scene, SceneWorld, prepare_scene
 from .adversary import Adversary
 from .background import ReplayedBackground
 from .selection import Selection, select_adversary
@@ -39,7 +39,7 @@ def select(scn: StressScenario, scene: Scene, rollout: Rollout) -> Selection:
 
 def choose(scn: StressScenario, states, scene: Scene) -> Selection:
     a = scn.adversary
-    return select_adversary(a.rule, states, EGO_ID, scene.lanemap, scene.route_lanes, ahead=a.ahead,
+    return select_adversary(a.rule, states, scene.ego_id, scene.lanemap, scene.route_lanes, ahead=a.ahead,
                             behind=a.behind, room=a.room, min_gap=a.min_gap, max_gap=a.max_gap, horizon=a.horizon)
 
 
@@ -56,7 +56,7 @@ def agents_factory(scn: StressScenario, vehicle: str | None, recording: RunLog |
         if vehicle is not None:
             model = GuidedDiffusionPlanner(a.weights or shipped_weights(a.decoder), a.decoder,
                                            guidance=scn.guidance_spec())
-            agents.append(Adversary(session, stage.lanemap, vehicle, EGO_ID, model, context.for_role(ADVERSARY_ROLE),
+            agents.append(Adversary(session, stage.lanemap, vehicle, stage.ego.id, model, context.for_role(ADVERSARY_ROLE),
                                     builder, a.replan_every, plan_timeout, a.lane_bound, crossing, a.hand_over_s))
         if recording is not None:
             adversary = agents[0] if agents else None

@@ -53,6 +53,7 @@ SCENE_KEYS: dict[str, str] = {
     "density": "float", "flow": "float", "ego_start": "float", "ego_lane": "int", "ego_speed": "float",
     "model_overrides": "table", "side_traffic": "float", "warmup": "float",
     "routes": "path", "route": "edges", "ego_before_merge": "float", "ego_green_after": "float",
+    "begin": "float", "additional": "path", "ego": "str", "ego_route": "edges",
 }
 
 
@@ -192,6 +193,12 @@ def parse_scene(table: dict, base: Path, where: str) -> SceneConfig:
         from networks.sumocfg import check_routes  # noqa: PLC0415
 
         scene.routes = check_routes(scene.routes, f"{where} routes", base)
+    if scene.additional is not None:
+        files = [_local_path(t.strip(), base) for t in scene.additional.split(",") if t.strip()]
+        for f in files:
+            _require(f.is_file(), where, f"additional file {f} does not exist")
+        scene.additional = ",".join(str(f) for f in files)
+    _require(scene.ego_route is None or len(scene.ego_route) == 2, where, "ego_route = [FROM, TO]: two edge ids")
     scene.check(where)
     overrides = {}
     for k, v in scene.model_overrides.items():
