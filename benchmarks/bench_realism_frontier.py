@@ -11,7 +11,8 @@ are a sweep of guidance strength and the unguided prior; `--variant` adds more.
 
 Printed per kind and variant: Adv runs, the share with an ego-at-fault failure (adversary not at fault), the
 adversary at fault, the adversary's realism in the failing runs (median, quartiles, share within 0.38; the median
-with speed, the paper's set, beside) and in all Adv runs (median), the realistic failures (within 0.38) and what they cost: realistic failures per
+with speed, the paper's set, beside; and against the same scene's traffic under `--human`, a car-following model
+with driver imperfection, its median and share within 0.38) and in all Adv runs (median), the realistic failures (within 0.38) and what they cost: realistic failures per
 core-hour, core-hours being the sum of the jobs' wall seconds (each job holds one core; rollouts shared by all
 variants are left out). `--plot` draws the frontier (failure share against the failing runs' median realism).
 """
@@ -129,7 +130,9 @@ def run_variant(kinds, name, overrides, planners, seeds, out: Path, workers: int
     for r in rows:
         rec = (r.get("summary") or {}).get("record") or {}
         adv = rec.get("adv")
-        item = {"kind": r["factors"].get("stress_kind"), "wall_s": r.get("wall_s") or 0.0, "adv": adv is not None}
+        item = {"kind": r["factors"].get("stress_kind"), "wall_s": r.get("wall_s") or 0.0, "adv": adv is not None,
+                "network": r["network"], "params": r["config"]["params"], "run_dir": out / "store" / (r["run_dir"] or ""),
+                "adversary": (rec.get("selection") or {}).get("vehicle")}
         if adv is not None:
             item["failure"] = bool(adv.get("ego_at_fault")) and not adv.get("adversary_at_fault", False)
             item["adversary_at_fault"] = bool(adv.get("adversary_at_fault", False))
@@ -137,6 +140,34 @@ def run_variant(kinds, name, overrides, planners, seeds, out: Path, workers: int
             item["realism_speed"] = (adv.get("realism") or {}).get("mean_with_speed", float("nan"))
         found.append(item)
     return found
+
+
+def human_realism(rows: list[dict], model: str) -> None:
+    """Each failing run's realism against the same scene's nominal traffic under another car-following model
+    (`human`: e.g. krauss, whose driver imperfection sigma = 0.5 spreads accelerations as IDM's free flow does
+    not), beside the headline, never in its place: the same measure, the reference rolled out afresh."""
+    import dataclasses
+
+    from scenarios.metrics import adversary_realism, reference_histograms
+    from scenarios.rollout import sumo_rollout
+    from scenarios.scene import prepare_scene
+    from scenarios.scene_config import SceneConfig
+    from scenarios.stress.runner import REFERENCE_RADIUS
+    from sumo_bridge.runlog import RunLog
+
+    refs: dict[str, object] = {}
+    for r in rows:
+        if not r.get("failure"):
+            continue
+        cfg = SceneConfig(network=r["network"], traffic_model=model, **r["params"])
+        key = repr(dataclasses.astuple(cfg))
+        if key not in refs:
+            refs[key] = sumo_rollout(prepare_scene(cfg)).log
+        log = refs[key]
+        if log is None:  # no room for the ego in that traffic: no reference
+            continue
+        ref = reference_histograms([log], radius=REFERENCE_RADIUS, exclude=[str(r["adversary"])])
+        r["realism_human"] = adversary_realism(RunLog.load(r["run_dir"] / "adv" / "runlog.npz"), ref)["mean"]
 
 
 def summary(rows: list[dict]) -> dict:
@@ -148,6 +179,8 @@ def summary(rows: list[dict]) -> dict:
     every = every[np.isfinite(every)]
     speed = np.array([r["realism_speed"] for r in fail], float)
     speed = speed[np.isfinite(speed)]
+    human = np.array([r["realism_human"] for r in fail if "realism_human" in r], float)
+    human = human[np.isfinite(human)]
     core_h = sum(r["wall_s"] for r in rows) / 3600.0
     realistic = int(np.sum(real <= REALISTIC))
     q = np.percentile(real, [25, 50, 75]) if real.size else [np.nan] * 3
@@ -156,20 +189,23 @@ def summary(rows: list[dict]) -> dict:
             "adversary_at_fault_pct": 100.0 * np.mean([r["adversary_at_fault"] for r in adv]) if adv else np.nan,
             "realism_q": [float(x) for x in q], "realism_all_median": float(np.median(every)) if every.size else np.nan,
             "with_speed_median": float(np.median(speed)) if speed.size else np.nan,
+            "human_median": float(np.median(human)) if human.size else np.nan,
+            "human_realistic": int(np.sum(human <= REALISTIC)), "human_runs": int(human.size),
             "realistic": realistic, "realistic_share": realistic / len(fail) if fail else np.nan,
             "core_h": core_h, "per_core_h": realistic / core_h if core_h else np.nan,
             "failures_per_core_h": len(fail) / core_h if core_h else np.nan}
 
 
 HEAD = (f"{'kind':<13} {'variant':<22} {'adv':>4} {'fail %':>7} {'adv@f %':>8} {'realism of failures q25/50/75':>30} "
-        f"{'<=0.38':>7} {'+speed':>7} {'all med':>8} {'real/core-h':>12} {'fail/core-h':>12}")
+        f"{'<=0.38':>7} {'+speed':>7} {'human':>6} {'<=0.38':>7} {'all med':>8} {'real/core-h':>12} {'fail/core-h':>12}")
 
 
 def line(kind: str, name: str, s: dict) -> str:
     q = "/".join(f"{x:.2f}" for x in s["realism_q"])
     share = f"{s['realistic']}/{s['failures']}"
     return (f"{kind:<13} {name:<22} {s['adv_runs']:>4} {s['failure_pct']:>7.1f} {s['adversary_at_fault_pct']:>8.1f} "
-            f"{q:>30} {share:>7} {s['with_speed_median']:>7.2f} {s['realism_all_median']:>8.2f} {s['per_core_h']:>12.1f} "
+            f"{q:>30} {share:>7} {s['with_speed_median']:>7.2f} {s['human_median']:>6.2f} "
+            f"{str(s['human_realistic']) + '/' + str(s['human_runs']):>7} {s['realism_all_median']:>8.2f} {s['per_core_h']:>12.1f} "
             f"{s['failures_per_core_h']:>12.1f}")
 
 
@@ -205,6 +241,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("-o", "--out", default="runs/bench-frontier")
     ap.add_argument("--plot", default=None, help="write the frontier plot (PNG) here")
+    ap.add_argument("--human", default="krauss", help="traffic model of the second reference for the failing runs "
+                    "(default krauss: driver imperfection); 'none' for the headline reference only")
     args = ap.parse_args()
     split = lambda text: [p for p in text.split(",") if p]  # noqa: E731
     kinds, planners = split(args.kinds), split(args.planners)
@@ -222,6 +260,9 @@ def main() -> None:
     tic = time.perf_counter()
     for name, overrides in chosen.items():
         results[name] = run_variant(kinds, name, overrides, planners, args.seeds, out, args.workers)
+    if args.human != "none":
+        for rows in results.values():
+            human_realism(rows, args.human)
     print(f"\nplanners {', '.join(planners)}; realistic: realism <= {REALISTIC} over the controlled window; "
           f"{(time.perf_counter() - tic) / 60:.1f} min wall")
     print(HEAD)
