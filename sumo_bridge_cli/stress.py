@@ -12,7 +12,7 @@ from networks.bounds import TIMEOUT_S, WORKERS, Bound
 from networks.errors import UserError
 from networks.files import write_text_atomic
 
-from .args import ROUTES_HELP, demand, number, writable_dir
+from .args import ROUTES_HELP, add_clock_flags, demand, number, scenario_clock, writable_dir
 
 DEFAULT_PLANNERS = ["idm", "diffusion-dit"]
 
@@ -45,6 +45,7 @@ def add_parser(sub) -> None:
                         "on-ramp scene starts before its merge, an ego_start or ego_lane the route cannot offer is "
                         "clamped with a warning")
     p.add_argument("--routes", default=None, metavar="FILE.rou.xml|RUN.sumocfg", help=ROUTES_HELP)
+    add_clock_flags(p, "default: each scene places its own ego")
     p.add_argument("--guidance", action="append", default=None, metavar="G,G",
                    help="ego guidance for the diffusion planners, one table row each: none (unguided), a preset "
                         "(defend, speed-band, keep-lane) or a [guidance] TOML file; e.g. --guidance none,defend")
@@ -107,6 +108,9 @@ def stress_grid(args) -> dict:
     routes = demand(args.routes, grid.get("networks", []))
     if routes is not None:
         grid["routes"] = [routes]
+    for key, value in scenario_clock(args, grid.get("networks", []), routes, auto_ego=False).items():
+        grid[key] = ("auto" if value is None else value) if key == "warmup" else \
+            ",".join(value) if key == "ego_route" else value
     if args.guidance is not None:  # names and files, resolved (and checked) by the grid
         grid["guidance"] = [g if g == "none" or "/" not in g and not Path(g).is_file() else str(Path(g).resolve())
                             for g in _split(args.guidance)]

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from networks.signals import RED
 from networks.sumo_tools import find_tool
 from sumo_bridge.runlog import RunLog
 from sumo_bridge_cli.main import main
@@ -47,9 +46,10 @@ def city(tmp_path_factory) -> dict:
     net = _grid(d)
     import sumolib
 
-    graph = sumolib.net.readNet(str(net))
+    graph = sumolib.net.readNet(str(net), withPrograms=True)
     edges = sorted(e.getID() for e in graph.getEdges() if e.getID() != "iso")
-    links = len(graph.getTLS("c").getConnections())
+    (program,) = graph.getTLS("c").getPrograms().values()
+    held = program.getPhases()[2].state  # the default program's second green
     rng = np.random.default_rng(0)
     trips = []
     for k in range(150):
@@ -63,18 +63,22 @@ def city(tmp_path_factory) -> dict:
         '  <vType id="truck" length="8.0" width="2.5"/>\n'
         + "\n".join(trips[:20]) + "\n"
         f'  <trip id="big" type="truck" depart="{BEGIN + 41}" from="n00.n01" to="n22.n21" departSpeed="max"/>\n'
+        f'  <trip id="lead" type="truck" depart="{BEGIN + 60}" from="n10.n20" to="n20.n21" departLane="0" '
+        'departSpeed="10"/>\n'
+        f'  <trip id="tail" type="truck" depart="{BEGIN + 61.5}" from="n10.n20" to="n20.n21" departLane="0" '
+        'departSpeed="10"/>\n'
         + "\n".join(trips[20:]) + "\n"
         f'  <flow id="f" type="cars" begin="{BEGIN}" end="{BEGIN + 600}" vehsPerHour="300" from="n20.n21" '
         'to="n01.n02"/>\n</routes>\n')
-    # the centre's own program replaced by one of the additional file (all red: plain to see), and a detector
+    # the centre's own program replaced by one of the additional file (one green held: plain to see), and a detector
     # whose output directory does not exist (SUMO would refuse to start on it: detectors are left out)
     (d / "city.add.xml").write_text(
         '<additional>\n  <tlLogic id="c" type="static" programID="mine" offset="0">\n'
-        f'    <phase duration="9999" state="{"r" * links}"/>\n  </tlLogic>\n'
+        f'    <phase duration="9999" state="{held}"/>\n  </tlLogic>\n'
         '  <e1Detector id="d0" lane="n00.n01_0" pos="20" period="60" file="no/such/dir/det.xml"/>\n'
         '</additional>\n')
     cfg = _config(d, "city.sumocfg")
-    return {"dir": d, "cfg": cfg, "edges": edges}
+    return {"dir": d, "cfg": cfg, "edges": edges, "held": held}
 
 
 def _config(d: Path, name: str, begin: float = BEGIN, end: float = BEGIN + 3600, step: float = 0.1,
@@ -110,7 +114,8 @@ def test_a_city_configuration_runs_at_its_own_time(city, tmp_path):
 
     links = LaneMap.from_net(cfg["net_path"]).signals
     mine = [k for k, tls in enumerate(links.tls) if tls == "c"]
-    assert mine and (log.extras["signal_state"][:, mine] == RED).all()  # the additional file's program
+    held = links.codes({"c": city["held"]})[mine]
+    assert mine and (log.extras["signal_state"][:, mine] == held).all()  # the additional file's program
     assert result["metrics"]["score"] > 0
 
 
@@ -151,3 +156,28 @@ def test_bad_configurations_are_one_line(city, tmp_path, capsys):
     one_line_error(capsys, ["run", "--network", str(city["cfg"]), "--ego-route", "iso,n00.n01", "-o", out],
                    "no road", "iso")
     one_line_error(capsys, ["run", "--ego", "t1", "-o", out], "--ego t1", "your own demand")
+    one_line_error(capsys, ["stress", "--network", str(city["cfg"]), "--scenarios", "lead-brake-straight",
+                            "--planner", "idm", "--ego", "nobody", "-o", out], "lead-brake-straight",
+                   "no vehicle 'nobody'")
+
+
+def test_stress_and_grids_take_the_ego_from_the_demand(city, tmp_path):
+    """`stress --network city.sumocfg --ego VEH_ID`: the scene on the city's clock around that vehicle, the
+    adversary one of the demand's; a grid's `ego`, `begin` and `additional` factors are job parameters."""
+    out = tmp_path / "stress"
+    assert main(["stress", "--network", str(city["cfg"]), "--scenarios", "lead-brake-straight", "--planner", "idm",
+                 "--duration", "2", "--workers", "1", "--ego", "t60", "-o", str(out), "--quiet"]) == 0
+    (rec_path,) = out.glob("runs/*/record.json")
+    rec = json.loads(rec_path.read_text())
+    assert rec["selection"]["vehicle"] not in (None, "t60"), rec["selection"]
+    cfg = json.loads((rec_path.parent / "adv" / "result.json").read_text())["config"]
+    assert cfg["ego"]["vehicle"] == "t60" and cfg["begin_s"] == BEGIN
+    from scenarios.batch.grid import parse_grid
+
+    grid = {"scenarios": ["nominal"], "networks": [str(city["cfg"])], "routes": [str(city["cfg"])]}
+    plain = parse_grid({"grid": grid}, tmp_path / "g.toml").runs
+    timed = parse_grid({"grid": {**grid, "ego": ["auto", "t60"], "begin": BEGIN,
+                                 "additional": str(city["dir"] / "city.add.xml")}}, tmp_path / "g.toml").runs
+    assert [r.params.get("ego") for r in timed] == ["auto", "t60"] and "ego" not in plain[0].params
+    assert all(r.params["begin"] == BEGIN for r in timed)
+    assert timed[0].identity_params()["additional"].startswith("sha256:")

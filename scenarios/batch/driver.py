@@ -87,6 +87,27 @@ def plan(grid: Grid, quiet: bool = True) -> list[PlannedRun]:
     return list({p.hash: p for p in out}.values())
 
 
+def _check_clocks(planned: list[PlannedRun]) -> None:
+    """Each scene on a SUMO scenario's clock or with its ego from the demand (an unknown vehicle id, a window
+    with nobody departing, a trip no road connects), prepared once here: one line before any worker."""
+    from scenarios.scene import prepare_scene
+
+    from .registry import scene_of
+
+    seen: set[tuple] = set()
+    for p in planned:
+        params = p.spec.params
+        if all(params.get(k) is None for k in ("ego", "begin", "ego_route")) and params.get("warmup", 0.0) is not None:
+            continue
+        key = (str(p.net.path), repr(sorted(params.items())), repr(p.spec.traffic))
+        if key not in seen:
+            seen.add(key)
+            try:
+                prepare_scene(scene_of(params, p.spec.traffic_config(), p.net.path))
+            except UserError as err:
+                raise UserError(f"{p.spec.scenario}: {err}") from None
+
+
 def check_inputs(planned: list[PlannedRun], grid: Grid, opts: BatchOptions) -> None:
     """What every job of a kind shares, checked once here before any worker starts, so that a bad one is one
     line and exit 2 instead of every job failing alike: each plan budget against its job timeout, each network
@@ -110,6 +131,7 @@ def check_inputs(planned: list[PlannedRun], grid: Grid, opts: BatchOptions) -> N
                 weights.setdefault((path, decoder), who)
     for routes, net in sorted(pairs):
         check_route_files(routes, nets[net], "routes")
+    _check_clocks(planned)
     if weights:
         from planners.diffusion import checkpoint
 

@@ -14,6 +14,10 @@
     seeds = 4                          # the first 4 seeds, or a list, or a range table
     duration = 20.0
     routes = ["my.rou.xml", "run.sumocfg", "none"]  # your own background demand (route files or a .sumocfg's)
+    begin = 25200                      # SUMO's clock at the start (your demand's time of day)
+    ego = ["auto", "veh42"]            # the ego taken from your demand (auto: a long and busy route), by id
+    ego_route = ["e1,e9"]              # or a new ego on the fastest path FROM,TO
+    additional = "city.add.xml"        # SUMO additional files (signal programs, vTypes, ...; outputs dropped)
 
 A stress scene takes the grid's factors as `nominal` does; a factor the grid leaves out (the network,
 the traffic model and its overrides included) keeps the scene file's own value. A scene whose ego starts
@@ -49,6 +53,7 @@ HASH_VERSION = 1
 MAX_RUNS = 100_000
 TOP_LEVEL = ("name", "description", "batch", "grid", "ray")
 STRUCTURAL = ("scenarios", "planners", "networks", "traffic_models", "seeds", "guidance", "routes")
+CLOCK = ("begin", "ego", "ego_route", "additional")  # a SUMO scenario's clock and ego: in a job's params only where set
 BATCH_KEYS = ("timeout_s", "plan_timeout_s", "max_jobs")
 MAX_JOBS = Bound(1, 10_000_000, integer=True)  # what [batch] max_jobs may raise the MAX_RUNS limit to
 STRESS_MODELS = 3  # guarded models in a stress job: the ego in its No-Adv and Adv runs, the adversary
@@ -96,11 +101,10 @@ class RunSpec:
 
     def identity_params(self) -> dict:
         """The params as the hash sees them: route files by their content, not where they lie."""
-        if not self.params.get("routes"):
-            return self.params
         from networks.digests import routes_digest
 
-        return {**self.params, "routes": f"sha256:{routes_digest(self.params['routes'])}"}
+        return {**self.params, **{k: f"sha256:{routes_digest(self.params[k])}" for k in ("routes", "additional")
+                                  if self.params.get(k)}}
 
     def traffic_config(self) -> dict:
         return {"model": self.traffic.model, "overrides": self.traffic.vtype_overrides()}
@@ -301,11 +305,11 @@ def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[Ru
     scenarios = _names(grid, "scenarios", "nominal")
     kinds = scenario_kinds(scenarios, base_dir)
     param_names = {p for kind in kinds for p in kind.params}
-    known = set(STRUCTURAL) | factor_names()
+    known = set(STRUCTURAL) | set(CLOCK) | factor_names()
     for key in grid:
         if key not in known or key == "seed":
             raise fail(key, f"unknown factor {key!r}; known factors: {', '.join(sorted(known - {'seed'}))}")
-        if key not in STRUCTURAL and key not in param_names:
+        if key not in STRUCTURAL and key not in CLOCK and key not in param_names:
             raise fail(key, f"factor {key!r} does not apply to scenarios {', '.join(scenarios)}")
     planners = _names(grid, "planners", "idm")
     for i, p in enumerate(planners):
@@ -317,6 +321,7 @@ def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[Ru
     traffic = parse_traffic_models(grid["traffic_models"]) if "traffic_models" in grid else None
     seeds = _seeds(grid["seeds"], max_runs) if "seeds" in grid else None  # None: each scene's own seed
     routes = _routes(grid, base_dir) if "routes" in grid else [None]  # None: each scene's own demand
+    clocks = _clocks(grid, base_dir)
 
     runs: list[RunSpec] = []
     for kind in kinds:
@@ -345,10 +350,11 @@ def expand_grid(grid: dict, base_dir: Path, max_runs: int = MAX_RUNS) -> list[Ru
                     placed = _placement(kind, net, networks is not None and "ego_start" not in grid, base_dir)
                     for tm in models:
                         for rf in routes:
-                            for combo in combos:
-                                params = {**normalise(kind, combo), **placed, **_demand(rf)}
-                                runs.append(RunSpec(kind.name, planner, net, tm, params, g, kind.stress,
-                                                    kind.timeout))
+                            for clock in clocks:
+                                for combo in combos:
+                                    params = {**normalise(kind, combo), **placed, **_demand(rf), **clock}
+                                    runs.append(RunSpec(kind.name, planner, net, tm, params, g, kind.stress,
+                                                        kind.timeout))
     unique = {_key(r): r for r in runs}
     return list(unique.values())
 
@@ -364,6 +370,45 @@ def _routes(grid: dict, base_dir: Path) -> list[str | None]:
         except UserError as err:
             raise fail(f"routes[{i}]", str(err)) from None
     return list(dict.fromkeys(out))
+
+
+def _clocks(grid: dict, base_dir: Path) -> list[dict]:
+    """The levels of the clock factors (begin, ego, ego_route "FROM,TO", additional files relative to the grid),
+    one dict per combination, holding only the factors the grid sets."""
+    from scenarios.scene_config import SCENE_BOUNDS
+
+    combos: list[dict] = [{}]
+    for key in CLOCK:
+        if key not in grid:
+            continue
+        raw = grid[key]
+        levels = raw if isinstance(raw, list) else [raw]
+        values = []
+        for i, v in enumerate(levels):
+            where = f"{key}[{i}]" if isinstance(raw, list) else key
+            if key == "begin":
+                why = SCENE_BOUNDS["begin"].problem(v)
+                if why is not None:
+                    raise fail(where, f"{v!r} {why}")
+                values.append(float(v))
+                continue
+            if not isinstance(v, str) or not v.strip():
+                raise fail(where, f"{v!r} must be a string")
+            if key == "ego_route":
+                ends = [e.strip() for e in v.split(",")]
+                if len(ends) != 2 or not all(ends):
+                    raise fail(where, f"{v!r}: expected \"FROM,TO\" (two edge ids)")
+                values.append(ends)
+            elif key == "additional":
+                files = [(base_dir / Path(f.strip()).expanduser()).resolve() for f in v.split(",") if f.strip()]
+                for f in files:
+                    if not f.is_file():
+                        raise fail(where, f"additional file {f} does not exist")
+                values.append(",".join(str(f) for f in files))
+            else:
+                values.append(v.strip())
+        combos = [{**c, key: v} for c in combos for v in values]
+    return combos
 
 
 def _demand(routes: str | None) -> dict:

@@ -129,7 +129,7 @@ def _bounded(key: str) -> Callable[[str, Any], None]:
     bound = SCENE_BOUNDS[key]
 
     def check(where: str, v: Any) -> None:
-        if v == "none" and key in OPTIONAL:
+        if v == "none" and key in OPTIONAL or v == "auto" and key == "warmup":
             return
         why = bound.problem(v)
         if why is not None:
@@ -224,7 +224,7 @@ def normalise(kind: ScenarioKind, params: dict) -> dict:
     out = {}
     for name, p in kind.params.items():
         v = params.get(name, p.default)
-        if v == "none":
+        if v == "none" or v == "auto" and name == "warmup":  # warmup "auto": until the vehicle count settles
             v = None
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             v = int(v) if p.integer else float(v)
