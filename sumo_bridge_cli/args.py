@@ -100,6 +100,9 @@ def scenario_clock(args, networks: list[str], routes: str | None, auto_ego: bool
         if routes is None:
             raise UserError(f"--ego {args.ego}: takes over a vehicle of your own demand; give --routes or a "
                             ".sumocfg with route-files")
+        if args.warmup is not None and args.ego != AUTO_EGO:
+            raise UserError(f"--warmup with --ego {args.ego}: the ego enters when that vehicle departs; leave "
+                            "--warmup out, or move the clock with --begin")
         fields["ego"] = args.ego
     elif args.ego_route is not None:
         ends = [e.strip() for e in args.ego_route.split(",")]
