@@ -71,7 +71,8 @@ def add_clock_flags(p, ego_default: str) -> None:
 def scenario_clock(args, networks: list[str], routes: str | None, auto_ego: bool) -> dict:
     """The scene fields of a SUMO scenario: the one --network .sumocfg's begin (or --begin), its additional
     files and step length (another than the bridge's is refused), the warm-up (None: automatic, with your own
-    demand) and the ego (`auto_ego`: taken from the demand where the configuration brings it)."""
+    demand, where the ego is taken from it or routed) and the ego (`auto_ego`: taken from the demand where the
+    configuration brings it)."""
     from networks.sumocfg import check_step_length, is_sumocfg, read_sumocfg
     from scenarios.scene_config import AUTO_EGO
 
@@ -92,8 +93,8 @@ def scenario_clock(args, networks: list[str], routes: str | None, auto_ego: bool
         fields["begin"] = cfg.begin
     if args.warmup is not None:
         fields["warmup"] = float(args.warmup)
-    elif routes is not None and cfg is not None:
-        fields["warmup"] = None  # until the vehicle count settles
+    elif routes is not None and cfg is not None and (auto_ego or args.ego is not None or args.ego_route):
+        fields["warmup"] = None  # until the vehicle count settles (a stress scene's own ego: the scene's warm-up)
     if args.ego is not None and args.ego_route is not None:
         raise UserError("--ego and --ego-route: give one (a vehicle of the demand, or a new ego routed FROM,TO)")
     if args.ego is not None:
