@@ -219,10 +219,10 @@ class EgoChoice:
     reason: str
 
 
-def choose_ego(deps: list[Departure], router: Router, after: float, until: float | None = None) -> EgoChoice | None:
+def choose_ego(deps: list[Departure], router: Router, after: float, fits=lambda d: True) -> EgoChoice | None:
     """The vehicle departing within EGO_WINDOW s after `after` (else the first ones after it) whose route is long
-    and busy: route length x the mean number of the demand's vehicles over its edges."""
-    usable = [d for d in deps if d.edges and d.depart >= after and (until is None or d.depart < until)]
+    and busy: route length x the mean number of the demand's vehicles over its edges; only those `fits` takes."""
+    usable = [d for d in deps if d.edges and d.depart >= after]
     pool = [d for d in usable if d.depart <= after + EGO_WINDOW] or usable[:50]
     if not pool:
         return None
@@ -230,9 +230,11 @@ def choose_ego(deps: list[Departure], router: Router, after: float, until: float
     for d in deps:
         for e in set(d.edges):
             busy[e] = busy.get(e, 0) + 1
-    scores = [(router.route_length(d.edges) * float(np.mean([busy[e] for e in d.edges])), -d.depart, d)
-              for d in pool]
-    score, _, best = max(scores, key=lambda s: (s[0], s[1]))
+    scores = sorted(((router.route_length(d.edges) * float(np.mean([busy[e] for e in d.edges])), -d.depart, d)
+                     for d in pool), key=lambda s: (s[0], s[1]), reverse=True)
+    best = next((d for _, _, d in scores if fits(d)), None)
+    if best is None:
+        return None
     length = router.route_length(best.edges)
     mean = float(np.mean([busy[e] for e in best.edges]))
     return EgoChoice(best, f"vehicle {best.vid} of the demand, chosen for a long and busy route: {length:.0f} m over "

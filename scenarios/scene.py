@@ -176,7 +176,7 @@ def _demand_ego(scn: SceneConfig, params: VehicleParams, net: Path, lm: LaneMap,
     deps, begin = timing.departures, timing.begin
     if scn.ego == AUTO_EGO:
         after = begin + timing.warmup()
-        choice = choose_ego(deps, timing.router, after)
+        choice = choose_ego(deps, timing.router, after, fits=lambda d: _fits(lm, d.edges))
         if choice is None:
             raise UserError(f"no vehicle of the demand departs after the warm-up, at {after:g} s, on a route over "
                             f"{lm.vclass} lanes: give --warmup, --begin or --ego VEH_ID")
@@ -202,6 +202,14 @@ def _demand_ego(scn: SceneConfig, params: VehicleParams, net: Path, lm: LaneMap,
     lane = int(lm.lane_index[lm.lanes_of(edges[0])][0])
     return Scene(scn, net, lm, edges, lanes, edges[0], lane, 0.0, 0.0, params, [], reason, None, None,
                  begin=begin, ego_id=dep.vid, ego_depart=dep.depart, from_demand=True)
+
+
+def _fits(lm: LaneMap, edges) -> bool:
+    try:
+        check_route(lm, list(edges))
+        return True
+    except UserError:
+        return False
 
 
 def _ego_route(lm: LaneMap, scn: SceneConfig, timing: _Timing | None = None) -> tuple[RouteChoice, list[str]]:

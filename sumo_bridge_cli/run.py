@@ -102,7 +102,23 @@ def execute(args) -> int:
         check_route_files(routes, LaneMap.from_net(resolve_network(args.network)),
                           "--routes" if args.routes is not None else "--network")
     writable_dir(args.out)
-    return _run(SceneWorld.of(scn), args, gui=args.gui)
+    world = SceneWorld.of(scn)
+    _check_end(world.scene, args.network)
+    return _run(world, args, gui=args.gui)
+
+
+def _check_end(scene, network: str) -> None:
+    """A run on a .sumocfg's clock ends by the configuration's <time><end>, as `sumo` would stop there."""
+    from networks.sumocfg import is_sumocfg, read_sumocfg
+
+    if not is_sumocfg(network) or scene.scenario.routes is None:
+        return
+    end = read_sumocfg(network).end
+    stop = scene.ego_depart + scene.scenario.duration
+    if end is not None and stop > end:
+        raise UserError(f"the run ends at {stop:g} s (the ego departs at {scene.ego_depart:g} s, then "
+                        f"{scene.scenario.duration:g} s) after the configuration's end at {end:g} s: give a shorter "
+                        "--duration or an earlier --begin / --ego")
 
 
 def run_scenario_file(args) -> int:

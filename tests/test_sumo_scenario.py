@@ -156,6 +156,8 @@ def test_bad_configurations_are_one_line(city, tmp_path, capsys):
     one_line_error(capsys, ["run", "--network", str(city["cfg"]), "--ego-route", "iso,n00.n01", "-o", out],
                    "no road", "iso")
     one_line_error(capsys, ["run", "--ego", "t1", "-o", out], "--ego t1", "your own demand")
+    short = _config(d, "short.sumocfg", end=BEGIN + 30)
+    one_line_error(capsys, ["run", "--network", str(short), "--ego", "big", "-o", out], "after the configuration's end")
     one_line_error(capsys, ["run", "--network", str(city["cfg"]), "--ego", "big", "--warmup", "5", "-o", out],
                    "--warmup with --ego big")
     one_line_error(capsys, ["stress", "--network", str(city["cfg"]), "--scenarios", "lead-brake-straight",
