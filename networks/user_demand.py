@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,6 +36,7 @@ class Departure:
     edges: tuple[str, ...]  # () where its route is not over car lanes or not known before the run
     file: str
     tag: str
+    ignored: str = ""  # why SUMO will not insert it ("": it will)
 
 
 def parse_time(text: str | None) -> float | None:
@@ -150,6 +152,7 @@ def read_departures(routes: str, router: Router, what: str = "--routes") -> list
     out: list[Departure] = []
     for name in (f for f in routes.split(",") if f):
         named: dict[str, tuple[str, ...]] = {}
+        last = -math.inf
         with reading(name, f"{what} file"):
             root = ET.parse(name).getroot()
         for el in root:
@@ -161,13 +164,19 @@ def read_departures(routes: str, router: Router, what: str = "--routes") -> list
             vid = el.get("id") or ""
             where = f"{what} file {name}: <{el.tag} id=\"{vid}\">"
             edges = _edges(el, named, router, where)
+            start = parse_time(el.get("begin" if el.tag == "flow" else "depart"))
+            if start is None:
+                continue
+            ignored = ""
+            if start < last:  # SUMO reads a route file in departure order and skips what comes late
+                ignored = (f"SUMO skips it: {Path(name).name} is not sorted by departure time (it departs at "
+                           f"{start:g} s, after an entry departing at {last:g} s)")
+            last = max(last, start)
             if el.tag == "flow":
-                out += [Departure(f"{vid}.{k}", t, edges, name, "flow")
+                out += [Departure(f"{vid}.{k}", t, edges, name, "flow", ignored)
                         for k, t in enumerate(_flow_times(el, where))]
             else:
-                depart = parse_time(el.get("depart"))
-                if depart is not None:
-                    out.append(Departure(vid, depart, edges, name, el.tag))
+                out.append(Departure(vid, start, edges, name, el.tag, ignored))
     return sorted(out, key=lambda d: d.depart)
 
 

@@ -130,7 +130,8 @@ class _Timing:
     scn: SceneConfig
     begin: float
     router: object | None = None  # networks.user_demand.Router
-    departures: list | None = None  # [networks.user_demand.Departure]
+    departures: list | None = None  # [networks.user_demand.Departure] SUMO will insert
+    skipped: dict | None = None  # vehicle id -> why SUMO will not insert it
 
     def warmup(self) -> float:
         if self.scn.warmup is not None:
@@ -145,7 +146,7 @@ class _Timing:
 def _timing(scn: SceneConfig, lm: LaneMap) -> _Timing:
     """Read the user's demand where the scene needs it (its own clock, an ego from it, an automatic warm-up or
     a route FROM,TO): a run that would start on an empty network is one line saying why."""
-    timing = _Timing(scn, float(scn.begin or 0.0))
+    timing = _Timing(scn, float(scn.begin or 0.0), skipped={})
     if scn.ego is None and scn.begin is None and scn.warmup is not None and not scn.ego_route:
         return timing  # as before: nothing read
     from networks.user_demand import Router, read_departures
@@ -156,7 +157,9 @@ def _timing(scn: SceneConfig, lm: LaneMap) -> _Timing:
             raise UserError(f"ego {scn.ego}: an ego taken from the demand needs your own demand (route files or a "
                             ".sumocfg with route-files)")
         return timing
-    deps = timing.departures = read_departures(scn.routes, timing.router, "route")
+    every = read_departures(scn.routes, timing.router, "route")
+    deps = timing.departures = [d for d in every if not d.ignored]
+    timing.skipped = {d.vid: d.ignored for d in every if d.ignored}
     begin = timing.begin
     end = begin + (timing.warmup() if scn.ego is None or scn.ego == AUTO_EGO else 0.0) + scn.duration
     if scn.ego is None or scn.ego == AUTO_EGO:
@@ -183,6 +186,8 @@ def _demand_ego(scn: SceneConfig, params: VehicleParams, net: Path, lm: LaneMap,
         dep, reason = choice.departure, choice.reason
     else:
         found = [d for d in deps if d.vid == scn.ego]
+        if not found and scn.ego in timing.skipped:
+            raise UserError(f"ego {scn.ego}: {timing.skipped[scn.ego]}")
         if not found:
             some = ", ".join(d.vid for d in deps[:3])
             raise UserError(f"ego {scn.ego}: the demand has no vehicle {scn.ego!r} ({len(deps)} vehicles"

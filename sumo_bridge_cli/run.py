@@ -142,10 +142,15 @@ def _run(world, args, **options) -> int:
     from scenarios.closed_loop import RunSetup, run
     from scenarios.report import score_table
 
+    from scenarios.scene import EgoNotInserted
+
     for warning in world.warnings:
         warn(warning)
-    outcome = run(RunSetup(world, args.planner, args.guidance, plan_timeout=args.plan_timeout, timeout=args.timeout,
-                           progress=not args.quiet, **options), args.out)
+    try:
+        outcome = run(RunSetup(world, args.planner, args.guidance, plan_timeout=args.plan_timeout,
+                               timeout=args.timeout, progress=not args.quiet, **options), args.out)
+    except EgoNotInserted as err:  # no room where the ego departs (a demand's vehicle held back by a queue)
+        raise UserError(f"{err}; try another --seed, --ego or --begin") from None
     print(score_table(outcome.result))
     print(f"run directory: {outcome.run_dir}")
     if outcome.result["end_reason"] == "timeout":

@@ -51,25 +51,21 @@ def city(tmp_path_factory) -> dict:
     (program,) = graph.getTLS("c").getPrograms().values()
     held = program.getPhases()[2].state  # the default program's second green
     rng = np.random.default_rng(0)
-    trips = []
+    entries = [(BEGIN, f'  <flow id="f" type="cars" begin="{BEGIN}" end="{BEGIN + 600}" vehsPerHour="300" '
+                       'from="n20.n21" to="n01.n02"/>'),
+               (BEGIN + 41, f'  <trip id="big" type="truck" depart="{BEGIN + 41}" from="n00.n01" to="n22.n21" '
+                            'departSpeed="max"/>')]
     for k in range(150):
         a, b = rng.choice(edges, 2, replace=False)
-        trips.append(f'  <trip id="t{k}" type="cars" depart="{BEGIN + 2 * k}" from="{a}" to="{b}" '
-                     f'departLane="best" departSpeed="max"/>')
+        entries.append((BEGIN + 2 * k, f'  <trip id="t{k}" type="cars" depart="{BEGIN + 2 * k}" from="{a}" '
+                                       f'to="{b}" departLane="best" departSpeed="max"/>'))
+    entries.sort(key=lambda e: e[0])  # SUMO skips what a route file lists out of departure order
     (d / "demand.rou.xml").write_text(
         '<routes>\n  <vTypeDistribution id="cars">\n'
         '    <vType id="small" length="4.5" width="1.8" probability="0.7"/>\n'
         '    <vType id="van" length="6.0" width="2.0" probability="0.3"/>\n  </vTypeDistribution>\n'
         '  <vType id="truck" length="8.0" width="2.5"/>\n'
-        + "\n".join(trips[:20]) + "\n"
-        f'  <trip id="big" type="truck" depart="{BEGIN + 41}" from="n00.n01" to="n22.n21" departSpeed="max"/>\n'
-        f'  <trip id="lead" type="truck" depart="{BEGIN + 60}" from="n10.n20" to="n20.n21" departLane="0" '
-        'departSpeed="10"/>\n'
-        f'  <trip id="tail" type="truck" depart="{BEGIN + 61.5}" from="n10.n20" to="n20.n21" departLane="0" '
-        'departSpeed="10"/>\n'
-        + "\n".join(trips[20:]) + "\n"
-        f'  <flow id="f" type="cars" begin="{BEGIN}" end="{BEGIN + 600}" vehsPerHour="300" from="n20.n21" '
-        'to="n01.n02"/>\n</routes>\n')
+        + "\n".join(line for _, line in entries) + "\n</routes>\n")
     # the centre's own program replaced by one of the additional file (one green held: plain to see), and a detector
     # whose output directory does not exist (SUMO would refuse to start on it: detectors are left out)
     (d / "city.add.xml").write_text(
@@ -131,6 +127,9 @@ def test_the_ego_named_from_the_demand_and_a_routed_ego(city, tmp_path):
     assert result["config"]["route_edges"][0] == "n00.n01" and result["config"]["route_edges"][-1] == "n22.n21"
     m = result["metrics"]
     assert m["expert_progress_m"] > 10 and m["ego_progress_m"] > 0.5 * m["expert_progress_m"]
+    result, log = _run(tmp_path / "f", "--network", str(city["cfg"]), "--ego", "f.3")  # a flow's 4th vehicle
+    assert result["config"]["ego"]["depart_s"] == BEGIN + 3 * 12.0 and log.agent_ids[log.ego_index] == "f.3"
+    assert result["config"]["route_edges"][0] == "n20.n21" and result["config"]["route_edges"][-1] == "n01.n02"
     result, log = _run(tmp_path / "c", "--network", str(city["cfg"]), "--ego-route", "n00.n10,n21.n22",
                        "--warmup", "20")
     cfg = result["config"]
@@ -156,6 +155,10 @@ def test_bad_configurations_are_one_line(city, tmp_path, capsys):
     one_line_error(capsys, ["run", "--network", str(city["cfg"]), "--ego-route", "iso,n00.n01", "-o", out],
                    "no road", "iso")
     one_line_error(capsys, ["run", "--ego", "t1", "-o", out], "--ego t1", "your own demand")
+    (d / "unsorted.rou.xml").write_text(f'<routes><trip id="a" depart="{BEGIN + 9}" from="n00.n01" to="n01.n02"/>'
+                                        f'<trip id="b" depart="{BEGIN}" from="n00.n01" to="n01.n02"/></routes>\n')
+    one_line_error(capsys, ["run", "--network", str(_config(d, "unsorted.sumocfg", routes="unsorted.rou.xml")),
+                            "--ego", "b", "-o", out], "ego b: SUMO skips it", "not sorted by departure time")
     short = _config(d, "short.sumocfg", end=BEGIN + 30)
     one_line_error(capsys, ["run", "--network", str(short), "--ego", "big", "-o", out], "after the configuration's end")
     one_line_error(capsys, ["run", "--network", str(city["cfg"]), "--ego", "big", "--warmup", "5", "-o", out],
@@ -185,3 +188,30 @@ def test_stress_and_grids_take_the_ego_from_the_demand(city, tmp_path):
     assert [r.params.get("ego") for r in timed] == ["auto", "t60"] and "ego" not in plain[0].params
     assert all(r.params["begin"] == BEGIN for r in timed)
     assert timed[0].identity_params()["additional"].startswith("sha256:")
+
+
+def test_additional_files_keep_what_drives_and_drop_what_measures(tmp_path):
+    """Signal programs, WAUTs, rerouters, calibrators and vTypes stay; detectors, edge data, probes and outputs go
+    (a copy in the run directory, paths inside it made absolute); a file without any is loaded as it is."""
+    import xml.etree.ElementTree as ET
+
+    from networks.sumocfg import kept_additional
+
+    (tmp_path / "plain.add.xml").write_text('<additional><vType id="bus" length="12"/></additional>\n')
+    (tmp_path / "mixed.add.xml").write_text(
+        '<additional>\n  <tlLogic id="c" programID="p" offset="0" type="static"><phase duration="5" state="G"/>'
+        '</tlLogic>\n  <WAUT refTime="0" id="w" startProg="p"><wautSwitch time="100" to="0"/></WAUT>\n'
+        '  <rerouter id="rr" edges="a" file="rr.def.xml"/>\n'
+        '  <calibrator id="cal" edge="a" pos="5" output="cal.out.xml" routeProbe="probe"/>\n'
+        '  <routeProbe id="probe" edge="a" period="60" file="probe.xml"/>\n'
+        '  <e1Detector id="d" lane="a_0" pos="5" period="60" file="d.xml"/>\n'
+        '  <laneAreaDetector id="d2" lane="a_0" pos="5" length="20" file="d2.xml"/>\n'
+        '  <edgeData id="ed" file="ed.xml"/>\n</additional>\n')
+    run = tmp_path / "run"
+    run.mkdir()
+    plain, mixed = kept_additional(f"{tmp_path / 'plain.add.xml'},{tmp_path / 'mixed.add.xml'}", run)
+    assert plain == tmp_path / "plain.add.xml" and mixed.parent == run
+    root = ET.parse(mixed).getroot()
+    assert [el.tag for el in root] == ["tlLogic", "WAUT", "rerouter", "calibrator"]
+    assert root.find("rerouter").get("file") == str(tmp_path / "rr.def.xml")
+    assert "output" not in root.find("calibrator").attrib and "routeProbe" not in root.find("calibrator").attrib
