@@ -16,7 +16,7 @@ from sumo_bridge_cli.main import main
 from tests.cli_helpers import one_line_error
 
 BEGIN = 25200
-SPACING = 150.0
+SPACING = 100.0
 
 
 def _grid(d: Path) -> Path:
@@ -169,16 +169,17 @@ def test_bad_configurations_are_one_line(city, tmp_path, capsys):
 
 
 def test_stress_and_grids_take_the_ego_from_the_demand(city, tmp_path):
-    """`stress --network city.sumocfg --ego VEH_ID`: the scene on the city's clock around that vehicle, the
-    adversary one of the demand's; a grid's `ego`, `begin` and `additional` factors are job parameters."""
+    """`stress --network city.sumocfg --ego VEH_ID`: the intersection scene on the city's clock around that
+    vehicle, the adversary a crossing vehicle of the demand; a grid's `ego`, `begin` and `additional` factors are job parameters."""
     out = tmp_path / "stress"
-    assert main(["stress", "--network", str(city["cfg"]), "--scenarios", "lead-brake-straight", "--planner", "idm",
-                 "--duration", "2", "--workers", "1", "--ego", "t60", "-o", str(out), "--quiet"]) == 0
+    assert main(["stress", "--network", str(city["cfg"]), "--scenarios", "intersection-grid", "--planner", "idm",
+                 "--duration", "2", "--workers", "1", "--ego", "t90", "-o", str(out), "--quiet"]) == 0
     (rec_path,) = out.glob("runs/*/record.json")
     rec = json.loads(rec_path.read_text())
-    assert rec["selection"]["vehicle"] not in (None, "t60"), rec["selection"]
+    assert rec["selection"]["vehicle"] not in (None, "t90"), rec["selection"]  # a crossing vehicle of the demand
+    assert rec["selection"]["rule"] == "intersection"
     cfg = json.loads((rec_path.parent / "adv" / "result.json").read_text())["config"]
-    assert cfg["ego"]["vehicle"] == "t60" and cfg["begin_s"] == BEGIN
+    assert cfg["ego"]["vehicle"] == "t90" and cfg["begin_s"] == BEGIN
     from scenarios.batch.grid import parse_grid
 
     grid = {"scenarios": ["nominal"], "networks": [str(city["cfg"])], "routes": [str(city["cfg"])]}
