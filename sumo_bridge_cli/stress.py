@@ -152,9 +152,13 @@ def execute(args) -> int:
     print(text)
     write_text_atomic(out / "table.txt", text + "\n")
     write_text_atomic(out / "summary.json", json.dumps(numbers, indent=2, default=float))
+    told: set[tuple] = set()
     for r in records:
         if "skipped" in r:
             print(f"skipped {r['scenario']} seed {r['seed']}: {r['skipped']}")
+        elif "selection" in r and (r["scenario"], r["seed"]) not in told:  # the same for every planner
+            told.add((r["scenario"], r["seed"]))
+            print(f"adversary {r['scenario']} seed {r['seed']}: {r['selection']['reason']}")
         elif "error" in r:
             print(f"failed ({r['error_kind']}) {r['scenario']} seed {r['seed']} {r['planner']}: {r['error']}")
     print(summary.line())

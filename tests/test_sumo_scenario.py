@@ -168,12 +168,13 @@ def test_bad_configurations_are_one_line(city, tmp_path, capsys):
                    "no vehicle 'nobody'")
 
 
-def test_stress_and_grids_take_the_ego_from_the_demand(city, tmp_path):
+def test_stress_and_grids_take_the_ego_from_the_demand(city, tmp_path, capsys):
     """`stress --network city.sumocfg --ego VEH_ID`: the intersection scene on the city's clock around that
     vehicle, the adversary a crossing vehicle of the demand; a grid's `ego`, `begin` and `additional` factors are job parameters."""
     out = tmp_path / "stress"
     assert main(["stress", "--network", str(city["cfg"]), "--scenarios", "intersection-grid", "--planner", "idm",
                  "--duration", "2", "--workers", "1", "--ego", "t90", "-o", str(out), "--quiet"]) == 0
+    assert "adversary intersection-grid seed 0: t" in capsys.readouterr().out  # which one, and why, per scene
     (rec_path,) = out.glob("runs/*/record.json")
     rec = json.loads(rec_path.read_text())
     assert rec["selection"]["vehicle"] not in (None, "t90"), rec["selection"]  # a crossing vehicle of the demand
