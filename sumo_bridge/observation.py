@@ -87,6 +87,33 @@ class LaneSegments:
     lane: np.ndarray  # [S] lane index
     speed_limit: np.ndarray  # [S]
     signal: np.ndarray  # [S] row of the lane in lanemap.signals, -1 where no light controls it
+    _grids: dict = field(default_factory=dict, repr=False, compare=False)  # radius -> spatial grid (`near`)
+
+    def near(self, xy: np.ndarray, radius: float) -> np.ndarray:
+        """Indices (ascending) of every segment that may have a point within `radius` of `xy`: a superset
+        of them, from a uniform grid of the segments' centres (cell = radius + the largest segment's reach),
+        so that an observation's cost does not grow with the network."""
+        grid = self._grids.get(radius)
+        if grid is None:
+            centre = self.points.mean(axis=1)
+            reach = np.sqrt(((self.points - centre[:, None]) ** 2).sum(-1)).max(-1) if len(centre) else np.zeros(0)
+            cell = radius + float(reach.max(initial=0.0)) + 1e-6
+            ij = np.floor(centre / cell).astype(np.int64)
+            cells: dict[tuple[int, int], np.ndarray] = {}
+            if len(ij):
+                order = np.lexsort((ij[:, 1], ij[:, 0]))
+                keys, starts = np.unique(ij[order], axis=0, return_index=True)
+                for key, part in zip(keys, np.split(order, starts[1:])):
+                    cells[(int(key[0]), int(key[1]))] = part
+            grid = self._grids[radius] = (cell, cells, centre, reach)
+        cell, cells, centre, reach = grid
+        i, j = (int(v) for v in np.floor(np.asarray(xy, float) / cell))
+        parts = [cells[k] for k in ((i + di, j + dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)) if k in cells]
+        if not parts:
+            return np.zeros(0, dtype=np.int64)
+        idx = np.sort(np.concatenate(parts))
+        d = np.hypot(centre[idx, 0] - xy[0], centre[idx, 1] - xy[1])
+        return idx[d <= radius + reach[idx] + 1e-6]
 
     @classmethod
     def from_lanemap(cls, lm: LaneMap, segment_length: float, n_points: int) -> "LaneSegments":
@@ -128,6 +155,7 @@ class ObservationBuilder:
                  ego_params: VehicleParams = VehicleParams()):
         self.lanemap, self.config, self.ego_params = lanemap, config, ego_params
         self._segments: dict[tuple[float, int], LaneSegments] = {}
+        self._route_segments: dict[tuple, np.ndarray] = {}
 
     def segments_for(self, config: ObservationConfig) -> LaneSegments:
         key = (config.segment_length, config.lane_points)
@@ -156,10 +184,11 @@ class ObservationBuilder:
 
         agents, agent_mask, agent_ids = self._neighbors(cfg, history, step, ego_col, origin, c, s, exclude, first)
         links = self._link_codes(history, step)
-        lanes, lane_mask, limits = self._lanes(cfg, segments, np.arange(len(segments.lane)), cfg.num_lanes, origin, c, s,
-                                               links)
-        route_seg = np.flatnonzero(np.isin(segments.lane, route_lanes))
-        route, route_mask, _ = self._lanes(cfg, segments, route_seg, cfg.num_route_lanes, origin, c, s, links)
+        near = segments.near(origin[:2], cfg.radius)  # the segments within reach; the rest are never kept
+        lanes, lane_mask, limits = self._lanes(cfg, segments, near, cfg.num_lanes, origin, c, s, links)
+        route_seg = self._route_segs(segments, cfg, route_lanes)
+        route, route_mask, _ = self._lanes(cfg, segments, route_seg[np.isin(route_seg, near)], cfg.num_route_lanes,
+                                           origin, c, s, links)
         if ego_state is None:
             ego_state = self._ego_state_from_history(history, step, ego_col)
         return Observation(
@@ -169,6 +198,15 @@ class ObservationBuilder:
             static_objects=np.zeros((cfg.num_static, STATIC_FEATURES)), static_mask=np.zeros(cfg.num_static, bool),
             ego_state=np.asarray(ego_state, float), origin=origin, time=float(history.t[step]), config=cfg,
             signals=links)
+
+    def _route_segs(self, segments: LaneSegments, cfg: ObservationConfig, route_lanes: np.ndarray) -> np.ndarray:
+        lanes = np.asarray(route_lanes).reshape(-1)
+        key = (cfg.segment_length, cfg.lane_points, lanes.tobytes())
+        if key not in self._route_segments:
+            if len(self._route_segments) > 64:  # observed routes change as the vehicle drives
+                self._route_segments.clear()
+            self._route_segments[key] = np.flatnonzero(np.isin(segments.lane, lanes))
+        return self._route_segments[key]
 
     def _neighbors(self, cfg, history, step, ego_col, origin, c, s, exclude, first=()):
         d = history.data

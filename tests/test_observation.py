@@ -108,3 +108,26 @@ def test_route_at_a_junction_entrance_follows_the_route_not_the_nearest_internal
             shown = observed_route(cfg, lm, pose, hd[:1], route_lanes(lm, ["A0A1", target])).tolist()
             assert shown[0] == via and lm.edge_ids[lm.edge_of[shown[1]]] == target, [lm.lane_ids[i] for i in shown]
             assert other not in shown
+
+
+def test_the_lanes_within_reach_are_those_a_full_scan_keeps():
+    """LaneSegments.near (a grid of the segments' centres) hands `_lanes` a subset of the segments with every one
+    a full scan would keep: the lane and route features are the same arrays, anywhere on or off the network."""
+    lm = LaneMap.from_net(resolve_network("urban-grid"))
+    b = ObservationBuilder(lm)
+    cfg = b.config
+    seg = b.segments_for(cfg)
+    links = np.zeros(len(lm.signals), np.int8)
+    every = np.arange(len(seg.lane))
+    route = np.flatnonzero(np.isin(seg.lane, route_lanes(lm, main_route(lm))))
+    rng = np.random.default_rng(0)
+    lo, hi = seg.points.reshape(-1, 2).min(0) - 60.0, seg.points.reshape(-1, 2).max(0) + 60.0
+    for _ in range(100):
+        x, y, h = *rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)
+        origin, c, s = np.array([x, y, h]), np.cos(h), np.sin(h)
+        near = seg.near(origin[:2], cfg.radius)
+        assert len(near) < len(every)
+        for cand, sub, n in ((every, near, cfg.num_lanes), (route, route[np.isin(route, near)], cfg.num_route_lanes)):
+            full = b._lanes(cfg, seg, cand, n, origin, c, s, links)
+            part = b._lanes(cfg, seg, sub, n, origin, c, s, links)
+            assert all(np.array_equal(a, p) for a, p in zip(full, part))
