@@ -12,6 +12,7 @@ A signalised junction lane's traffic-light one-hot is the history's state of its
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -117,20 +118,39 @@ class LaneSegments:
 
     @classmethod
     def from_lanemap(cls, lm: LaneMap, segment_length: float, n_points: int) -> "LaneSegments":
-        pts, lefts, lanes, limits = [], [], [], []
+        ss, lanes = [], []
         for i in range(len(lm.lane_ids)):
             n_seg = max(1, int(np.ceil(lm.length[i] / segment_length - 1e-6)))
             edges = np.linspace(0.0, lm.length[i], n_seg + 1)
             for s0, s1 in zip(edges[:-1], edges[1:]):
-                s = np.linspace(s0, s1, n_points)
-                xy, heading = lm.to_xy(np.full(n_points, i), s, np.zeros(n_points))
-                half = 0.5 * lm.width[i]
-                pts.append(xy)
-                lefts.append(np.stack([-np.sin(heading), np.cos(heading)], -1) * half)
+                ss.append(np.linspace(s0, s1, n_points))
                 lanes.append(i)
-                limits.append(lm.speed_limit[i])
-        lanes = np.array(lanes)
-        return cls(np.array(pts), np.array(lefts), lanes, np.array(limits), lm.signals.lane_row(lm.n_lanes)[lanes])
+        lanes = np.array(lanes, dtype=np.intp)
+        n = len(lanes)
+        # every point of every segment in one call (the per-point arithmetic is the same as segment by segment)
+        xy, heading = lm.to_xy(np.repeat(lanes, n_points), np.concatenate(ss) if ss else np.zeros(0),
+                               np.zeros(n * n_points))
+        xy, heading = xy.reshape(n, n_points, 2), heading.reshape(n, n_points)
+        half = 0.5 * lm.width[lanes][:, None, None]
+        lefts = np.stack([-np.sin(heading), np.cos(heading)], -1) * half
+        return cls(xy, lefts, lanes, lm.speed_limit[lanes], lm.signals.lane_row(lm.n_lanes)[lanes])
+
+
+_SHARED: dict[tuple[int, float, int], tuple[weakref.ref, LaneSegments]] = {}
+
+
+def shared_segments(lm: LaneMap, segment_length: float, n_points: int) -> LaneSegments:
+    """The network's segments, cut once per process and LaneMap (LaneMap.from_net shares one per network):
+    a run and its rollout, every observer of every run on that network, read the same arrays."""
+    key = (id(lm), float(segment_length), int(n_points))
+    hit = _SHARED.get(key)
+    if hit is not None and hit[0]() is lm:
+        return hit[1]
+    for k in [k for k, (ref, _) in _SHARED.items() if ref() is None]:
+        del _SHARED[k]
+    segments = LaneSegments.from_lanemap(lm, segment_length, n_points)
+    _SHARED[key] = (weakref.ref(lm), segments)
+    return segments
 
 
 def observed_route(config: ObservationConfig, lanemap: LaneMap, xy: np.ndarray, heading: np.ndarray,
@@ -160,7 +180,7 @@ class ObservationBuilder:
     def segments_for(self, config: ObservationConfig) -> LaneSegments:
         key = (config.segment_length, config.lane_points)
         if key not in self._segments:
-            self._segments[key] = LaneSegments.from_lanemap(self.lanemap, *key)
+            self._segments[key] = shared_segments(self.lanemap, *key)
         return self._segments[key]
 
     def build(self, history: AgentHistory, ego_id: str, route_lanes: np.ndarray, step: int = -1,
