@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -20,9 +21,14 @@ STATE_NAMES = ("green", "yellow", "red", "unknown")
 _CODE = {"G": GREEN, "g": GREEN, "y": YELLOW, "Y": YELLOW, "u": RED, "r": RED, "R": RED, "s": RED}
 
 
+_LUT = np.full(256, UNKNOWN, dtype=np.int8)
+for _ch, _code in _CODE.items():
+    _LUT[ord(_ch)] = _code
+
+
 def signal_codes(state: str) -> np.ndarray:
     """A light's state string -> one code per link index."""
-    return np.array([_CODE.get(ch, UNKNOWN) for ch in state], dtype=np.int8)
+    return _LUT[np.frombuffer(state.encode("ascii", "replace"), dtype=np.uint8)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,12 +55,30 @@ class SignalLinks:
     def codes(self, states: Mapping[str, str]) -> np.ndarray:
         """[K] state codes from each light's state string (a light missing or too short: UNKNOWN)."""
         out = np.full(len(self), UNKNOWN, dtype=np.int8)
-        per_light = {tls: signal_codes(s) for tls, s in states.items()}
-        for k, (tls, link) in enumerate(zip(self.tls, self.link)):
-            codes = per_light.get(tls)
-            if codes is not None and 0 <= link < len(codes):
-                out[k] = codes[link]
+        if not len(self):
+            return out
+        lights, light_of = self._light_rows
+        offset, size = np.zeros(len(lights), np.intp), np.zeros(len(lights), np.intp)
+        parts, total = [], 0
+        for i, tls in enumerate(lights):  # one string per light, every link of every light in one array
+            state = states.get(tls)
+            if state is not None:
+                parts.append(signal_codes(state))
+                offset[i], size[i] = total, len(state)
+                total += len(state)
+        if not parts:
+            return out
+        link = np.asarray(self.link, dtype=np.intp)
+        ok = (link >= 0) & (link < size[light_of])
+        out[ok] = np.concatenate(parts)[offset[light_of[ok]] + link[ok]]
         return out
+
+    @cached_property
+    def _light_rows(self) -> tuple[tuple[str, ...], np.ndarray]:
+        """The lights, and each row's index among them."""
+        lights = self.lights
+        index = {tls: i for i, tls in enumerate(lights)}
+        return lights, np.array([index[tls] for tls in self.tls], dtype=np.intp)
 
     def lane_row(self, n_lanes: int) -> np.ndarray:
         """[n_lanes] the row of each LaneMap lane in this table, -1 for lanes no light controls."""

@@ -187,12 +187,14 @@ class ClosedLoop:
     def _check_collisions(self, states, t: float) -> bool:
         """Own oriented-box check of the ego against every vehicle; records each track's first overlap."""
         r = states.row(self.ego.id)
-        corners = box_corners(states.x, states.y, states.heading, states.length, states.width)
         near = np.flatnonzero(np.hypot(states.x - states.x[r], states.y - states.y[r]) < 15.0)
         near = near[near != r]
         if not len(near):
             return False
-        hit = boxes_overlap(corners[r:r + 1], corners[near])[0]
+        rows = np.concatenate([[r], near])  # corners of the ego and its neighbours only, not of the whole network
+        corners = box_corners(states.x[rows], states.y[rows], states.heading[rows], states.length[rows],
+                              states.width[rows])
+        hit = boxes_overlap(corners[:1], corners[1:])[0]
         new = False
         for j in near[hit]:
             other = states.ids[j]

@@ -80,7 +80,7 @@ class AgentHistory:
         out = {}
         for k in FIELDS:
             w = np.full((frames, len(cols)), np.nan)
-            w[valid] = self.data[k][rows[valid]][:, cols]
+            w[valid] = self.data[k][np.ix_(rows[valid], cols)]  # only these columns, however many agents
             out[k] = w
         return out
 
