@@ -112,7 +112,7 @@ def scene_files(kinds: list[str], name: str, overrides: dict, out: Path) -> list
 
 
 def slug(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_.=" else "_" for c in name)
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)  # a batch name's characters
 
 
 def run_variant(kinds, name, overrides, planners, seeds, out: Path, workers: int) -> list[dict]:
